@@ -1,0 +1,42 @@
+"""fixture_core: form-closure fixtures and independent contact regions on triangle meshes.
+
+An implementation of Roa & Suarez (2007), "Determining fixturing points for complex objects",
+with the closed forms of ``shared/notes/geometry.md``. Entry point: :func:`solve`.
+"""
+
+from .contacts import ContactSet, build_contact_set
+from .errors import (
+    FixtureError,
+    InvalidMeshError,
+    InvalidParameterError,
+    NoFormClosureError,
+    SnapError,
+    SolveCancelled,
+)
+from .part import Part, load_part
+from .quality import hull_quality, quality, simplex_quality
+from .result import FixtureResult
+from .solver import solve
+from .stl import parse_stl
+from .tolerances import DEFAULT_TOLERANCES, Tolerances
+
+__all__ = [
+    "ContactSet",
+    "DEFAULT_TOLERANCES",
+    "FixtureError",
+    "FixtureResult",
+    "InvalidMeshError",
+    "InvalidParameterError",
+    "NoFormClosureError",
+    "Part",
+    "SnapError",
+    "SolveCancelled",
+    "Tolerances",
+    "build_contact_set",
+    "hull_quality",
+    "load_part",
+    "parse_stl",
+    "quality",
+    "simplex_quality",
+    "solve",
+]

@@ -1,0 +1,225 @@
+"""Contact set: the refined contact mesh, its candidate points, normals and neighbours.
+
+Flat CAD faces arrive as a few huge triangles, which would offer a locator only their
+centroids. The contact mesh splits every edge longer than ``h`` at its midpoint, repeatedly.
+Splitting is decided per *edge*, not per triangle, so both triangles on an edge see the same
+split: the result is conforming (no T-junctions) and neighbours are exactly the candidates
+that share an edge, as the paper's region growth needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import trimesh
+
+from .part import Part
+from .tolerances import DEFAULT_TOLERANCES, Tolerances
+
+__all__ = ["ContactSet", "build_contact_set", "refine"]
+
+_MAX_ROUNDS = 64
+
+
+@dataclass(frozen=True)
+class ContactSet:
+    """Candidates of a part: one per triangle of the contact mesh.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64
+    faces : (N, 3) int64
+        The contact mesh, wound outward; triangle ``k`` is candidate ``k``.
+    points : (N, 3) float64
+        Centroids.
+    normals : (N, 3) float64
+        Unit normals pointing *into* the part.
+    areas : (N,) float64
+    source_face : (N,) int64
+        Index of the input file's triangle each candidate lies in.
+    offerable : (N,) bool
+        False for candidates on degenerate or sliver input triangles.
+    adjacency : scipy.sparse.csr_array, (N, N) bool
+        Candidates sharing an edge.
+    max_edge : float
+        The ``h`` used (``inf`` when the input was not refined).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    points: np.ndarray
+    normals: np.ndarray
+    areas: np.ndarray
+    source_face: np.ndarray
+    offerable: np.ndarray
+    adjacency: sp.csr_array
+    max_edge: float
+
+    def __len__(self) -> int:
+        return len(self.faces)
+
+    def to_trimesh(self) -> trimesh.Trimesh:
+        """The contact mesh; triangle ``k`` is candidate ``k`` (export with ``.export``)."""
+        return trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+
+def refine(vertices: np.ndarray, faces: np.ndarray, h: float):
+    """Split every edge longer than ``h`` until none is, keeping the mesh conforming.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    h : float
+
+    Returns
+    -------
+    vertices : (V', 3) float64
+    faces : (F', 3) int64
+    parent : (F',) int64
+        Index of the input face each output face lies in.
+    """
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64)
+    parent = np.arange(len(F), dtype=np.int64)
+    for _ in range(_MAX_ROUNDS):
+        a_, b_ = F, np.roll(F, -1, axis=1)  # edge k joins corners k and k+1
+        lengths = np.linalg.norm(V[a_] - V[b_], axis=2)
+        s = lengths > h  # (F, 3); the same for both faces of an edge: same endpoints
+        if not s.any():
+            break
+        lo, hi = np.minimum(a_[s], b_[s]), np.maximum(a_[s], b_[s])
+        key = lo * np.int64(len(V)) + hi
+        uniq, inv = np.unique(key, return_inverse=True)
+        ulo, uhi = uniq // len(V), uniq % len(V)
+        m = np.full(F.shape, -1, np.int64)
+        m[s] = len(V) + inv
+        V = np.vstack([V, 0.5 * (V[ulo] + V[uhi])])
+        count = s.sum(1)
+        new_faces, new_parent = [F[count == 0]], [parent[count == 0]]
+        roll = np.arange(3)
+        for n_split in (1, 2):
+            rows = np.flatnonzero(count == n_split)
+            if not len(rows):
+                continue
+            # Rotate each face so its odd edge (the split one, or the unsplit one) is edge 0.
+            odd = np.argmax(s[rows] if n_split == 1 else ~s[rows], axis=1)
+            idx = (odd[:, None] + roll[None, :]) % 3
+            f = np.take_along_axis(F[rows], idx, 1)
+            mm = np.take_along_axis(m[rows], idx, 1)
+            a, b, c = f.T
+            if n_split == 1:
+                mab = mm[:, 0]
+                new_faces += [np.c_[a, mab, c], np.c_[mab, b, c]]
+                new_parent += [parent[rows]] * 2
+            else:
+                mbc, mca = mm[:, 1], mm[:, 2]
+                new_faces += [np.c_[a, b, mbc], np.c_[a, mbc, mca], np.c_[mbc, c, mca]]
+                new_parent += [parent[rows]] * 3
+        rows = np.flatnonzero(count == 3)
+        if len(rows):
+            a, b, c = F[rows].T
+            mab, mbc, mca = m[rows].T
+            new_faces += [np.c_[a, mab, mca], np.c_[mab, b, mbc], np.c_[mca, mbc, c],
+                          np.c_[mab, mbc, mca]]
+            new_parent += [parent[rows]] * 4
+        F = np.vstack(new_faces)
+        parent = np.concatenate(new_parent)
+    return V, F, parent
+
+
+def edge_adjacency(faces: np.ndarray) -> sp.csr_array:
+    """(N, N) boolean adjacency of faces that share an edge (manifold edges only)."""
+    n = len(faces)
+    edges = np.sort(faces[:, [[0, 1], [1, 2], [2, 0]]], axis=2).reshape(-1, 2)
+    nv = np.int64(faces.max() + 1)
+    keys = edges[:, 0] * nv + edges[:, 1]
+    owner = np.repeat(np.arange(n), 3)
+    order = np.argsort(keys, kind="stable")
+    e, o = keys[order], owner[order]
+    same = e[1:] == e[:-1]
+    # An edge shared by exactly two faces: a run of length 2 in the sorted list.
+    start = np.flatnonzero(same)
+    ok = np.ones(len(start), bool)
+    ok &= np.r_[True, ~same[:-1]][start]  # the run starts here
+    ok &= ~np.r_[same[1:], False][start]  # and has length 2
+    i, j = o[start[ok]], o[start[ok] + 1]
+    data = np.ones(2 * len(i), bool)
+    return sp.csr_array((data, (np.r_[i, j], np.r_[j, i])), shape=(n, n))
+
+
+def _choose_h(part: Part, target: int) -> float:
+    mesh = part.mesh
+    if len(mesh.faces) >= target:
+        return float("inf")
+    # An equilateral triangle of side h has area 0.433 h^2; edge splitting makes triangles
+    # about half that on average, hence the factor. Then correct once from the real count.
+    h = float(np.sqrt(mesh.area / (0.25 * target)))
+    # The count falls as h^-p with p = 2 while triangles are much larger than h and less
+    # when many are already small: a secant in log-log space finds h in a few refinements.
+    power, last = 2.0, None
+    for _ in range(8):
+        n = len(refine(mesh.vertices, mesh.faces, h)[1])
+        if abs(n - target) <= 0.1 * target:
+            break
+        if last is not None and last[1] != n and last[0] != h:
+            power = float(np.clip(-np.log(n / last[1]) / np.log(h / last[0]), 0.3, 2.5))
+        last = (h, n)
+        h *= float((n / target) ** (1.0 / power))
+    return h
+
+
+def build_contact_set(
+    part: Part,
+    max_edge: float | None = None,
+    target_candidates: int = 20_000,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+) -> ContactSet:
+    """Refine a part into its contact set.
+
+    Parameters
+    ----------
+    part : Part
+    max_edge : float, optional
+        ``h``: the longest edge allowed in the contact mesh. Default: chosen so that the
+        contact mesh has about ``target_candidates`` triangles, never fewer than the input.
+    target_candidates : int
+
+    Returns
+    -------
+    ContactSet
+    """
+    mesh = part.mesh
+    h = float(max_edge) if max_edge is not None else _choose_h(part, int(target_candidates))
+    if np.isfinite(h):
+        V, F, parent = refine(mesh.vertices, mesh.faces, h)
+    else:
+        V, F = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+        parent = np.arange(len(F), dtype=np.int64)
+    tri = V[F]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(cross, axis=1)
+    areas = 0.5 * norm
+    safe = np.where(norm > 0, norm, 1.0)
+    normals = -cross / safe[:, None]  # outward winding: inward normal is the negated cross
+
+    # Slivers: judged on the input triangle, since refinement keeps a sliver a sliver.
+    in_tri = mesh.triangles
+    in_edges = np.linalg.norm(in_tri[:, [1, 2, 0]] - in_tri, axis=2)
+    in_area = mesh.area_faces
+    height = 2 * in_area / np.maximum(in_edges.max(1), np.finfo(float).tiny)
+    good_input = part.offerable & (height > tolerances.sliver_rel * part.size)
+    offerable = good_input[parent] & (norm > 0)
+    return ContactSet(
+        vertices=V,
+        faces=F,
+        points=tri.mean(1),
+        normals=normals,
+        areas=areas,
+        source_face=part.face_map[parent],
+        offerable=offerable,
+        adjacency=edge_adjacency(F),
+        max_edge=h,
+    )

@@ -1,0 +1,227 @@
+"""The workpiece: a cleaned, consistently wound mesh that remembers the file's face order.
+
+trimesh's default processing merges vertices and may drop or reorder faces. Clients refer to
+faces by their index in the uploaded file, so the mesh is built here with ``process=False``
+and every kept face carries the index of the file triangle it came from.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from .errors import InvalidMeshError
+from .stl import parse_stl
+from .tolerances import DEFAULT_TOLERANCES, Tolerances
+
+__all__ = ["Part", "load_part"]
+
+
+@dataclass(frozen=True)
+class Part:
+    """A workpiece ready for fixturing.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh
+        Kept faces only, outward winding, merged vertices, ``process=False``.
+    face_map : (F,) int64
+        ``face_map[k]`` is the file triangle index of ``mesh.faces[k]``.
+    offerable : (F,) bool
+        Faces that may carry a contact. Zero-area faces with three distinct vertices stay in
+        the mesh (they close T-junctions, so watertightness depends on them) but are never
+        offered as contacts.
+    file_triangles : int
+        Number of triangles in the file.
+    dropped_degenerate, dropped_duplicate : int
+        Triangles of the file that are never offered as contacts.
+    watertight : bool
+    winding_repaired : bool
+        Some faces were flipped to make the winding consistent or outward.
+    center_of_mass : (3,) float64
+        Of the solid when watertight, else the area-weighted surface centroid.
+    volume : float or None
+        Enclosed volume when watertight.
+    size : float
+        Bounding-box diagonal, the length scale of every tolerance.
+    warnings : tuple of str
+    """
+
+    mesh: trimesh.Trimesh
+    face_map: np.ndarray
+    offerable: np.ndarray
+    file_triangles: int
+    dropped_degenerate: int
+    dropped_duplicate: int
+    watertight: bool
+    winding_repaired: bool
+    center_of_mass: np.ndarray
+    volume: float | None
+    size: float
+    warnings: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def dropped(self) -> int:
+        return self.dropped_degenerate + self.dropped_duplicate
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float64: minimum and maximum corner."""
+        return self.mesh.bounds
+
+    def summary(self) -> dict:
+        """Plain-JSON description (the service's mesh body uses it)."""
+        return {
+            "triangles": self.file_triangles,
+            "triangles_dropped": self.dropped,
+            "dropped_degenerate": self.dropped_degenerate,
+            "dropped_duplicate": self.dropped_duplicate,
+            "watertight": self.watertight,
+            "winding_repaired": self.winding_repaired,
+            "bounding_box": {
+                "min": [float(x) for x in self.bounds[0]],
+                "max": [float(x) for x in self.bounds[1]],
+            },
+            "volume": None if self.volume is None else float(self.volume),
+            "center_of_mass": [float(x) for x in self.center_of_mass],
+            "warnings": list(self.warnings),
+        }
+
+
+def load_part(
+    source,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+    max_triangles: int | None = None,
+) -> Part:
+    """Build a :class:`Part` from STL bytes, a path, a ``trimesh.Trimesh`` or triangles.
+
+    Parameters
+    ----------
+    source : bytes, str, os.PathLike, trimesh.Trimesh or (F, 3, 3) array_like
+        A ``Trimesh`` is taken face by face in its current order.
+    tolerances : Tolerances
+    max_triangles : int, optional
+        Refuse larger files before parsing them.
+
+    Returns
+    -------
+    Part
+    """
+    if isinstance(source, Part):
+        return source
+    if isinstance(source, trimesh.Trimesh):
+        triangles = np.asarray(source.vertices, dtype=np.float64)[np.asarray(source.faces)]
+    elif isinstance(source, (bytes, bytearray, memoryview)):
+        triangles = parse_stl(bytes(source), max_triangles)
+    elif isinstance(source, (str, os.PathLike)):
+        with open(source, "rb") as fh:
+            triangles = parse_stl(fh.read(), max_triangles)
+    else:
+        triangles = np.asarray(source, dtype=np.float64)
+        if triangles.ndim != 3 or triangles.shape[1:] != (3, 3):
+            raise InvalidMeshError(
+                f"triangles must have shape (F, 3, 3), got {triangles.shape}",
+                reason="not_stl",
+            )
+    return part_from_triangles(triangles, tolerances)
+
+
+def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_TOLERANCES) -> Part:
+    """Clean ``(F, 3, 3)`` triangles in file order into a :class:`Part`."""
+    n_file = len(triangles)
+    if n_file == 0:
+        raise InvalidMeshError("the mesh has no triangles", reason="empty")
+    if not np.isfinite(triangles).all():
+        raise InvalidMeshError("the mesh has non-finite coordinates", reason="non_finite")
+    lo, hi = triangles.reshape(-1, 3).min(0), triangles.reshape(-1, 3).max(0)
+    size = float(np.linalg.norm(hi - lo))
+    if not size > 0:
+        raise InvalidMeshError(
+            f"all {n_file} triangles collapse to one point", reason="degenerate"
+        )
+    warnings: list[str] = []
+
+    # Merge vertices on a grid scaled to the part, so that mm and m files behave alike.
+    quantum = tolerances.merge(size)
+    flat = triangles.reshape(-1, 3)
+    keys = np.round((flat - lo) / quantum).astype(np.int64)
+    uniq, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    vertices = flat[first]
+    faces = inverse.reshape(-1, 3)
+
+    # Degenerate: repeated vertex index or zero area; duplicate: same vertex set as an earlier face.
+    cross = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
+                     vertices[faces[:, 2]] - vertices[faces[:, 0]])
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+    zero_area = area <= tolerances.area(size)
+    degenerate = repeated | zero_area
+    keep = ~repeated
+    sorted_faces = np.sort(faces, axis=1)
+    candidates = np.flatnonzero(keep)
+    _, first_of = np.unique(sorted_faces[candidates], axis=0, return_index=True)
+    duplicate = np.ones(n_file, bool)
+    duplicate[candidates[first_of]] = False
+    duplicate &= keep
+    keep &= ~duplicate
+    n_degenerate, n_duplicate = int(degenerate.sum()), int(duplicate.sum())
+    if not (keep & ~zero_area).any():
+        raise InvalidMeshError(
+            f"all {n_file} triangles are degenerate (zero area)", reason="degenerate",
+            triangles=n_file,
+        )
+    if n_degenerate:
+        warnings.append(f"{n_degenerate} degenerate (zero-area) triangles dropped")
+    if n_duplicate:
+        warnings.append(f"{n_duplicate} duplicate triangles dropped")
+    face_map = np.flatnonzero(keep).astype(np.int64)
+
+    offerable = ~zero_area[keep]
+    mesh = trimesh.Trimesh(vertices=vertices, faces=faces[keep], process=False)
+    mesh.remove_unreferenced_vertices()
+    before = mesh.faces.copy()
+    winding_ok = bool(mesh.is_winding_consistent)
+    trimesh.repair.fix_winding(mesh)
+    watertight = bool(mesh.is_watertight)
+    if watertight and mesh.volume < 0:
+        mesh.invert()
+    if not watertight:
+        # An open surface has no inside: orient it so most of it faces away from its centroid.
+        centroid = mesh.triangles_center.mean(0)
+        outward = np.einsum("ij,ij->i", mesh.face_normals, mesh.triangles_center - centroid)
+        if np.sum(outward * mesh.area_faces) < 0:
+            mesh.invert()
+        warnings.append(
+            "the mesh is not watertight: the reference point is the area-weighted surface "
+            "centroid, not the centre of mass, and inward normals are a best guess"
+        )
+    flipped = np.any(np.sort(before, 1) != np.sort(mesh.faces, 1), axis=1)
+    assert not flipped.any(), "winding repair must not reorder faces"
+    changed = int(np.any(before != mesh.faces, axis=1).sum())
+    winding_repaired = changed > 0
+    if winding_repaired:
+        what = "inconsistent" if not winding_ok else "inverted (pointing inward)"
+        warnings.append(f"winding was {what}: {changed} triangles flipped")
+    if watertight:
+        com = np.asarray(mesh.center_mass, dtype=np.float64)
+        volume = float(mesh.volume)
+    else:
+        com = (mesh.triangles_center * mesh.area_faces[:, None]).sum(0) / mesh.area
+        volume = None
+    return Part(
+        mesh=mesh,
+        face_map=face_map,
+        offerable=offerable,
+        file_triangles=n_file,
+        dropped_degenerate=n_degenerate,
+        dropped_duplicate=n_duplicate,
+        watertight=watertight,
+        winding_repaired=winding_repaired,
+        center_of_mass=com,
+        volume=volume,
+        size=size,
+        warnings=tuple(warnings),
+    )

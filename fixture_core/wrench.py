@@ -1,0 +1,65 @@
+"""Contact wrenches: ``w = (n, (p - c) x n / L)``.
+
+Dividing the torque by a length ``L`` (default: the largest distance from the reference point
+to a candidate) makes the quality a pure number, the same whatever the units or the size of
+the part. ``L = 1`` gives the paper's raw convention.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["wrenches", "default_torque_scale", "twist_of_singular_vector"]
+
+
+def wrenches(points: np.ndarray, normals: np.ndarray, center: np.ndarray, torque_scale: float) -> np.ndarray:
+    """Wrenches of unit frictionless contact forces.
+
+    Parameters
+    ----------
+    points : (N, 3) float64
+    normals : (N, 3) float64
+        Unit, pointing into the part (the direction a locator pushes).
+    center : (3,) float64
+        Reference point (centre of mass).
+    torque_scale : float
+        ``L``; torques are divided by it.
+
+    Returns
+    -------
+    (N, 6) float64
+    """
+    points = np.asarray(points, np.float64)
+    normals = np.asarray(normals, np.float64)
+    torque = np.cross(points - np.asarray(center, np.float64), normals) / float(torque_scale)
+    return np.hstack([normals, torque])
+
+
+def default_torque_scale(points: np.ndarray, center: np.ndarray) -> float:
+    """Largest distance from ``center`` to any of ``points`` ((N, 3))."""
+    return float(np.sqrt(np.max(np.sum((np.asarray(points) - center) ** 2, axis=1))))
+
+
+def twist_of_singular_vector(t: np.ndarray, center: np.ndarray, torque_scale: float) -> dict:
+    """Describe the twist ``t = (v, omega')`` with ``w . t`` the normal speed of a contact.
+
+    ``w . t = n . v + ((p - c) x n / L) . omega'``, which is the normal velocity of point ``p``
+    under the rigid motion with velocity ``v`` at ``c`` and angular velocity ``omega' / L``.
+
+    Returns
+    -------
+    dict
+        ``kind`` ``"rotation"`` with ``axis`` (unit) and ``point`` on the axis, or
+        ``"translation"`` with ``direction``; plus ``rotation_share``, the fraction of the
+        twist's norm that is rotation.
+    """
+    v, w = np.asarray(t[:3], float), np.asarray(t[3:], float)
+    omega = w / torque_scale
+    share = float(np.linalg.norm(w) / max(np.linalg.norm(t), 1e-300))
+    if share > 0.5:
+        axis = omega / np.linalg.norm(omega)
+        point = np.asarray(center, float) + np.cross(omega, v) / float(omega @ omega)
+        return {"kind": "rotation", "axis": axis.tolist(), "point": point.tolist(),
+                "rotation_share": share}
+    return {"kind": "translation", "direction": (v / np.linalg.norm(v)).tolist(),
+            "rotation_share": share}
