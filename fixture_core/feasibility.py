@@ -1,0 +1,110 @@
+"""Can the part be held at all? An infeasibility certificate and the weakest twist.
+
+The origin is *not* strictly inside the hull of the candidate wrenches ``W`` iff some
+``e != 0`` has ``W e >= 0``: a twist that no contact can resist. Two checks find it: a rank
+test (a body of revolution has ``W (0, axis) = 0``), then a linear program in 6 unknowns.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linprog
+
+from .tolerances import DEFAULT_TOLERANCES, Tolerances
+
+__all__ = ["Certificate", "infeasibility_certificate", "weakest_twist"]
+
+#: Relative singular value below which the candidate wrenches count as rank-deficient.
+RANK_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """Proof that no form-closure fixture exists.
+
+    Attributes
+    ----------
+    kind : str
+        ``"free_twist"``: ``W e = 0`` (rank-deficient wrenches, e.g. a body of revolution);
+        ``"separating_hyperplane"``: ``W e >= 0`` from the linear program.
+    vector : (6,) float64
+        Unit ``e``.
+    margin : float
+        ``min(W e)``: at least ``-tolerance`` for a valid certificate.
+    """
+
+    kind: str
+    vector: np.ndarray
+    margin: float
+
+
+def weakest_twist(W: np.ndarray):
+    """Smallest right singular vector of the wrench matrix.
+
+    Parameters
+    ----------
+    W : (N, 6) float64
+
+    Returns
+    -------
+    vector : (6,) float64
+        Unit twist ``t`` minimising ``||W t||``: the motion the whole surface resists worst.
+    strength : float
+        ``||W t|| / sqrt(N)``: the RMS normal speed of the candidates under that twist.
+    relative : float
+        Smallest over largest singular value.
+    """
+    W = np.asarray(W, np.float64)
+    # The 6x6 Gram matrix keeps this O(N) in time and memory for a million candidates.
+    gram = W.T @ W
+    vals, vecs = np.linalg.eigh(gram)
+    vals = np.clip(vals, 0, None)
+    t = vecs[:, 0]
+    strength = float(np.sqrt(vals[0] / len(W)))
+    relative = float(np.sqrt(vals[0] / vals[-1])) if vals[-1] > 0 else 0.0
+    return t, strength, relative
+
+
+def infeasibility_certificate(
+    W: np.ndarray, tolerances: Tolerances = DEFAULT_TOLERANCES
+) -> Certificate | None:
+    """Prove, when it is so, that the origin is not strictly inside ``conv(W)``.
+
+    Parameters
+    ----------
+    W : (N, 6) float64
+        Every wrench a contact may produce (allowed candidates and fixed contacts).
+
+    Returns
+    -------
+    Certificate or None
+        None when the origin is strictly inside (a fixture may exist).
+    """
+    W = np.asarray(W, np.float64)
+    if len(W) < 7:
+        t, _, _ = weakest_twist(W) if len(W) else (np.eye(6)[0], 0, 0)
+        return Certificate("free_twist", t, float(np.min(W @ t)) if len(W) else 0.0)
+    t, _, relative = weakest_twist(W)
+    if relative < RANK_TOL:
+        return Certificate("free_twist", t, float(np.min(W @ t)))
+    # Normalising by the mean wrench keeps |e| >= 1/max|w|, so HiGHS's absolute feasibility
+    # tolerance is also a relative one; the answer is checked again on the unit vector.
+    mean = W.mean(axis=0)
+    res = linprog(
+        c=np.zeros(6),
+        A_ub=-W,
+        b_ub=np.zeros(len(W)),
+        A_eq=mean[None, :],
+        b_eq=[1.0],
+        bounds=[(None, None)] * 6,
+        method="highs",
+    )
+    if res.status != 0:
+        return None
+    e = res.x / np.linalg.norm(res.x)
+    margin = float(np.min(W @ e))
+    if margin < -tolerances.feasibility * 1e3:
+        return None  # only approximately feasible: not a proof, let the search decide
+    return Certificate("separating_hyperplane", e, margin)

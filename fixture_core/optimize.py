@@ -1,0 +1,363 @@
+"""Algorithm 2 of the paper: local optimisation of a form-closure fixture.
+
+Two variants share one loop contract (quality strictly increases at every accepted step,
+so both terminate):
+
+* ``paper``: the six hyperplanes ``H'_l`` at distance ``Q`` through five-point subsets of
+  the fixture without ``w_m``, the candidates beyond all six, and the one with the largest
+  product of distances, exactly as section 3.2 states it; each proposal is then checked with
+  the closed form, because the hyperplane rule is a heuristic and may propose a swap that
+  does not raise the quality.
+* ``exact``: the true quality of every single-contact swap at once, from the barycentric
+  coordinates ``Z`` of the candidates in the current simplex (Sherman-Morrison, see
+  ``shared/notes/geometry.md``). Only candidates beyond the closest facet can improve it, so
+  the per-step cost is O(candidates beyond ``H_Q``).
+
+``optimize_hull`` extends the fixture to ``n > 7`` contacts with Qhull scoring.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import SolveCancelled
+from .quality import hull_quality, simplex
+from .search import far_enough
+from .tolerances import DEFAULT_TOLERANCES, Tolerances
+
+__all__ = ["Optimized", "optimize_exact", "optimize_paper", "optimize_hull", "METHODS"]
+
+METHODS = ("exact", "paper")
+
+
+@dataclass(frozen=True)
+class Optimized:
+    """Result of a local optimisation.
+
+    Attributes
+    ----------
+    contacts : (n,) int64
+        Rows of the wrench array.
+    quality : float
+    history : tuple of float
+        Quality after every accepted step, starting with the initial one.
+    evaluated : int
+        Number of candidate swaps scored.
+    """
+
+    contacts: np.ndarray
+    quality: float
+    history: tuple = field(default_factory=tuple)
+    evaluated: int = 0
+
+    @property
+    def iterations(self) -> int:
+        return len(self.history) - 1
+
+
+def _swap_scores(ZT, a, b, movable, eps):
+    """Exact quality of the simplex with vertex ``m`` replaced by each candidate, for all ``m``.
+
+    Parameters
+    ----------
+    ZT : (7, P) float64
+        Barycentric coordinates of the candidates in the current simplex, one column each
+        (this layout makes the reductions over the 7 facets contiguous, several times faster
+        than reducing over a short last axis).
+    a : (7, 6), b : (7,)
+        Rows of the current ``A^-1``.
+    movable : (7,) bool
+        Vertices that may be replaced.
+
+    Returns
+    -------
+    (7, P) float64
+        Quality after swapping vertex ``m`` (row) for the candidate (column); ``-inf`` where
+        the swap loses form closure or ``m`` may not be replaced.
+    """
+    G = a @ a.T
+    diag = G.diagonal()[:, None]
+    out = np.full(ZT.shape, -np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for m in np.flatnonzero(movable):
+            cols = np.flatnonzero(ZT[m] > eps)  # z_m <= 0: the origin leaves the simplex
+            if not len(cols):
+                continue
+            z = ZT[:, cols]
+            zr = z[m]
+            t = z / zr
+            bp = b[:, None] - t * b[m]
+            n2 = diag - t * (2 * G[:, m][:, None] - t * G[m, m])
+            bp[m] = b[m] / zr
+            n2[m] = G[m, m] / (zr * zr)
+            dist = bp / np.sqrt(np.maximum(n2, 1e-300))
+            good = np.logical_and.reduce(bp > eps, axis=0)
+            out[m, cols] = np.where(good, np.minimum.reduce(dist, axis=0), -np.inf)
+    return out
+
+
+def _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps):
+    """Best single swap among candidates ``pool[rows]``: (quality, pool row, vertex)."""
+    ZT = s.a @ Wp[rows].T + s.b[:, None]  # (7, P)
+    score = _swap_scores(ZT, s.a, s.b, mask, eps)
+    if min_distance > 0:
+        cand = pool[rows]
+        d2 = ((points[None, contacts, :] - points[cand, None, :]) ** 2).sum(-1).T
+        close = (d2 < min_distance**2).astype(np.int64)  # (7, P)
+        # Swapping m is allowed only if no *other* contact is too close.
+        score[(close.sum(0, keepdims=True) - close) > 0] = -np.inf
+    m, k = np.unravel_index(int(np.argmax(score)), score.shape)
+    return float(score[m, k]), int(pool[rows[k]]), int(m)
+
+
+def optimize_exact(
+    W: np.ndarray,
+    contacts: np.ndarray,
+    movable: np.ndarray,
+    pool: np.ndarray,
+    points: np.ndarray,
+    min_distance: float = 0.0,
+    max_iterations: int = 10_000,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+    progress=None,
+) -> Optimized:
+    """Steepest ascent over single-contact swaps, scored exactly.
+
+    Parameters
+    ----------
+    W : (M, 6) float64
+    contacts : (7,) int64
+        Initial form-closure fixture (rows of ``W``).
+    movable : (7,) bool
+        False for fixed contacts.
+    pool : (P,) int64
+        Rows of ``W`` allowed as contacts.
+    points : (M, 3) float64
+
+    Returns
+    -------
+    Optimized
+    """
+    contacts = np.array(contacts, np.int64)
+    movable = np.asarray(movable, bool)
+    s = simplex(W[contacts], tolerances)
+    history = [s.quality]
+    evaluated = 0
+    eps = tolerances.barycentric
+    pool = np.asarray(pool, np.int64)
+    Wp = np.ascontiguousarray(W[pool])
+    for it in range(1, max_iterations + 1):
+        if progress is not None and progress("optimize", it, s.quality):
+            raise SolveCancelled("stopped during the optimisation")
+        q_idx = s.closest
+        e_q = -s.a[q_idx] / np.linalg.norm(s.a[q_idx])
+        # Only a candidate beyond the closest facet can raise the quality (every other vertex
+        # lies on or below it, and the new hull must reach past it in direction e_q).
+        floor = s.quality * (1 + tolerances.improve)
+        rows = np.flatnonzero(Wp @ e_q > floor)
+        rows = rows[~np.isin(pool[rows], contacts)]
+        if not len(rows):
+            break
+        mask = movable.copy()
+        mask[q_idx] = False  # the facet opposite q survives a swap of q: no gain possible
+        best = _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps)
+        evaluated += len(rows) * int(mask.sum())
+        q_new, k, m = best
+        if not q_new > floor:
+            break
+        trial = contacts.copy()
+        trial[m] = k
+        t = simplex(W[trial], tolerances)
+        if not (t.form_closure and t.quality > s.quality * (1 + tolerances.improve)):
+            break  # rounding disagreed with the rank-one score: stop at the sure optimum
+        contacts, s = trial, t
+        history.append(s.quality)
+    return Optimized(contacts, s.quality, tuple(history), evaluated)
+
+
+def _tangent_hyperplane(P5: np.ndarray, Q: float, reference: np.ndarray) -> np.ndarray | None:
+    """Unit ``g`` with ``g . p = Q`` for the 5 points ``P5`` ((5, 6)), the solution nearest ``reference``."""
+    u, sv, vt = np.linalg.svd(P5)
+    if sv[-1] <= 1e-12 * sv[0]:
+        return None
+    k = vt[-1]  # null direction of the 5 points
+    g0 = np.linalg.lstsq(P5, np.full(5, Q), rcond=None)[0]
+    g0 -= (g0 @ k) * k  # minimum-norm solution is orthogonal to the null space
+    r2 = 1.0 - g0 @ g0
+    if r2 < 0:
+        return None
+    g1, g2 = g0 + np.sqrt(r2) * k, g0 - np.sqrt(r2) * k
+    return g1 if g1 @ reference >= g2 @ reference else g2
+
+
+def optimize_paper(
+    W: np.ndarray,
+    contacts: np.ndarray,
+    movable: np.ndarray,
+    pool: np.ndarray,
+    points: np.ndarray,
+    min_distance: float = 0.0,
+    max_iterations: int = 10_000,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+    progress=None,
+    verify: int = 8,
+) -> Optimized:
+    """Algorithm 2 as section 3.2 states it.
+
+    For each vertex ``w_m`` of the closest facet ``H_Q`` (shortest first), the six tangent
+    hyperplanes ``H'_l`` through the 5-subsets of ``F - {w_m}`` at distance ``Q`` bound the
+    set ``P`` of candidates beyond all of them; the candidate with the largest product of
+    distances is proposed. Of the two tangent hyperplanes through a 5-subset, the one kept is
+    the rotation of the current facet through that subset and ``w_m`` (for the subset that
+    lies on ``H_Q`` this is ``H_Q`` itself). The ``verify`` best proposals are scored with the
+    closed form and the first that raises the quality is taken.
+
+    Parameters and returns as :func:`optimize_exact`.
+    """
+    contacts = np.array(contacts, np.int64)
+    s = simplex(W[contacts], tolerances)
+    history = [s.quality]
+    evaluated = 0
+    for it in range(1, max_iterations + 1):
+        if progress is not None and progress("optimize", it, s.quality):
+            raise SolveCancelled("stopped during the optimisation")
+        Q = s.quality
+        q_idx = s.closest
+        normals = s.outward_normals()
+        on_hq = [m for m in range(7) if m != q_idx and movable[m]]
+        on_hq.sort(key=lambda m: np.linalg.norm(W[contacts[m]]))
+        cand = pool[~np.isin(pool, contacts)]
+        Wc = W[cand]
+        accepted = False
+        for m in on_hq:
+            rest = [i for i in range(7) if i != m]
+            G = []
+            for omit in rest:
+                subset = [i for i in rest if i != omit]
+                # The current facet through subset + w_m is the one opposite `omit`.
+                g = _tangent_hyperplane(W[contacts[subset]], Q, normals[omit])
+                if g is None:
+                    break
+                G.append(g)
+            if len(G) != 6:
+                continue
+            D = Wc @ np.array(G).T - Q  # (P, 6) distances beyond each H'_l
+            inside = np.all(D > 0, axis=1)
+            if min_distance > 0 and inside.any():
+                keep = np.delete(contacts, m)
+                inside[inside] = far_enough(points, keep, cand[inside], min_distance)
+            evaluated += len(cand)
+            if not inside.any():
+                continue
+            rows = np.flatnonzero(inside)
+            score = np.prod(D[rows], axis=1)
+            for r in rows[np.argsort(-score)[:verify]]:
+                trial = contacts.copy()
+                trial[m] = cand[r]
+                t = simplex(W[trial], tolerances)
+                if t.form_closure and t.quality > Q * (1 + tolerances.improve):
+                    contacts, s, accepted = trial, t, True
+                    break
+            if accepted:
+                break
+        if not accepted:
+            break
+        history.append(s.quality)
+    return Optimized(contacts, s.quality, tuple(history), evaluated)
+
+
+def optimize_hull(
+    W: np.ndarray,
+    contacts: np.ndarray,
+    movable: np.ndarray,
+    pool: np.ndarray,
+    points: np.ndarray,
+    n: int,
+    min_distance: float = 0.0,
+    shortlist: int = 24,
+    max_iterations: int = 200,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+    progress=None,
+) -> Optimized:
+    """Grow a 7-contact fixture to ``n`` contacts, then improve it by swaps, with Qhull.
+
+    Adding a wrench never shrinks the hull, so each added contact is the shortlisted
+    candidate (farthest beyond the closest facet) that raises the quality most. Swaps then
+    replace a movable vertex of the closest facet while that raises the quality.
+
+    Parameters
+    ----------
+    contacts : (7,) int64
+        An optimised 7-contact fixture (rows of ``W``); fixed contacts included.
+    movable : (7,) bool
+    n : int
+        Total number of contacts, ``> 7``.
+
+    Returns
+    -------
+    Optimized
+    """
+    from scipy.spatial import ConvexHull
+
+    contacts = list(np.asarray(contacts, np.int64))
+    movable = list(np.asarray(movable, bool))
+    q, _ = hull_quality(W[contacts], tolerances)
+    history = [q]
+    evaluated = 0
+
+    def closest_facet():
+        hull = ConvexHull(W[contacts])
+        k = int(np.argmin(-hull.equations[:, -1]))
+        return hull.equations[k, :6], hull.simplices[k]
+
+    def shortlisted(direction, exclude):
+        cand = pool[~np.isin(pool, exclude)]
+        if min_distance > 0:
+            cand = cand[far_enough(points, np.asarray(exclude), cand, min_distance)]
+        score = W[cand] @ direction
+        return cand[np.argsort(-score)[:shortlist]]
+
+    while len(contacts) < n:
+        e, _ = closest_facet()
+        best = (q, None)
+        for c in shortlisted(e, contacts):
+            qq, ok = hull_quality(W[contacts + [c]], tolerances)
+            evaluated += 1
+            if ok and qq > best[0]:
+                best = (qq, c)
+        if best[1] is None:  # nothing raises it: add the farthest candidate anyway
+            best = (q, shortlisted(e, contacts)[0])
+        contacts.append(int(best[1]))
+        movable.append(True)
+        q = best[0]
+        history.append(q)
+    for it in range(max_iterations):
+        if progress is not None and progress("optimize", it, q):
+            raise SolveCancelled("stopped during the optimisation")
+        e, verts = closest_facet()
+        improved = False
+        for v in verts:
+            if not movable[v]:
+                continue
+            for c in shortlisted(e, contacts):
+                trial = contacts.copy()
+                trial[v] = int(c)
+                if min_distance > 0 and not far_enough(
+                    points, np.delete(np.asarray(trial), v), np.array([c]), min_distance
+                )[0]:
+                    continue
+                qq, ok = hull_quality(W[trial], tolerances)
+                evaluated += 1
+                if ok and qq > q * (1 + tolerances.improve):
+                    contacts, q, improved = trial, qq, True
+                    break
+            if improved:
+                break
+        if not improved:
+            break
+        history.append(q)
+    return Optimized(np.asarray(contacts, np.int64), q, tuple(history), evaluated)
+
+

@@ -1,0 +1,264 @@
+"""Algorithm 3 of the paper: independent contact regions (ICRs).
+
+For a fixture of quality ``Q`` and a ratio ``alpha``, the search zone of contact ``j`` is the
+set of wrenches ``x`` with ``e_l . x >= alpha Q`` for every hull facet ``l`` that contains
+``w_j`` (``e_l`` the unit outward normal). Regions grow from each contact over the
+candidates' edge-neighbour graph while the wrenches stay in the zone.
+
+Why every combination then holds the part at ``alpha Q`` (``shared/notes/geometry.md``): any
+unit direction ``u`` lies in the normal cone of some vertex ``w_j``, so ``u = sum mu_l e_l``
+over the facets at ``w_j`` with ``mu >= 0`` and ``sum mu >= 1``; hence ``u . w'_j >= alpha Q``
+for the new contact, the support function of the new hull is at least ``alpha Q`` everywhere,
+and the ball of that radius lies inside it. The argument needs no simplex, so it covers
+``n > 7`` contacts (Qhull facets), and fixed contacts are simply vertices that do not move.
+
+Section 3.4 of the paper enlarges the zones when contacts are fixed, with hyperplanes through
+the fixed wrenches; that construction is available as ``zones="paper"`` but carries no proof
+(see :func:`paper_fixed_normals`), so the default is the proven one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import ConvexHull, cKDTree
+
+from .errors import InvalidParameterError
+from .quality import simplex
+from .tolerances import DEFAULT_TOLERANCES, Tolerances
+
+__all__ = ["Regions", "contact_regions", "grow", "hull_facets", "ZONES"]
+
+ZONES = ("proven", "paper")
+
+
+@dataclass(frozen=True)
+class Regions:
+    """ICRs of one fixture.
+
+    Attributes
+    ----------
+    alpha : float
+    min_quality : float
+        ``alpha * Q``: every combination of one candidate per region has at least this quality.
+    members : tuple of (k_i,) int64 arrays
+        Candidate indices of each movable contact's region (seed first); ``None`` for a fixed
+        contact.
+    """
+
+    alpha: float
+    min_quality: float
+    members: tuple
+
+    @property
+    def fixture_count(self) -> int:
+        """Exact number of fixtures the regions contain (Python int: it overflows int64)."""
+        count = 1
+        for m in self.members:
+            if m is not None:
+                count *= int(len(m))
+        return count
+
+
+def hull_facets(Wf: np.ndarray, tolerances: Tolerances = DEFAULT_TOLERANCES):
+    """Facets of the hull of a fixture's wrenches.
+
+    Parameters
+    ----------
+    Wf : (n, 6) float64
+
+    Returns
+    -------
+    normals : (F, 6) float64
+        Unit outward normals.
+    distance : (F,) float64
+        Distance from the origin to each facet.
+    incidence : (n, F) bool
+        ``incidence[j, l]``: wrench ``j`` lies on facet ``l``.
+    """
+    if len(Wf) == 7:
+        s = simplex(Wf, tolerances)
+        inc = ~np.eye(7, dtype=bool)  # facet l is opposite vertex l
+        return s.outward_normals(), s.distance, inc
+    hull = ConvexHull(Wf)
+    normals, distance = hull.equations[:, :6], -hull.equations[:, 6]
+    inc = np.zeros((len(Wf), len(normals)), bool)
+    for l, verts in enumerate(hull.simplices):
+        inc[verts, l] = True
+    return normals, distance, inc
+
+
+def paper_fixed_normals(Wf: np.ndarray, fixed: np.ndarray, q_r: float, normals: np.ndarray) -> np.ndarray:
+    """Section 3.4's hyperplanes for a 7-contact fixture with contacts fixed beforehand.
+
+    For facet ``l`` with fixed wrenches ``F_l`` and movable ``M_l``, the unit normal ``g``
+    satisfies ``g . f = q_r`` on ``F_l`` and is orthogonal to the differences of ``M_l`` (five
+    linear equations), ``|g| = 1``; of the two solutions the one nearest the facet's own normal
+    is kept (with no fixed wrench it is that normal). The paper gives no proof that these
+    zones keep the guarantee, and the tests only sample it.
+
+    Parameters
+    ----------
+    Wf : (7, 6) float64
+    fixed : (7,) bool
+    q_r : float
+    normals : (7, 6) float64
+        Outward facet normals.
+
+    Returns
+    -------
+    (7, 6) float64
+    """
+    out = normals.copy()
+    for l in range(7):
+        on = [i for i in range(7) if i != l]
+        fx = [i for i in on if fixed[i]]
+        mv = [i for i in on if not fixed[i]]
+        if not fx or not mv:
+            continue
+        rows = [Wf[i] for i in fx] + [Wf[i] - Wf[mv[0]] for i in mv[1:]]
+        rhs = [q_r] * len(fx) + [0.0] * (len(mv) - 1)
+        A = np.array(rows)
+        _, sv, vt = np.linalg.svd(A)
+        k = vt[-1]
+        g0 = np.linalg.lstsq(A, np.array(rhs), rcond=None)[0]
+        g0 -= (g0 @ k) * k
+        r2 = 1.0 - g0 @ g0
+        if r2 < 0:
+            continue  # the fixed wrenches are within q_r of the origin: keep the proven plane
+        g1, g2 = g0 + np.sqrt(r2) * k, g0 - np.sqrt(r2) * k
+        out[l] = g1 if g1 @ normals[l] >= g2 @ normals[l] else g2
+    return out
+
+
+def grow(adjacency: sp.csr_array, mask: np.ndarray, seed: int) -> np.ndarray:
+    """Candidates reachable from ``seed`` through neighbours inside ``mask`` (Algorithm 3, steps 5-7).
+
+    Parameters
+    ----------
+    adjacency : (N, N) csr_array
+    mask : (N,) bool
+    seed : int
+
+    Returns
+    -------
+    (k,) int64
+        Seed first, then breadth-first order.
+    """
+    indptr, indices = adjacency.indptr, adjacency.indices
+    seen = np.zeros(len(mask), bool)
+    seen[seed] = True
+    order = [np.array([seed], np.int64)]
+    frontier = order[0]
+    while len(frontier):
+        starts, ends = indptr[frontier], indptr[frontier + 1]
+        lengths = ends - starts
+        if not lengths.sum():
+            break
+        # All neighbours of the frontier at once: a ragged gather through the CSR arrays.
+        offsets = np.repeat(ends - np.cumsum(lengths), lengths) + np.arange(lengths.sum())
+        nb = indices[offsets]
+        nb = np.unique(nb[mask[nb] & ~seen[nb]])
+        seen[nb] = True
+        if len(nb):
+            order.append(nb.astype(np.int64))
+        frontier = nb
+    return np.concatenate(order)
+
+
+def contact_regions(
+    W: np.ndarray,
+    contacts: np.ndarray,
+    movable: np.ndarray,
+    candidate_of: np.ndarray,
+    allowed: np.ndarray,
+    adjacency: sp.csr_array,
+    alpha: float,
+    points: np.ndarray | None = None,
+    min_distance: float = 0.0,
+    zones: str = "proven",
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+) -> Regions:
+    """Independent contact regions of a form-closure fixture.
+
+    Parameters
+    ----------
+    W : (N, 6) float64
+        Candidate wrenches.
+    contacts : (n, 6) float64
+        The fixture's wrenches.
+    movable : (n,) bool
+        False for fixed contacts (they get no region).
+    candidate_of : (n,) int64
+        Seed candidate of each movable contact.
+    allowed : (N,) bool
+        Candidates a region may contain.
+    adjacency : (N, N) csr_array
+    alpha : float
+        In (0, 1).
+    points : (N, 3) float64, optional
+        Needed with ``min_distance``.
+    min_distance : float
+        Any two contacts drawn from different regions stay at least this far apart: regions
+        are trimmed where they come closer (the seeds are kept).
+    zones : {"proven", "paper"}
+
+    Returns
+    -------
+    Regions
+    """
+    if not 0 < alpha < 1:
+        raise InvalidParameterError(f"alpha must be in (0, 1), got {alpha}", parameter="alpha")
+    if zones not in ZONES:
+        raise InvalidParameterError(f"zones must be one of {ZONES}, got {zones!r}", parameter="zones")
+    normals, distance, inc = hull_facets(contacts, tolerances)
+    q = float(distance.min())
+    q_r = alpha * q
+    if zones == "paper" and len(contacts) == 7 and (~movable).any():
+        normals = paper_fixed_normals(contacts, ~movable, q_r, normals)
+    ok = (W @ normals.T) >= q_r  # (N, F): beyond the zone hyperplane of each facet
+    members = []
+    masks = []
+    for j in range(len(contacts)):
+        if not movable[j]:
+            members.append(None)
+            masks.append(None)
+            continue
+        facets = np.flatnonzero(inc[j])
+        mask = allowed & np.all(ok[:, facets], axis=1)
+        seed = int(candidate_of[j])
+        mask[seed] = True  # the contact itself: e_l . w_j = d_l >= Q > alpha Q
+        masks.append(mask)
+        members.append(grow(adjacency, mask, seed))
+    if min_distance > 0 and points is not None:
+        members = _separate(members, masks, adjacency, points, candidate_of, min_distance)
+    return Regions(float(alpha), q_r, tuple(members))
+
+
+def _separate(members, masks, adjacency, points, seeds, min_distance):
+    """Trim regions until no two candidates of different regions are closer than ``min_distance``."""
+    members = list(members)
+    for _ in range(64):
+        live = [j for j, m in enumerate(members) if m is not None]
+        conflict = False
+        for a_pos, a in enumerate(live):
+            for b in live[a_pos + 1:]:
+                ta = cKDTree(points[members[a]])
+                pairs = ta.query_ball_point(points[members[b]], min_distance - 1e-12)
+                hit_b = np.array([len(p) > 0 for p in pairs])
+                if not hit_b.any():
+                    continue
+                conflict = True
+                hit_a = np.unique(np.concatenate([np.asarray(p, np.int64) for p in pairs if p]))
+                # Drop the conflicting candidates of both sides except the seeds, then keep
+                # only what stays connected to each seed.
+                for j, bad in ((a, members[a][hit_a]), (b, members[b][hit_b])):
+                    bad = bad[bad != seeds[j]]
+                    masks[j] = masks[j].copy()
+                    masks[j][bad] = False
+                    members[j] = grow(adjacency, masks[j], int(seeds[j]))
+        if not conflict:
+            break
+    return tuple(members)

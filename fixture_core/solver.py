@@ -1,0 +1,357 @@
+"""One entry point: :func:`solve` runs the whole pipeline on a part.
+
+Contact set -> infeasibility certificate -> ``restarts`` x (Algorithm 1 -> Algorithm 2
+[-> growth to n contacts]) -> ICRs of the best fixture (Algorithm 3) -> upper limit.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from .constraints import allowed_candidates, resolve_fixed
+from .contacts import build_contact_set
+from .errors import InvalidParameterError, NoFormClosureError, SolveCancelled
+from .feasibility import infeasibility_certificate, weakest_twist
+from .optimize import METHODS, optimize_exact, optimize_hull, optimize_paper
+from .part import load_part
+from .quality import hull_quality
+from .regions import ZONES, contact_regions
+from .result import ICR, Contact, Fixture, FixtureResult, Frame, Region
+from .search import initial_fixture
+from .tolerances import DEFAULT_TOLERANCES, Tolerances
+from .upper import upper_quality_bound
+from .wrench import default_torque_scale, twist_of_singular_vector, wrenches
+
+__all__ = ["solve", "validate_params", "MAX_CONTACTS"]
+
+MAX_CONTACTS = 64
+_OPTIMIZERS = {"exact": optimize_exact, "paper": optimize_paper}
+
+
+def _int(name, value, lo, hi):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise InvalidParameterError(f"{name} must be an integer, got {value!r}", parameter=name)
+    if not lo <= value <= hi:
+        raise InvalidParameterError(f"{name} must be in [{lo}, {hi}], got {value}", parameter=name)
+    return int(value)
+
+
+def _float(name, value, lo=-math.inf, hi=math.inf, open_lo=False, open_hi=False, optional=False):
+    if value is None and optional:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidParameterError(f"{name} must be a number, got {value!r}", parameter=name)
+    v = float(value)
+    bad = (not math.isfinite(v)) or v < lo or v > hi or (open_lo and v == lo) or (open_hi and v == hi)
+    if bad:
+        lb, rb = ("(" if open_lo else "["), (")" if open_hi else "]")
+        raise InvalidParameterError(f"{name} must be in {lb}{lo}, {hi}{rb}, got {value!r}", parameter=name)
+    return v
+
+
+def validate_params(
+    contacts=7, alpha=0.75, restarts=5, alternatives=0, seed=0, method="exact",
+    min_distance=0.0, torque_scale=None, target_candidates=20_000, max_edge=None,
+    min_quality=0.05, zones="proven", fixed=(), **_ignored,
+) -> dict:
+    """Check the scalar parameters of :func:`solve` without a mesh; return them normalised.
+
+    Raises
+    ------
+    InvalidParameterError
+        Naming the parameter and the offending value.
+    """
+    out = {
+        "contacts": _int("contacts", contacts, 7, MAX_CONTACTS),
+        "alpha": _float("alpha", alpha, 0.0, 1.0, open_lo=True, open_hi=True),
+        "restarts": _int("restarts", restarts, 1, 1000),
+        "alternatives": _int("alternatives", alternatives, 0, 100),
+        "seed": _int("seed", seed, 0, 2**63 - 1),
+        "min_distance": _float("min_distance", min_distance, 0.0),
+        "torque_scale": _float("torque_scale", torque_scale, 0.0, open_lo=True, optional=True),
+        "target_candidates": _int("target_candidates", target_candidates, 1, 10_000_000),
+        "max_edge": _float("max_edge", max_edge, 0.0, open_lo=True, optional=True),
+        "min_quality": _float("min_quality", min_quality, 0.0),
+    }
+    if method not in METHODS:
+        raise InvalidParameterError(f"method must be one of {list(METHODS)}, got {method!r}", parameter="method")
+    if zones not in ZONES:
+        raise InvalidParameterError(f"zones must be one of {list(ZONES)}, got {zones!r}", parameter="zones")
+    if fixed is not None and len(fixed) >= out["contacts"]:
+        raise InvalidParameterError(
+            f"{len(fixed)} fixed contacts leave nothing to place: there must be fewer than "
+            f"contacts={out['contacts']}",
+            parameter="fixed",
+        )
+    if fixed is not None and len(fixed) > 6:
+        raise InvalidParameterError(f"at most 6 contacts can be fixed, got {len(fixed)}", parameter="fixed")
+    out["method"], out["zones"] = method, zones
+    return out
+
+
+class _Clock:
+    def __init__(self):
+        self.seconds = {}
+        self._t0 = time.perf_counter()
+        self._last = self._t0
+
+    def lap(self, phase):
+        now = time.perf_counter()
+        self.seconds[phase] = self.seconds.get(phase, 0.0) + now - self._last
+        self._last = now
+
+    def total(self):
+        self.seconds["total"] = time.perf_counter() - self._t0
+        return self.seconds
+
+
+def solve(
+    source,
+    *,
+    contacts: int = 7,
+    fixed=(),
+    forbidden: dict | None = None,
+    min_distance: float = 0.0,
+    alpha: float = 0.75,
+    restarts: int = 5,
+    alternatives: int = 0,
+    seed: int = 0,
+    method: str = "exact",
+    torque_scale: float | None = None,
+    target_candidates: int = 20_000,
+    max_edge: float | None = None,
+    upper_bound: bool = True,
+    min_quality: float = 0.05,
+    zones: str = "proven",
+    progress=None,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+    max_triangles: int | None = None,
+) -> FixtureResult:
+    """Find a high-quality form-closure fixture of a part and its ICRs.
+
+    Parameters
+    ----------
+    source : bytes, path, trimesh.Trimesh or Part
+    contacts : int
+        Number of contacts, at least 7.
+    fixed : sequence
+        Contacts fixed beforehand: face indices, ``{"face": f}`` or ``{"point": [x, y, z]}``.
+    forbidden : dict, optional
+        See :func:`fixture_core.constraints.allowed_candidates`.
+    min_distance : float
+        Least distance between any two contacts (also across regions), in model units.
+    alpha : float
+        ICR quality ratio, in (0, 1).
+    restarts : int
+        Independent seeded starts of Algorithms 1-2.
+    alternatives : int
+        Distinct runners-up to return.
+    seed : int
+    method : {"exact", "paper"}
+        Algorithm 2 variant.
+    torque_scale : float, optional
+        ``L``; default the largest distance from the centre of mass to a candidate.
+    target_candidates : int
+    max_edge : float, optional
+        ``h`` of the contact mesh; overrides ``target_candidates``.
+    upper_bound : bool
+        Solve section 2.3's upper limit.
+    min_quality : float
+        Below this best quality the part is reported as nearly symmetric.
+    zones : {"proven", "paper"}
+        ICR zones with fixed contacts (see :mod:`fixture_core.regions`).
+    progress : callable, optional
+        ``progress(phase, iteration, best_quality)``; returning True stops the solver with
+        :class:`SolveCancelled`.
+
+    Returns
+    -------
+    FixtureResult
+    """
+    params = validate_params(
+        contacts=contacts, alpha=alpha, restarts=restarts, alternatives=alternatives, seed=seed,
+        method=method, min_distance=min_distance, torque_scale=torque_scale,
+        target_candidates=target_candidates, max_edge=max_edge, min_quality=min_quality,
+        zones=zones, fixed=fixed or (),
+    )
+    clock = _Clock()
+    best_so_far = [None]
+
+    def report(phase, iteration, q=None):
+        if q is not None and (best_so_far[0] is None or q > best_so_far[0]):
+            best_so_far[0] = q
+        if progress is not None and progress(phase, iteration, best_so_far[0]):
+            raise SolveCancelled(f"stopped by request during {phase}")
+        return False
+
+    report("load", 0)
+    part = load_part(source, tolerances, max_triangles)
+    clock.lap("load")
+    report("contact_set", 0)
+    cs = build_contact_set(part, params["max_edge"], params["target_candidates"], tolerances)
+    center = part.center_of_mass
+    L = params["torque_scale"] or default_torque_scale(cs.points, center)
+    Wc = wrenches(cs.points, cs.normals, center, L)
+    allowed = allowed_candidates(cs, part, forbidden)
+    fx = resolve_fixed(fixed or (), part, cs, tolerances)
+    forbidden_faces = set((forbidden or {}).get("faces") or [])
+    clash = sorted(int(f) for f in fx.faces if int(f) in forbidden_faces)
+    if clash:
+        raise InvalidParameterError(
+            f"fixed contacts on forbidden faces {clash}", parameter="fixed", faces=clash
+        )
+    N, k, n = len(cs), len(fx), params["contacts"]
+    W = np.vstack([Wc, wrenches(fx.points, fx.normals, center, L)]) if k else Wc
+    P = np.vstack([cs.points, fx.points]) if k else cs.points
+    pool = np.flatnonzero(allowed)
+    fixed_rows = N + np.arange(k)
+    clock.lap("contact_set")
+
+    report("feasibility", 0)
+    usable = np.r_[pool, fixed_rows]
+    if len(pool) < n - k:
+        raise NoFormClosureError(
+            f"no form-closure fixture exists: only {len(pool)} candidates are allowed for "
+            f"{n - k} free contacts", kind="too_few_candidates", allowed=int(len(pool)),
+        )
+    cert = infeasibility_certificate(W[usable], tolerances)
+    t_vec, strength, relative = weakest_twist(W[usable])
+    twist = twist_of_singular_vector(t_vec, center, L)
+    twist.update(strength=strength, relative_strength=relative)
+    if cert is not None:
+        what = ("the allowed wrenches leave a free twist (a body of revolution, or every "
+                "allowed face parallel to an axis)" if cert.kind == "free_twist" else
+                "a hyperplane through the origin has every allowed wrench on one side")
+        raise NoFormClosureError(
+            f"no form-closure fixture exists: {what}",
+            certificate=cert.vector,
+            kind=cert.kind,
+            margin=cert.margin,
+            twist=twist_of_singular_vector(cert.vector, center, L),
+        )
+    clock.lap("feasibility")
+
+    optimizer = _OPTIMIZERS[params["method"]]
+    runs = []
+    iters = {"search": [], "optimize": [], "search_restarts": [], "search_alternatives": []}
+    for r in range(params["restarts"]):
+        rng = np.random.default_rng([params["seed"], r])
+        init = initial_fixture(
+            W, pool, fixed_rows, rng, P, params["min_distance"], tolerances=tolerances,
+            progress=lambda ph, it, q: report(ph, it),
+        )
+        clock.lap("search")
+        movable = init.contacts < N
+        opt = optimizer(
+            W, init.contacts, movable, pool, P, params["min_distance"], tolerances=tolerances,
+            progress=lambda ph, it, q: report(ph, it, q),
+        )
+        if n > 7:
+            opt = optimize_hull(
+                W, opt.contacts, movable, pool, P, n, params["min_distance"],
+                tolerances=tolerances, progress=lambda ph, it, q: report(ph, it, q),
+            )
+        report("optimize", opt.iterations, opt.quality)
+        clock.lap("optimize")
+        runs.append((init, opt))
+        iters["search"].append(init.iterations)
+        iters["search_restarts"].append(init.restarts)
+        iters["search_alternatives"].append(init.alternatives)
+        iters["optimize"].append(opt.iterations)
+
+    order = sorted(range(len(runs)), key=lambda i: -runs[i][1].quality)
+    best_init, best = runs[order[0]]
+
+    def fixture_of(idx, q=None):
+        idx = np.asarray(idx)
+        if q is None:
+            q, ok = hull_quality(W[idx], tolerances) if len(idx) > 7 else (None, None)
+        items = []
+        for row in idx:
+            if row >= N:
+                j = row - N
+                items.append(Contact(int(fx.candidates[j]), int(fx.faces[j]),
+                                     tuple(fx.points[j]), tuple(fx.normals[j]), True))
+            else:
+                items.append(Contact(int(row), int(cs.source_face[row]), tuple(cs.points[row]),
+                                     tuple(cs.normals[row]), False))
+        from .quality import quality as exact_quality
+        qq, ok = exact_quality(W[idx], tolerances)
+        return Fixture(tuple(items), float(qq), bool(ok))
+
+    fixture = fixture_of(best.contacts)
+    initial = fixture_of(best_init.contacts)
+    seen = {tuple(sorted(best.contacts.tolist()))}
+    alts = []
+    for i in order[1:]:
+        key = tuple(sorted(runs[i][1].contacts.tolist()))
+        if key in seen or len(alts) >= params["alternatives"]:
+            continue
+        seen.add(key)
+        alts.append(fixture_of(runs[i][1].contacts))
+
+    report("regions", 0, fixture.quality)
+    movable = best.contacts < N
+    regions = contact_regions(
+        Wc, W[best.contacts], movable, np.where(movable, best.contacts, -1), allowed,
+        cs.adjacency, params["alpha"], cs.points, params["min_distance"], params["zones"],
+        tolerances,
+    )
+    region_items = []
+    for j, members in enumerate(regions.members):
+        if members is None:
+            continue
+        faces = np.unique(cs.source_face[members])
+        total = np.bincount(cs.source_face, minlength=part.file_triangles)[faces]
+        inside = np.bincount(cs.source_face[members], minlength=part.file_triangles)[faces]
+        region_items.append(Region(j, np.asarray(members), faces, faces[inside == total]))
+    icr = ICR(regions.alpha, regions.min_quality, tuple(region_items), regions.fixture_count,
+              params["zones"])
+    clock.lap("regions")
+
+    ub, ub_info = None, None
+    if upper_bound and n == 7:
+        report("upper_bound", 0, fixture.quality)
+        torques = W[usable, 3:]
+        u = upper_quality_bound(torques.min(0), torques.max(0), start=W[best.contacts],
+                                seed=params["seed"], tolerances=tolerances)
+        ub = max(u.value, fixture.quality)
+        ub_info = {"method": u.method, "starts": u.starts,
+                   "torque_box": {"min": _list(torques.min(0)), "max": _list(torques.max(0))}}
+        clock.lap("upper_bound")
+    elif upper_bound:
+        ub_info = {"method": "not computed: section 2.3 states the limit for 7 contacts"}
+
+    warnings = list(part.warnings)
+    if fixture.quality < params["min_quality"]:
+        warnings.append(
+            f"nearly symmetric: the best quality {fixture.quality:.4g} is below min_quality "
+            f"{params['min_quality']:.4g}; the part resists a {twist['kind']} worst "
+            f"(strength {strength:.3g}), so this fixture holds it only through small "
+            f"deviations of the surface (e.g. tessellation facets)"
+        )
+    for j, d in enumerate(fx.snap_distance):
+        if d > 0:
+            warnings.append(f"fixed[{j}] was snapped {d:.6g} to the surface (face {int(fx.faces[j])})")
+    stats = {
+        "iterations": iters,
+        "seconds": clock.total(),
+        "method": params["method"],
+        "restarts": params["restarts"],
+        "seed": params["seed"],
+        "candidates_allowed": int(len(pool)),
+        "fixed_snap_distance": _list(fx.snap_distance),
+        "upper_bound": ub_info,
+        "quality_history": [float(q) for q in best.history],
+    }
+    frame = Frame(tuple(center), float(L), N, cs.max_edge,
+                  "center_of_mass" if part.watertight else "surface_centroid")
+    return FixtureResult(fixture, initial, tuple(alts), icr, ub, frame, tuple(warnings), stats,
+                         twist, part, cs)
+
+
+def _list(a):
+    return [float(x) for x in np.asarray(a).ravel()]

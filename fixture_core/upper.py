@@ -1,0 +1,163 @@
+"""Upper quality limit of section 2.3, equations (1)-(8).
+
+Seven wrenches are free in the set the part allows: unit forces (5) and torques inside the
+box spanned by the part's own candidate torques (6)-(8); maximise the smallest facet
+distance (1) subject to the origin being a convex combination with positive weights (2)-(4).
+Equation (3) as printed says the weights sum to 0, which contradicts (4); the intended
+normalisation (sum 1) is what the closed-form barycentric coordinates already satisfy.
+
+The problem is not convex. It is solved by SLSQP in the epigraph form
+``max t  s.t.  b_i / ||a_i|| >= t`` from several seeded starts, one of them the best fixture
+found on the part (so the bound is never below the achieved quality).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from .quality import simplex
+from .tolerances import DEFAULT_TOLERANCES, Tolerances
+
+__all__ = ["UpperBound", "upper_quality_bound"]
+
+
+@dataclass(frozen=True)
+class UpperBound:
+    """Result of the upper-limit problem.
+
+    Attributes
+    ----------
+    value : float
+        Best objective found (a lower estimate of the true maximum, from local optima).
+    wrenches : (7, 6) float64
+        The maximiser found.
+    method : str
+        How it was obtained, for the result.
+    starts : int
+    """
+
+    value: float
+    wrenches: np.ndarray
+    method: str
+    starts: int
+
+
+def _unpack(x):
+    W = x[:42].reshape(7, 6)
+    return W, x[42]
+
+
+def _distances(W, tolerances):
+    s = simplex(W, tolerances)
+    if not np.isfinite(s.distance).all():
+        return np.full(7, -1.0)
+    return s.distance
+
+
+def _distance_jacobian(x, tolerances):
+    """(7, 43) Jacobian of ``d_i - t`` for SLSQP.
+
+    With ``B = A^-1``, ``dB = -B dA B`` and wrench ``j`` in column ``j`` of ``A``:
+    ``d b_i / d w_j = -a_i b_j`` and ``d a_i / d w_j = -a_i (x) a_j``, hence
+    ``d d_i / d w_j = a_i (-b_j / |a_i| + b_i (a_i . a_j) / |a_i|^3)``.
+    """
+    W, _ = _unpack(x)
+    s = simplex(W, tolerances)
+    J = np.zeros((7, 43))
+    J[:, 42] = -1.0
+    if not np.isfinite(s.a).all():
+        return J
+    a, b = s.a, s.b
+    na = np.linalg.norm(a, axis=1)
+    G = a @ a.T
+    c = -b[None, :] / na[:, None] + b[:, None] * G / na[:, None] ** 3  # (7 i, 7 j)
+    J[:, :42] = (c[:, :, None] * a[:, None, :]).reshape(7, 42)
+    return J
+
+
+def _norm_jacobian(x):
+    J = np.zeros((7, 43))
+    n = x[:42].reshape(7, 6)[:, :3]
+    for j in range(7):
+        J[j, 6 * j: 6 * j + 3] = 2 * n[j]
+    return J
+
+
+_OBJECTIVE_GRAD = np.r_[np.zeros(42), -1.0]
+
+
+def upper_quality_bound(
+    torque_low: np.ndarray,
+    torque_high: np.ndarray,
+    start: np.ndarray | None = None,
+    starts: int = 6,
+    seed: int = 0,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+    max_iterations: int = 200,
+) -> UpperBound:
+    """Solve section 2.3's max-min problem by seeded multi-start SLSQP.
+
+    Parameters
+    ----------
+    torque_low, torque_high : (3,) float64
+        Bounds (6)-(8) of each torque component.
+    start : (7, 6) float64, optional
+        A feasible fixture to start from (the best one found on the part).
+    starts : int
+        Number of starts in total (random ones fill up to it).
+    seed : int
+
+    Returns
+    -------
+    UpperBound
+    """
+    rng = np.random.default_rng(seed)
+    lo = np.r_[[-1.0] * 3, torque_low]
+    hi = np.r_[[1.0] * 3, torque_high]
+    bounds = [(lo[k % 6], hi[k % 6]) for k in range(42)] + [(0.0, None)]
+    cons = [
+        {"type": "eq", "fun": lambda x: np.sum(x[:42].reshape(7, 6)[:, :3] ** 2, axis=1) - 1.0,
+         "jac": _norm_jacobian},
+        {"type": "ineq", "fun": lambda x: _distances(_unpack(x)[0], tolerances) - x[42],
+         "jac": lambda x: _distance_jacobian(x, tolerances)},
+    ]
+    initial = []
+    if start is not None:
+        initial.append(np.asarray(start, np.float64))
+    while len(initial) < starts:
+        n = rng.normal(size=(7, 3))
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        t = rng.uniform(torque_low, torque_high, size=(7, 3))
+        initial.append(np.hstack([n, t]))
+    best_v, best_W = -np.inf, initial[0]
+    for W0 in initial:
+        d0 = _distances(W0, tolerances)
+        x0 = np.r_[W0.ravel(), max(float(d0.min()), 0.0)]
+        res = minimize(
+            lambda x: -x[42],
+            x0,
+            jac=lambda x: _OBJECTIVE_GRAD,
+            method="SLSQP",
+            bounds=bounds,
+            constraints=cons,
+            options={"maxiter": max_iterations, "ftol": 1e-10},
+        )
+        for cand in (res.x, x0):
+            W, _ = _unpack(cand)
+            # Re-score on the exact constraints: SLSQP may end slightly infeasible.
+            W = W.copy()
+            W[:, :3] /= np.linalg.norm(W[:, :3], axis=1, keepdims=True)
+            W[:, 3:] = np.clip(W[:, 3:], torque_low, torque_high)
+            s = simplex(W, tolerances)
+            if s.form_closure and s.quality > best_v:
+                best_v, best_W = s.quality, W
+    method = (
+        f"SLSQP on the epigraph of eq. (1), constraints (2)-(8) with sum(lambda)=1, "
+        f"{len(initial)} starts (seed {seed}"
+        + (", one from the best fixture found" if start is not None else "")
+        + "); a local optimum, so a lower estimate of the true limit"
+    )
+    return UpperBound(float(max(best_v, 0.0)), best_W, method, len(initial))

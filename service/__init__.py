@@ -1,0 +1,11 @@
+"""fixture_service: the HTTP face of :mod:`fixture_core`.
+
+STL uploads go into a content-addressed store, solver jobs into a SQLite queue, and a
+dispatcher runs each job in its own worker process (see :mod:`service.dispatcher`). The
+application is built by :func:`service.main.create_app`; ``python -m service`` serves it.
+
+This package imports nothing heavy at import time on purpose: the worker processes import
+:mod:`service.worker`, and they must set their BLAS thread limits before numpy is loaded.
+"""
+
+__version__ = "0.1.0"

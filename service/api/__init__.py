@@ -1,0 +1,1 @@
+"""HTTP layer: dependencies, the problem handler and the route modules."""

@@ -1,0 +1,1 @@
+"""One module per resource; :mod:`service.main` includes their routers."""

@@ -1,0 +1,118 @@
+"""Service settings: the one place where configuration is read.
+
+Every value has an embedded default, so ``python -m service`` works with no set-up at all.
+Each can be overridden by an environment variable named ``FIXTURE_<FIELD>`` (for example
+``FIXTURE_DATA_DIR=/var/lib/fixture``) or by a ``.env`` file in the working directory. Tests
+construct :class:`Settings` directly and pass it to :func:`service.main.create_app`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+__all__ = ["Settings"]
+
+
+def _cpu_count() -> int:
+    return os.cpu_count() or 1
+
+
+class Settings(BaseSettings):
+    """Configuration of one service instance.
+
+    Attributes
+    ----------
+    data_dir : Path
+        Holds the SQLite database (``fixture.sqlite3``, WAL mode), the content-addressed STL
+        blobs (``blobs/``), per-job outputs (``jobs/``) and upload temporaries (``tmp/``).
+    host, port : str, int
+        Where ``python -m service`` listens.
+    workers : int
+        Solver processes running at once (one job each). Defaults to the number of cores.
+    max_upload_bytes : int
+        Largest accepted STL file; larger uploads get ``413`` while they are being read.
+    max_triangles : int
+        Largest accepted triangle count (checked before the triangles are allocated).
+    queue_limit : int
+        Queued (not yet running) jobs beyond which submissions get ``503``.
+    job_time_default_s, job_time_max_s : float
+        Per-job wall-clock limit when the job does not set ``time_limit_s``, and the largest
+        ``time_limit_s`` a job may ask for. The worker process is killed when it runs over.
+    max_attempts : int
+        How many times a job is started before it is given up. A job is restarted only when
+        the service itself stopped while it ran; a crashed worker fails its job at once.
+    result_retention_s : float
+        Finished jobs (with their results and contact meshes) older than this are deleted.
+        ``0`` keeps them forever.
+    cors_origins : list of str
+        Origins allowed by CORS (``*`` for any). Comma-separated or a JSON list in the
+        environment. Empty disables CORS.
+    start_method : {"forkserver", "spawn"}
+        How worker processes are started. Never ``fork``: the API process has threads.
+    log_level : str
+        uvicorn's log level.
+    """
+
+    model_config = SettingsConfigDict(
+        env_prefix="FIXTURE_", env_file=".env", extra="ignore", frozen=True
+    )
+
+    data_dir: Path = Path("./data")
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=0, le=65535)
+    workers: int = Field(default_factory=_cpu_count, ge=1, le=256)
+    max_upload_bytes: int = Field(default=100 * 1024 * 1024, ge=84)
+    max_triangles: int = Field(default=2_000_000, ge=1)
+    queue_limit: int = Field(default=1000, ge=1)
+    job_time_default_s: float = Field(default=600.0, gt=0)
+    job_time_max_s: float = Field(default=3600.0, gt=0)
+    max_attempts: int = Field(default=3, ge=1)
+    result_retention_s: float = Field(default=30 * 24 * 3600.0, ge=0)
+    cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    start_method: Literal["forkserver", "spawn"] = "forkserver"
+    log_level: Literal["critical", "error", "warning", "info", "debug", "trace"] = "info"
+
+    @field_validator("cors_origins", mode="before")
+    @classmethod
+    def _split_origins(cls, value):
+        # Environment variables are strings: accept "a,b" as well as a JSON list.
+        if isinstance(value, str):
+            text = value.strip()
+            if text.startswith("["):
+                import json
+
+                return json.loads(text)
+            return [part.strip() for part in text.split(",") if part.strip()]
+        return value
+
+    @model_validator(mode="after")
+    def _check_times(self):
+        if self.job_time_default_s > self.job_time_max_s:
+            raise ValueError(
+                f"job_time_default_s ({self.job_time_default_s}) exceeds "
+                f"job_time_max_s ({self.job_time_max_s})"
+            )
+        return self
+
+    # Derived paths: not settings of their own, so that one data_dir moves everything.
+    @property
+    def db_path(self) -> Path:
+        return self.data_dir / "fixture.sqlite3"
+
+    @property
+    def blob_dir(self) -> Path:
+        return self.data_dir / "blobs"
+
+    @property
+    def jobs_dir(self) -> Path:
+        return self.data_dir / "jobs"
+
+    @property
+    def tmp_dir(self) -> Path:
+        # Under data_dir, not /tmp, so that the final rename stays on one filesystem.
+        return self.data_dir / "tmp"

@@ -1,0 +1,301 @@
+"""Jobs and the queue that holds them, in SQLite (modelled on arq's ``jobs.py``).
+
+The queue is the ``jobs`` table: a job is *queued* until the dispatcher claims it for a free
+worker, so cancelling a queued job is a row update. Every state change is one conditional
+``UPDATE``: a worker's late result for a job that was cancelled, or that was claimed again
+after a restart, matches no row and is dropped, so the database is always the truth.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import uuid
+from dataclasses import dataclass
+from enum import Enum
+
+from .core.db import Database
+from .core.problems import ProblemError
+
+__all__ = ["ACTIVE", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
+
+
+class JobStatus(str, Enum):
+    """Life cycle: queued -> running -> succeeded | failed, and cancelled from either."""
+
+    queued = "queued"
+    running = "running"
+    succeeded = "succeeded"
+    failed = "failed"
+    cancelled = "cancelled"
+
+
+ACTIVE = frozenset({JobStatus.queued, JobStatus.running})
+TERMINAL = frozenset({JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled})
+
+
+@dataclass(frozen=True)
+class JobRecord:
+    """A row of ``jobs``. ``result`` stays JSON text: it is large and rarely needed decoded."""
+
+    seq: int
+    id: str
+    mesh_id: str
+    params: dict
+    time_limit_s: float
+    status: JobStatus
+    progress: dict | None
+    created_at: float
+    started_at: float | None
+    finished_at: float | None
+    attempts: int
+    error: dict | None
+    result_json: str | None
+    idempotency_key: str | None
+    request_hash: str | None
+
+    @classmethod
+    def from_row(cls, row) -> JobRecord:
+        return cls(
+            seq=row["seq"],
+            id=row["id"],
+            mesh_id=row["mesh_id"],
+            params=json.loads(row["params"]),
+            time_limit_s=row["time_limit_s"],
+            status=JobStatus(row["status"]),
+            progress=json.loads(row["progress"]) if row["progress"] else None,
+            created_at=row["created_at"],
+            started_at=row["started_at"],
+            finished_at=row["finished_at"],
+            attempts=row["attempts"],
+            error=json.loads(row["error"]) if row["error"] else None,
+            result_json=row["result"],
+            idempotency_key=row["idempotency_key"],
+            request_hash=row["request_hash"],
+        )
+
+    @property
+    def finished(self) -> bool:
+        return self.status in TERMINAL
+
+
+@dataclass(frozen=True)
+class ClaimedJob:
+    """What the dispatcher needs to run one attempt of a job."""
+
+    id: str
+    mesh_id: str
+    params: dict
+    time_limit_s: float
+    attempt: int
+
+
+class JobQueue:
+    """Queue operations on the ``jobs`` table.
+
+    Parameters
+    ----------
+    db : Database
+    queue_limit : int
+        Queued jobs beyond which :meth:`submit` refuses with ``503``.
+    """
+
+    def __init__(self, db: Database, queue_limit: int):
+        self.db = db
+        self.queue_limit = queue_limit
+
+    # -- API side ---------------------------------------------------------------------------
+    def submit(
+        self,
+        mesh_id: str,
+        params: dict,
+        time_limit_s: float,
+        idempotency_key: str | None = None,
+        request_hash: str | None = None,
+    ) -> tuple[JobRecord, bool]:
+        """Enqueue a job; returns it and whether it was created (``False``: idempotent replay).
+
+        Raises
+        ------
+        ProblemError
+            ``idempotency-key-reused`` (422), ``mesh-not-found``, ``queue-full`` (503).
+        """
+        with self.db.transaction() as tx:
+            if idempotency_key is not None:
+                row = tx.execute(
+                    "SELECT * FROM jobs WHERE idempotency_key = ?", (idempotency_key,)
+                ).fetchone()
+                if row is not None:
+                    if row["request_hash"] != request_hash:
+                        raise ProblemError(
+                            "idempotency-key-reused",
+                            f"Idempotency-Key {idempotency_key!r} was used for job {row['id']} "
+                            f"with a different request body",
+                            job_id=row["id"],
+                        )
+                    return JobRecord.from_row(row), False
+            if tx.execute("SELECT 1 FROM meshes WHERE id = ?", (mesh_id,)).fetchone() is None:
+                # Checked again inside the transaction: the mesh may have just been deleted.
+                raise ProblemError("mesh-not-found", f"no mesh with id {mesh_id!r}",
+                                   mesh_id=mesh_id)
+            queued = tx.execute("SELECT COUNT(*) FROM jobs WHERE status = 'queued'").fetchone()[0]
+            if queued >= self.queue_limit:
+                raise ProblemError(
+                    "queue-full",
+                    f"{queued} jobs are queued, the limit is {self.queue_limit}",
+                    headers={"Retry-After": "5"},
+                    queued=queued,
+                )
+            job_id = str(uuid.uuid4())
+            tx.execute(
+                "INSERT INTO jobs (id, mesh_id, params, time_limit_s, status, created_at,"
+                " idempotency_key, request_hash) VALUES (?, ?, ?, ?, 'queued', ?, ?, ?)",
+                (job_id, mesh_id, json.dumps(params), time_limit_s, time.time(),
+                 idempotency_key, request_hash),
+            )
+            row = tx.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return JobRecord.from_row(row), True
+
+    def get(self, job_id: str) -> JobRecord | None:
+        row = self.db.connect().execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return None if row is None else JobRecord.from_row(row)
+
+    def require(self, job_id: str) -> JobRecord:
+        job = self.get(job_id)
+        if job is None:
+            raise ProblemError("job-not-found", f"no job with id {job_id!r}", job_id=job_id)
+        return job
+
+    def list_jobs(
+        self,
+        statuses: list[JobStatus] | None = None,
+        mesh_id: str | None = None,
+        limit: int = 50,
+        before_seq: int | None = None,
+    ) -> list[JobRecord]:
+        """Newest first; ``before_seq`` continues a listing (keyset pagination)."""
+        where, args = [], []
+        if statuses:
+            where.append(f"status IN ({','.join('?' * len(statuses))})")
+            args.extend(s.value for s in statuses)
+        if mesh_id is not None:
+            where.append("mesh_id = ?")
+            args.append(mesh_id)
+        if before_seq is not None:
+            where.append("seq < ?")
+            args.append(before_seq)
+        sql = "SELECT * FROM jobs"
+        if where:
+            sql += " WHERE " + " AND ".join(where)
+        sql += " ORDER BY seq DESC LIMIT ?"
+        args.append(limit)
+        return [JobRecord.from_row(r) for r in self.db.connect().execute(sql, args)]
+
+    def cancel(self, job_id: str) -> tuple[JobRecord, bool]:
+        """Cancel a queued or running job; returns it and whether it was running.
+
+        Cancelling a cancelled job returns it unchanged; a succeeded or failed one is a 409.
+        """
+        now = time.time()
+        with self.db.transaction() as tx:
+            row = tx.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            if row is None:
+                raise ProblemError("job-not-found", f"no job with id {job_id!r}", job_id=job_id)
+            status = JobStatus(row["status"])
+            if status in (JobStatus.succeeded, JobStatus.failed):
+                raise ProblemError(
+                    "job-finished", f"job {job_id} already {status.value}",
+                    job_id=job_id, status=status.value,
+                )
+            if status is JobStatus.cancelled:
+                return JobRecord.from_row(row), False
+            tx.execute(
+                "UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE id = ?",
+                (now, job_id),
+            )
+            row = tx.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return JobRecord.from_row(row), status is JobStatus.running
+
+    def counts(self) -> dict[JobStatus, int]:
+        rows = self.db.connect().execute("SELECT status, COUNT(*) FROM jobs GROUP BY status")
+        counts = dict.fromkeys(JobStatus, 0)
+        for status, n in rows:
+            counts[JobStatus(status)] = n
+        return counts
+
+    # -- dispatcher side --------------------------------------------------------------------
+    def claim_next(self) -> ClaimedJob | None:
+        """Mark the oldest queued job running (one more attempt) and return it."""
+        with self.db.transaction() as tx:
+            row = tx.execute(
+                "SELECT * FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1"
+            ).fetchone()
+            if row is None:
+                return None
+            attempt = row["attempts"] + 1
+            tx.execute(
+                "UPDATE jobs SET status = 'running', attempts = ?, started_at = ?, "
+                "progress = NULL WHERE id = ?",
+                (attempt, time.time(), row["id"]),
+            )
+        return ClaimedJob(row["id"], row["mesh_id"], json.loads(row["params"]),
+                          row["time_limit_s"], attempt)
+
+    def update_progress(self, job_id: str, attempt: int, progress: dict) -> None:
+        with self.db.transaction() as tx:
+            tx.execute(
+                "UPDATE jobs SET progress = ? WHERE id = ? AND attempts = ? AND status = 'running'",
+                (json.dumps(progress), job_id, attempt),
+            )
+
+    def finish(
+        self,
+        job_id: str,
+        attempt: int,
+        status: JobStatus,
+        *,
+        result_json: str | None = None,
+        error: dict | None = None,
+        progress: dict | None = None,
+    ) -> bool:
+        """Record the end of an attempt; ``False`` when the job was cancelled meanwhile."""
+        with self.db.transaction() as tx:
+            cur = tx.execute(
+                "UPDATE jobs SET status = ?, finished_at = ?, result = ?, error = ?, "
+                "progress = COALESCE(?, progress) "
+                "WHERE id = ? AND attempts = ? AND status = 'running'",
+                (status.value, time.time(), result_json,
+                 None if error is None else json.dumps(error),
+                 None if progress is None else json.dumps(progress), job_id, attempt),
+            )
+            return cur.rowcount == 1
+
+    def recover(self, max_attempts: int, error: dict) -> tuple[int, int]:
+        """After a restart: re-queue the jobs that were running, fail those out of attempts.
+
+        Returns
+        -------
+        requeued, failed : int
+        """
+        with self.db.transaction() as tx:
+            failed = tx.execute(
+                "UPDATE jobs SET status = 'failed', finished_at = ?, error = ? "
+                "WHERE status = 'running' AND attempts >= ?",
+                (time.time(), json.dumps(error), max_attempts),
+            ).rowcount
+            requeued = tx.execute(
+                "UPDATE jobs SET status = 'queued', progress = NULL WHERE status = 'running'"
+            ).rowcount
+        return requeued, failed
+
+    def purge_finished(self, older_than: float) -> list[str]:
+        """Delete finished jobs that ended before ``older_than`` (epoch seconds)."""
+        with self.db.transaction() as tx:
+            rows = tx.execute(
+                "SELECT id FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled') "
+                "AND finished_at < ?",
+                (older_than,),
+            ).fetchall()
+            ids = [r["id"] for r in rows]
+            tx.executemany("DELETE FROM jobs WHERE id = ?", [(i,) for i in ids])
+        return ids
