@@ -177,8 +177,14 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         warnings.append(f"{n_degenerate} degenerate (zero-area) triangles dropped")
     if n_duplicate:
         warnings.append(f"{n_duplicate} duplicate triangles dropped")
-    face_map = np.flatnonzero(keep).astype(np.int64)
 
+    # Zero-area faces with three distinct vertices may close a T-junction (cast_manifold.stl
+    # is watertight only with them) or may be strays that open the surface: keep them only
+    # when that is what makes the mesh watertight.
+    lean = keep & ~zero_area
+    if not _watertight(faces[lean]) and _watertight(faces[keep]):
+        lean = keep
+    keep = lean
     offerable = ~zero_area[keep]
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces[keep], process=False)
     mesh.remove_unreferenced_vertices()
@@ -198,6 +204,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
             "the mesh is not watertight: the reference point is the area-weighted surface "
             "centroid, not the centre of mass, and inward normals are a best guess"
         )
+    face_map = np.flatnonzero(keep).astype(np.int64)
     flipped = np.any(np.sort(before, 1) != np.sort(mesh.faces, 1), axis=1)
     assert not flipped.any(), "winding repair must not reorder faces"
     changed = int(np.any(before != mesh.faces, axis=1).sum())
@@ -225,3 +232,13 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         size=size,
         warnings=tuple(warnings),
     )
+
+
+def _watertight(faces: np.ndarray) -> bool:
+    """Every edge shared by exactly two faces, with opposite directions."""
+    if not len(faces):
+        return False
+    directed = faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2)
+    undirected = np.sort(directed, axis=1)
+    _, counts = np.unique(undirected, axis=0, return_counts=True)
+    return bool(np.all(counts == 2))

@@ -73,7 +73,9 @@ def validate_params(
         "min_distance": _float("min_distance", min_distance, 0.0),
         "torque_scale": _float("torque_scale", torque_scale, 0.0, open_lo=True, optional=True),
         "target_candidates": _int("target_candidates", target_candidates, 1, 10_000_000),
-        "max_edge": _float("max_edge", max_edge, 0.0, open_lo=True, optional=True),
+        # inf means "do not refine": the input triangles are the candidates.
+        "max_edge": max_edge if max_edge == math.inf else
+        _float("max_edge", max_edge, 0.0, open_lo=True, optional=True),
         "min_quality": _float("min_quality", min_quality, 0.0),
     }
     if method not in METHODS:

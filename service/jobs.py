@@ -12,7 +12,7 @@ import json
 import time
 import uuid
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 from .core.db import Database
 from .core.problems import ProblemError
@@ -20,7 +20,7 @@ from .core.problems import ProblemError
 __all__ = ["ACTIVE", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
 
 
-class JobStatus(str, Enum):
+class JobStatus(StrEnum):
     """Life cycle: queued -> running -> succeeded | failed, and cancelled from either."""
 
     queued = "queued"
@@ -240,6 +240,15 @@ class JobQueue:
             )
         return ClaimedJob(row["id"], row["mesh_id"], json.loads(row["params"]),
                           row["time_limit_s"], attempt)
+
+    def release(self, job_id: str, attempt: int) -> None:
+        """Put a claimed job back in the queue (its worker never started, or is being stopped)."""
+        with self.db.transaction() as tx:
+            tx.execute(
+                "UPDATE jobs SET status = 'queued', progress = NULL "
+                "WHERE id = ? AND attempts = ? AND status = 'running'",
+                (job_id, attempt),
+            )
 
     def update_progress(self, job_id: str, attempt: int, progress: dict) -> None:
         with self.db.transaction() as tx:

@@ -13,7 +13,7 @@ import math
 import threading
 from collections.abc import Callable, Iterable
 
-__all__ = ["Counter", "Gauge", "Histogram", "Registry"]
+__all__ = ["Counter", "Gauge", "Histogram", "Registry", "ServiceMetrics"]
 
 LabelKey = tuple[tuple[str, str], ...]
 
@@ -145,3 +145,32 @@ class Registry:
             lines.extend(metric.header())
             lines.extend(metric.samples())
         return "\n".join(lines) + "\n"
+
+
+#: Solve-time buckets in seconds: small parts take well under a second, large ones minutes.
+SOLVE_BUCKETS = (0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60, 120, 300, 600, 1800, 3600)
+
+
+class ServiceMetrics:
+    """The service's own series; gauges that read the database are added by the app."""
+
+    def __init__(self):
+        self.registry = Registry()
+        r = self.registry
+        self.uploads = r.register(Counter("fixture_uploads_total", "STL uploads accepted"))
+        self.upload_bytes = r.register(
+            Counter("fixture_upload_bytes_total", "Bytes of accepted STL uploads")
+        )
+        self.jobs_submitted = r.register(Counter("fixture_jobs_submitted_total", "Jobs created"))
+        self.solve_seconds = r.register(Histogram(
+            "fixture_solve_seconds", "Wall-clock time of job attempts by outcome", SOLVE_BUCKETS
+        ))
+        self.worker_crashes = r.register(
+            Counter("fixture_worker_crashes_total", "Worker processes that died mid-job")
+        )
+
+    def add_gauge(self, name: str, help_text: str, read) -> None:
+        self.registry.register(Gauge(name, help_text, read))
+
+    def render(self) -> str:
+        return self.registry.render()

@@ -20,6 +20,8 @@ __all__ = [
     "problem_body",
     "problem_from_fixture_error",
     "problem_uri",
+    "field_error",
+    "validation_problem",
 ]
 
 PROBLEM_BASE = "/problems/"

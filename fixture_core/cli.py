@@ -1,0 +1,131 @@
+"""Command line: ``python -m fixture_core solve PART.stl [options]``.
+
+Prints the result's JSON on stdout (or writes it to ``--json OUT``), a one-line summary on
+stderr, and a progress line while the long phases run. Exit status: 0 success, 2 bad input,
+3 no form-closure fixture exists.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from .errors import FixtureError, NoFormClosureError
+from .solver import solve
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_NO_FIXTURE = 0, 2, 3
+
+
+def _int_list(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected comma-separated face indices, got {text!r}") from exc
+
+
+class _Progress:
+    """A single self-overwriting stderr line, at most ten updates a second."""
+
+    def __init__(self, stream):
+        self.stream, self.last, self.shown = stream, 0.0, False
+
+    def __call__(self, phase, iteration, best):
+        now = time.monotonic()
+        if now - self.last > 0.1:
+            q = "" if best is None else f"  best quality {best:.4f}"
+            self.stream.write(f"\r{phase:<12} iteration {iteration:>5}{q}   ")
+            self.stream.flush()
+            self.last, self.shown = now, True
+        return False
+
+    def done(self):
+        if self.shown:
+            self.stream.write("\r" + " " * 60 + "\r")
+            self.stream.flush()
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m fixture_core", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("solve", help="find a fixture and its ICRs for an STL part")
+    s.add_argument("part", help="STL file (binary or ASCII)")
+    s.add_argument("--contacts", type=int, default=7)
+    s.add_argument("--alpha", type=float, default=0.75)
+    s.add_argument("--restarts", type=int, default=5)
+    s.add_argument("--alternatives", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--method", choices=["exact", "paper"], default="exact")
+    s.add_argument("--fixed", type=_int_list, default=[], help="input face indices, e.g. 3,17")
+    s.add_argument("--forbid-faces", type=_int_list, default=[], help="input face indices")
+    s.add_argument("--min-distance", type=float, default=0.0)
+    s.add_argument("--target-candidates", type=int, default=20_000)
+    s.add_argument("--max-edge", type=float, default=None)
+    s.add_argument("--torque-scale", type=float, default=None)
+    s.add_argument("--no-upper-bound", action="store_true")
+    s.add_argument("--json", metavar="OUT", help="write the JSON here instead of stdout")
+    s.add_argument("--contact-mesh", metavar="OUT.stl", help="export the contact mesh")
+    return p
+
+
+def main(argv=None) -> int:
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse exits 2 on bad usage, which is our code too
+        return int(exc.code or 0)
+    progress = _Progress(sys.stderr) if sys.stderr.isatty() else None
+    try:
+        result = solve(
+            args.part,
+            contacts=args.contacts,
+            alpha=args.alpha,
+            restarts=args.restarts,
+            alternatives=args.alternatives,
+            seed=args.seed,
+            method=args.method,
+            fixed=args.fixed,
+            forbidden={"faces": args.forbid_faces} if args.forbid_faces else None,
+            min_distance=args.min_distance,
+            target_candidates=args.target_candidates,
+            max_edge=args.max_edge,
+            torque_scale=args.torque_scale,
+            upper_bound=not args.no_upper_bound,
+            progress=progress,
+        )
+    except NoFormClosureError as exc:
+        _done(progress)
+        print(f"error: {exc.message}", file=sys.stderr)
+        return EXIT_NO_FIXTURE
+    except (FixtureError, OSError) as exc:
+        _done(progress)
+        print(f"error: {getattr(exc, 'message', None) or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    _done(progress)
+    data = result.to_dict()
+    text = json.dumps(data, indent=1)
+    if args.json:
+        with open(args.json, "w") as fh:
+            fh.write(text)
+    else:
+        sys.stdout.write(text + "\n")
+    if args.contact_mesh:
+        result.contact_set.to_trimesh().export(args.contact_mesh)
+    ratio = data["quality_ratio"]
+    print(
+        f"quality {data['fixture']['quality']:.4f} (initial {data['initial_fixture']['quality']:.4f}"
+        + (f", {ratio:.0%} of the upper limit" if ratio else "")
+        + f"), {data['frame']['candidate_count']} candidates, ICR alpha {data['icr']['alpha']}: "
+        f"{data['icr']['fixture_count']} fixtures, {data['stats']['seconds']['total']:.2f} s"
+        + (f"; {len(data['warnings'])} warning(s)" if data["warnings"] else ""),
+        file=sys.stderr,
+    )
+    return EXIT_OK
+
+
+def _done(progress):
+    if progress is not None:
+        progress.done()

@@ -1,0 +1,104 @@
+"""The one exception handler: every error becomes an RFC 9457 problem response.
+
+:func:`problem_response` is registered for the service's :class:`ProblemError`, the core's
+``FixtureError`` tree, request validation errors, Starlette's HTTP errors (404 for unknown
+paths, 405 with ``Allow``) and, last, any other exception (500 with a generic detail; the
+traceback goes to the log only).
+"""
+
+from __future__ import annotations
+
+import logging
+from http import HTTPStatus
+
+import fixture_core as fc
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from ..core.problems import (
+    PROBLEM_TYPES,
+    ProblemError,
+    field_error,
+    problem_body,
+    problem_from_fixture_error,
+)
+
+__all__ = ["PROBLEM_JSON", "install_problem_handler", "problem_response"]
+
+log = logging.getLogger("service.errors")
+
+PROBLEM_JSON = "application/problem+json"
+
+#: Starlette HTTP errors that have a problem type of their own.
+_HTTP_CODES = {400: "bad-request", 404: "not-found", 405: "method-not-allowed",
+               413: "payload-too-large", 415: "unsupported-media-type"}
+
+
+def _validation_errors(exc: RequestValidationError) -> list[dict]:
+    errors = []
+    for err in exc.errors():
+        loc = list(err.get("loc", ()))
+        location = str(loc.pop(0)) if loc else "body"
+        errors.append(field_error(loc, err.get("msg", "invalid"), location=location))
+    return errors
+
+
+def _problem_of(exc: Exception) -> tuple[dict, int, dict]:
+    """``(body, status, headers)`` for any exception."""
+    if isinstance(exc, ProblemError):
+        return exc.body(), exc.status, exc.headers
+    if isinstance(exc, fc.FixtureError):
+        body = problem_from_fixture_error(exc)
+        return body, body.get("status", 500), {}
+    if isinstance(exc, RequestValidationError):
+        errors = _validation_errors(exc)
+        names = ", ".join(e["field"] for e in errors)
+        body = problem_body("validation-error", f"invalid field{'s' if len(errors) > 1 else ''}:"
+                                                f" {names}", errors=errors)
+        return body, 422, {}
+    if isinstance(exc, StarletteHTTPException):
+        status = exc.status_code
+        code = _HTTP_CODES.get(status)
+        detail = exc.detail if isinstance(exc.detail, str) else HTTPStatus(status).phrase
+        if code is not None:
+            body = problem_body(code, detail)
+        else:
+            # RFC 9457 section 4.2.1: no more specific type than the status code itself.
+            body = {"type": "about:blank", "title": HTTPStatus(status).phrase,
+                    "status": status, "detail": detail}
+        return body, status, dict(exc.headers or {})
+    log.error("unhandled %s", type(exc).__name__, exc_info=exc)
+    return problem_body("internal-error", "an unexpected error occurred; the server log "
+                                          "has the details"), 500, {}
+
+
+async def problem_response(request: Request, exc: Exception) -> JSONResponse:
+    """Render ``exc`` as ``application/problem+json``."""
+    body, status, headers = _problem_of(exc)
+    body.setdefault("instance", request.url.path)
+    return JSONResponse(body, status_code=status, headers=headers, media_type=PROBLEM_JSON)
+
+
+def install_problem_handler(app: FastAPI) -> None:
+    """Register :func:`problem_response` for every exception the service can meet."""
+    for cls in (ProblemError, fc.FixtureError, RequestValidationError, StarletteHTTPException,
+                Exception):
+        app.add_exception_handler(cls, problem_response)
+
+
+def problem_responses(*codes: str) -> dict:
+    """OpenAPI ``responses`` entries for routes that may answer with these problems."""
+    from ..models import Problem
+
+    out: dict = {}
+    for code in codes:
+        kind = PROBLEM_TYPES[code]
+        entry = out.setdefault(kind.status, {
+            "model": Problem,
+            "content": {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/Problem"}}},
+            "description": "",
+        })
+        entry["description"] = "; ".join(filter(None, [entry["description"], kind.title]))
+    return out

@@ -1,0 +1,250 @@
+"""Request and response bodies of the API (pydantic models, hence the OpenAPI schemas).
+
+Request models validate everything that can be checked without the mesh; the checks that
+need the mesh (face indices in range, ...) are in :mod:`service.validation`. Response models
+document the bodies; the routes build the bodies with :mod:`service.api.views`.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, StrictInt, model_validator
+
+from .jobs import JobStatus
+
+__all__ = [
+    "Cone", "FixedFace", "FixedPoint", "Forbidden", "Health", "Job", "JobCreate", "JobList",
+    "JobSettings", "JobSummary", "Mesh", "Problem", "Progress", "Readiness", "Sphere", "Box",
+    "Units",
+]
+
+#: Largest contact count (fixture_core.solver.MAX_CONTACTS) and fixed contacts (6: a
+#: fixture needs at least one movable contact beyond a rank-6 set).
+MAX_CONTACTS = 64
+MAX_FIXED = 6
+
+Units = Literal["um", "mm", "cm", "m", "in", "ft"]
+MeshId = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$", description="SHA-256 of the STL bytes")]
+Vec3 = Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)]
+FaceIndex = Annotated[StrictInt, Field(ge=0, description="Triangle index in the uploaded file")]
+
+
+class _Strict(BaseModel):
+    # Unknown fields are errors: a typo ("restart") must not silently fall back to a default.
+    model_config = ConfigDict(extra="forbid")
+
+
+class FixedFace(_Strict):
+    face: FaceIndex
+
+
+class FixedPoint(_Strict):
+    point: Vec3 = Field(description="Snapped to the nearest surface point")
+
+
+class Box(_Strict):
+    min: Vec3
+    max: Vec3
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if any(lo > hi for lo, hi in zip(self.min, self.max, strict=True)):
+            raise ValueError("min must not exceed max on any axis")
+        return self
+
+
+class Sphere(_Strict):
+    center: Vec3
+    radius: Annotated[FiniteFloat, Field(gt=0)]
+
+
+class Cone(_Strict):
+    """An *allowed* approach cone: contacts only where the inward normal is within the angle."""
+
+    direction: Vec3
+    angle_deg: Annotated[FiniteFloat, Field(gt=0, le=180)]
+
+    @model_validator(mode="after")
+    def _nonzero(self):
+        if not any(self.direction):
+            raise ValueError("direction must not be the zero vector")
+        return self
+
+
+class Forbidden(_Strict):
+    """Where contacts may not go; ``cones``, when given, restrict contacts to those cones."""
+
+    faces: list[FaceIndex] = Field(default_factory=list, max_length=10_000_000)
+    boxes: list[Box] = Field(default_factory=list, max_length=1000)
+    spheres: list[Sphere] = Field(default_factory=list, max_length=1000)
+    cones: list[Cone] = Field(default_factory=list, max_length=1000)
+
+
+class JobSettings(_Strict):
+    """Solver parameters of a job (``fixture_core.solve``) and its time limit."""
+
+    contacts: Annotated[StrictInt, Field(ge=7, le=MAX_CONTACTS)] = 7
+    fixed: list[FaceIndex | FixedFace | FixedPoint] = Field(
+        default_factory=list, max_length=MAX_FIXED,
+        description="Contacts fixed beforehand: face indices, {face} or {point}",
+    )
+    forbidden: Forbidden | None = None
+    min_distance: Annotated[FiniteFloat, Field(ge=0)] = 0.0
+    alpha: Annotated[FiniteFloat, Field(gt=0, lt=1, description="ICR quality ratio")] = 0.75
+    restarts: Annotated[StrictInt, Field(ge=1, le=100)] = 5
+    alternatives: Annotated[StrictInt, Field(ge=0, le=50)] = 0
+    seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = 0
+    method: Literal["exact", "paper"] = "exact"
+    torque_scale: Annotated[FiniteFloat, Field(gt=0)] | None = None
+    target_candidates: Annotated[StrictInt, Field(ge=7, le=1_000_000)] = 20_000
+    max_edge: Annotated[FiniteFloat, Field(gt=0)] | None = None
+    upper_bound: bool = True
+    min_quality: Annotated[FiniteFloat, Field(ge=0)] = 0.05
+    zones: Literal["proven", "paper"] = "proven"
+    time_limit_s: Annotated[FiniteFloat, Field(gt=0)] | None = Field(
+        default=None, description="Wall-clock limit; default and maximum are service settings"
+    )
+
+
+class JobCreate(JobSettings):
+    """Body of ``POST /v1/jobs``."""
+
+    mesh_id: MeshId
+
+
+class BoundingBox(BaseModel):
+    min: list[float]
+    max: list[float]
+
+
+class Mesh(BaseModel):
+    """A stored STL and what loading it found."""
+
+    id: str = Field(description="SHA-256 of the file's bytes")
+    bytes: int
+    format: Literal["binary", "ascii"]
+    filename: str | None
+    units: Units | None = Field(description="As declared by the client; null if not declared")
+    created_at: datetime
+    triangles: int = Field(description="Triangles in the file: face indices are 0..triangles-1")
+    triangles_dropped: int
+    dropped_degenerate: int
+    dropped_duplicate: int
+    watertight: bool
+    winding_repaired: bool
+    bounding_box: BoundingBox
+    volume: float | None
+    center_of_mass: list[float]
+    warnings: list[str]
+
+
+class Progress(BaseModel):
+    phase: str | None = Field(description="load, contact_set, feasibility, search, optimize, "
+                                          "regions, upper_bound")
+    iteration: int | None
+    best_quality: float | None
+    updated_at: datetime | None
+    worker_pid: int | None = Field(description="Process id of the worker running this attempt")
+
+
+class Problem(BaseModel):
+    """RFC 9457 problem details; problem types may add members."""
+
+    model_config = ConfigDict(extra="allow")
+
+    type: str
+    title: str
+    status: int | None = None
+    detail: str
+    instance: str | None = None
+
+
+class Contact(BaseModel):
+    candidate: int = Field(description="Triangle index in the job's contact mesh")
+    face: int = Field(description="Triangle index in the uploaded file")
+    point: list[float]
+    normal: list[float] = Field(description="Unit normal pointing into the part")
+    fixed: bool
+
+
+class Fixture(BaseModel):
+    contacts: list[Contact]
+    quality: float
+    form_closure: bool
+
+
+class Region(BaseModel):
+    contact: int
+    candidates: list[int]
+    faces: list[int]
+    whole_faces: list[int]
+    size: int
+
+
+class ICR(BaseModel):
+    alpha: float
+    min_quality: float
+    regions: list[Region]
+    fixture_count: int
+    zones: str
+
+
+class Frame(BaseModel):
+    center_of_mass: list[float]
+    torque_scale: float
+    candidate_count: int
+    max_edge: float | None
+    reference: str
+
+
+class FixtureResult(BaseModel):
+    """``fixture_core.FixtureResult.to_dict()``, unchanged; the core may add members."""
+
+    model_config = ConfigDict(extra="allow")
+
+    fixture: Fixture
+    initial_fixture: Fixture
+    alternatives: list[Fixture]
+    icr: ICR
+    upper_bound: float | None
+    quality_ratio: float | None
+    frame: Frame
+    warnings: list[str]
+    stats: dict[str, Any]
+    weakest_twist: dict[str, Any]
+    mesh: dict[str, Any]
+
+
+class JobSummary(BaseModel):
+    """A job without its result (list entries)."""
+
+    id: str
+    mesh_id: str
+    params: JobSettings
+    status: JobStatus
+    progress: Progress | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    attempts: int
+    error: Problem | None
+
+
+class Job(JobSummary):
+    result: FixtureResult | None
+
+
+class JobList(BaseModel):
+    items: list[JobSummary]
+    next_cursor: str | None = Field(description="Pass as ?cursor= for the next page")
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+
+
+class Readiness(BaseModel):
+    status: Literal["ready", "not ready"]
+    checks: dict[str, str]

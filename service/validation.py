@@ -1,0 +1,120 @@
+"""Checks of a job's parameters that need its mesh or the settings, before it is accepted.
+
+The pydantic models check each field alone. What remains depends on the mesh (face indices
+are bounded by the file's triangle count, stored at upload) or on the settings (the time
+limit), and all of it is checked here, so that a bad job is a ``422`` naming the field
+instead of a job that fails in a worker later.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import get_args
+
+from pydantic import ValidationError
+
+from .core.config import Settings
+from .core.problems import field_error, validation_problem
+from .models import FixedFace, FixedPoint, JobSettings, Units
+from .storage import MeshRecord
+
+__all__ = ["check_units", "parse_settings_json", "request_hash", "resolve_job"]
+
+
+def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings) -> dict:
+    """Check ``settings_in`` against ``mesh`` and the service; return the stored params.
+
+    Returns
+    -------
+    dict
+        JSON-ready parameters with every default filled in, ``time_limit_s`` included.
+
+    Raises
+    ------
+    ProblemError
+        ``validation-error`` (422) listing every offending field.
+    """
+    n = mesh.triangles
+    errors: list[dict] = []
+    params = settings_in.model_dump(mode="json")
+
+    fixed_faces: dict[int, int] = {}
+    for i, item in enumerate(settings_in.fixed):
+        if isinstance(item, FixedPoint):
+            continue
+        face, path = (item.face, ["fixed", i, "face"]) if isinstance(item, FixedFace) else (
+            item, ["fixed", i])
+        if face >= n:
+            errors.append(field_error(path, f"face {face} is out of range: the mesh has {n} "
+                                            f"triangles (0..{n - 1})"))
+        elif face in fixed_faces:
+            errors.append(field_error(path, f"face {face} is fixed twice (also fixed[{fixed_faces[face]}])"))
+        else:
+            fixed_faces[face] = i
+    if len(settings_in.fixed) >= settings_in.contacts:
+        errors.append(field_error(
+            ["fixed"], f"{len(settings_in.fixed)} fixed contacts leave none to place: "
+                       f"there must be fewer than contacts={settings_in.contacts}"))
+
+    forbidden = settings_in.forbidden
+    if forbidden is not None and forbidden.faces:
+        seen = set()
+        for k, face in enumerate(forbidden.faces):
+            if face >= n:
+                errors.append(field_error(["forbidden", "faces", k],
+                                          f"face {face} is out of range: the mesh has {n} "
+                                          f"triangles (0..{n - 1})"))
+            seen.add(face)
+        for face, i in fixed_faces.items():
+            if face in seen:
+                errors.append(field_error(["fixed", i], f"face {face} is both fixed and forbidden"))
+        if len(seen & set(range(n))) == n:
+            errors.append(field_error(["forbidden", "faces"],
+                                      f"all {n} faces are forbidden: no contact can be placed"))
+
+    limit = settings_in.time_limit_s
+    if limit is None:
+        params["time_limit_s"] = settings.job_time_default_s
+    elif limit > settings.job_time_max_s:
+        errors.append(field_error(["time_limit_s"], f"{limit} s exceeds this service's maximum "
+                                                    f"of {settings.job_time_max_s} s"))
+    if errors:
+        raise validation_problem(errors)
+    return params
+
+
+def request_hash(mesh_id: str, params: dict) -> str:
+    """Fingerprint of a job request, for Idempotency-Key comparisons.
+
+    Taken over the normalised parameters, so that spelling a default out or leaving it away
+    is the same request.
+    """
+    canonical = json.dumps({"mesh_id": mesh_id, "params": params}, sort_keys=True,
+                           separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
+def parse_settings_json(text: str | None, field: str = "params") -> JobSettings:
+    """Parse the JSON ``params`` form field of ``POST /v1/solve`` (absent: all defaults)."""
+    if text is None or not text.strip():
+        return JobSettings()
+    try:
+        return JobSettings.model_validate_json(text)
+    except ValidationError as exc:
+        raise validation_problem([
+            field_error([field, *err["loc"]], err["msg"], location="form")
+            for err in exc.errors(include_url=False)
+        ]) from None
+
+
+def check_units(value: str | None, location: str) -> str | None:
+    """Validate a declared unit (form field or query parameter)."""
+    if value is None or value == "":
+        return None
+    if value not in get_args(Units):
+        allowed = ", ".join(get_args(Units))
+        raise validation_problem(
+            [field_error(["units"], f"{value!r} is not one of {allowed}", location=location)]
+        )
+    return value
