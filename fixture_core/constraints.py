@@ -215,7 +215,7 @@ def resolve_fixed(fixed, part: Part, cs: ContactSet, tolerances: Tolerances = DE
                     duplicates=[int(faces[a])],
                 )
     cands = []
-    for p, f in zip(points, faces):
+    for p, f in zip(points, faces, strict=True):
         on_face = np.flatnonzero(cs.source_face == f)
         cands.append(int(on_face[np.argmin(np.sum((cs.points[on_face] - p) ** 2, axis=1))]))
     return FixedContacts(

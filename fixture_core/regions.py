@@ -85,8 +85,8 @@ def hull_facets(Wf: np.ndarray, tolerances: Tolerances = DEFAULT_TOLERANCES):
     hull = ConvexHull(Wf)
     normals, distance = hull.equations[:, :6], -hull.equations[:, 6]
     inc = np.zeros((len(Wf), len(normals)), bool)
-    for l, verts in enumerate(hull.simplices):
-        inc[verts, l] = True
+    for facet, verts in enumerate(hull.simplices):
+        inc[verts, facet] = True
     return normals, distance, inc
 
 
@@ -112,8 +112,8 @@ def paper_fixed_normals(Wf: np.ndarray, fixed: np.ndarray, q_r: float, normals: 
     (7, 6) float64
     """
     out = normals.copy()
-    for l in range(7):
-        on = [i for i in range(7) if i != l]
+    for facet in range(7):
+        on = [i for i in range(7) if i != facet]
         fx = [i for i in on if fixed[i]]
         mv = [i for i in on if not fixed[i]]
         if not fx or not mv:
@@ -129,7 +129,7 @@ def paper_fixed_normals(Wf: np.ndarray, fixed: np.ndarray, q_r: float, normals: 
         if r2 < 0:
             continue  # the fixed wrenches are within q_r of the origin: keep the proven plane
         g1, g2 = g0 + np.sqrt(r2) * k, g0 - np.sqrt(r2) * k
-        out[l] = g1 if g1 @ normals[l] >= g2 @ normals[l] else g2
+        out[facet] = g1 if g1 @ normals[facet] >= g2 @ normals[facet] else g2
     return out
 
 

@@ -55,7 +55,6 @@ def test_refine_single_triangle_split_counts():
 @pytest.mark.parametrize("n", [1, 2, 5])
 def test_edge_adjacency_of_strip(n):
     # A strip of n quads = 2n triangles in a row: interior triangles have 2 neighbours.
-    V = np.array([[i, j, 0] for i in range(n + 1) for j in (0, 1)], float)
     F = []
     for i in range(n):
         a, b, c, d = 2 * i, 2 * i + 2, 2 * i + 3, 2 * i + 1

@@ -1,0 +1,134 @@
+"""Algorithm 3: every fixture drawn from the ICRs holds the part at the promised quality."""
+
+import numpy as np
+import pytest
+import scipy.sparse.csgraph as csg
+
+import fixture_core as fc
+from fixture_core.regions import grow
+
+from .conftest import shared_params
+from .helpers import sample_icr_qualities
+
+SAMPLES = 10_000
+
+
+def assert_guarantee(result, samples=SAMPLES):
+    d = result.to_dict()
+    q = sample_icr_qualities(result, samples)
+    floor = d["icr"]["min_quality"]
+    assert floor == pytest.approx(d["icr"]["alpha"] * d["fixture"]["quality"])
+    assert q.min() >= floor * (1 - 1e-9), (q.min(), floor)
+    assert np.prod([len(r["candidates"]) for r in d["icr"]["regions"]], dtype=object) == d["icr"]["fixture_count"]
+    return q
+
+
+@pytest.mark.parametrize("alpha", [0.5, 0.75, 0.9])
+def test_guarantee_on_the_box(box_part, alpha):
+    r = fc.solve(box_part, alpha=alpha, restarts=2, target_candidates=1000, upper_bound=False)
+    q = assert_guarantee(r)
+    if alpha <= 0.75:
+        assert r.icr.fixture_count > 1 and q.max() > q.min()
+
+
+def test_guarantee_on_refined_bracket(bracket_part):
+    r = fc.solve(bracket_part, restarts=2, target_candidates=6000, upper_bound=False)
+    assert_guarantee(r)
+    assert r.icr.fixture_count > 1000
+
+
+def test_smaller_alpha_gives_larger_regions(bracket_part):
+    a = fc.solve(bracket_part, alpha=0.75, target_candidates=4000, upper_bound=False)
+    b = fc.solve(bracket_part, alpha=0.5, target_candidates=4000, upper_bound=False)
+    assert a.fixture.contacts == b.fixture.contacts
+    assert b.icr.fixture_count > a.icr.fixture_count
+
+
+@pytest.mark.parametrize("path", shared_params())
+def test_guarantee_on_shared_meshes(path):
+    r = fc.solve(path, restarts=2, target_candidates=8000, upper_bound=False)
+    assert_guarantee(r)
+
+
+def test_more_than_seven_contacts(bracket_part):
+    r = fc.solve(bracket_part, contacts=9, restarts=1, target_candidates=3000, upper_bound=False)
+    d = r.to_dict()
+    assert len(d["fixture"]["contacts"]) == 9 and d["fixture"]["form_closure"]
+    seven = fc.solve(bracket_part, contacts=7, restarts=1, target_candidates=3000, upper_bound=False)
+    assert r.quality >= seven.quality  # the 9-contact fixture grows from the 7-contact one
+    assert_guarantee(r, samples=3000)
+
+
+def test_fixed_contacts_never_move_and_get_no_region(box_part):
+    fixed = [5, {"point": [1.0, 0.5, -0.5]}]
+    r = fc.solve(box_part, fixed=fixed, restarts=2, target_candidates=1000, upper_bound=False)
+    d = r.to_dict()
+    fixed_contacts = [c for c in d["fixture"]["contacts"] if c["fixed"]]
+    assert len(fixed_contacts) == 2
+    assert fixed_contacts[0]["face"] == 5
+    np.testing.assert_allclose(fixed_contacts[1]["point"], [1.0, 0.5, -0.5], atol=1e-9)
+    fixed_index = {i for i, c in enumerate(d["fixture"]["contacts"]) if c["fixed"]}
+    assert fixed_index.isdisjoint(reg["contact"] for reg in d["icr"]["regions"])
+    assert len(d["icr"]["regions"]) == 5
+    # The initial fixture has them too, at the same places.
+    init_fixed = [c for c in d["initial_fixture"]["contacts"] if c["fixed"]]
+    assert [c["point"] for c in init_fixed] == [c["point"] for c in fixed_contacts]
+    assert_guarantee(r)
+
+
+def test_paper_zones_with_fixed_contacts_sampled(box_part):
+    """Section 3.4's enlarged zones: no proof, so sampled here (and larger than the proven ones)."""
+    fixed = [{"point": [-1.0, -0.5, -0.5]}, {"point": [1.0, 0.5, -0.5]}]
+    kw = dict(fixed=fixed, restarts=2, target_candidates=1000, upper_bound=False, alpha=0.5)
+    proven = fc.solve(box_part, zones="proven", **kw)
+    paper = fc.solve(box_part, zones="paper", **kw)
+    assert paper.icr.fixture_count >= proven.icr.fixture_count
+    assert_guarantee(paper)
+
+
+def test_forbidden_faces_never_used(bracket_part):
+    rng = np.random.default_rng(1)
+    banned = sorted(rng.choice(bracket_part.file_triangles, bracket_part.file_triangles // 3, replace=False).tolist())
+    r = fc.solve(bracket_part, forbidden={"faces": banned}, target_candidates=3000, upper_bound=False)
+    d = r.to_dict()
+    used = {c["face"] for c in d["fixture"]["contacts"]}
+    for reg in d["icr"]["regions"]:
+        used |= set(reg["faces"])
+    assert used.isdisjoint(banned)
+
+
+def test_min_distance_holds_across_regions(bracket_part):
+    dmin = 0.8
+    r = fc.solve(bracket_part, min_distance=dmin, target_candidates=3000, upper_bound=False, alpha=0.5)
+    d = r.to_dict()
+    pts = np.array([c["point"] for c in d["fixture"]["contacts"]])
+    gaps = np.linalg.norm(pts[:, None] - pts[None], axis=2) + np.eye(len(pts)) * 1e9
+    assert gaps.min() >= dmin
+    cs = r.contact_set
+    regs = [cs.points[reg["candidates"]] for reg in d["icr"]["regions"]]
+    for i in range(len(regs)):
+        for j in range(i + 1, len(regs)):
+            gap = np.linalg.norm(regs[i][:, None] - regs[j][None], axis=2).min()
+            assert gap >= dmin - 1e-12
+    assert_guarantee(r, samples=3000)
+
+
+@pytest.mark.parametrize("alpha", [0, 1, -0.5, 1.5, float("nan")])
+def test_alpha_outside_open_interval_rejected(box_part, alpha):
+    with pytest.raises(fc.InvalidParameterError) as exc:
+        fc.solve(box_part, alpha=alpha)
+    assert exc.value.parameter == "alpha"
+
+
+def test_grow_is_the_connected_component(bracket_part):
+    cs = fc.build_contact_set(bracket_part, target_candidates=3000)
+    rng = np.random.default_rng(0)
+    mask = rng.random(len(cs)) < 0.6
+    seed = int(np.flatnonzero(mask)[0])
+    got = grow(cs.adjacency, mask, seed)
+    assert got[0] == seed
+    sub = cs.adjacency[mask][:, mask]
+    _, labels = csg.connected_components(sub, directed=False)
+    idx = np.flatnonzero(mask)
+    expected = idx[labels == labels[np.searchsorted(idx, seed)]]
+    np.testing.assert_array_equal(np.sort(got), expected)

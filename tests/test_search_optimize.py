@@ -1,0 +1,93 @@
+"""Algorithms 1 and 2: termination, monotone quality, the exact swap scores, the paper's box."""
+
+import numpy as np
+import pytest
+
+import fixture_core as fc
+from fixture_core.optimize import _swap_scores, optimize_exact, optimize_paper
+from fixture_core.quality import simplex
+from fixture_core.search import initial_fixture
+from fixture_core.wrench import default_torque_scale, wrenches
+
+
+@pytest.fixture(scope="module")
+def box_wrenches(box_part):
+    cs = fc.build_contact_set(box_part, target_candidates=1000)  # the box's own triangles
+    L = default_torque_scale(cs.points, box_part.center_of_mass)
+    return wrenches(cs.points, cs.normals, box_part.center_of_mass, L), cs
+
+
+def run(W, cs, seed, method):
+    pool = np.flatnonzero(cs.offerable)
+    init = initial_fixture(W, pool, np.zeros(0, np.int64), np.random.default_rng(seed), cs.points)
+    opt = {"exact": optimize_exact, "paper": optimize_paper}[method]
+    return init, opt(W, init.contacts, np.ones(7, bool), pool, cs.points)
+
+
+def test_initial_fixture_is_form_closure(box_wrenches):
+    W, cs = box_wrenches
+    for seed in range(10):
+        init, _ = run(W, cs, seed, "exact")
+        assert simplex(W[init.contacts]).form_closure
+        assert init.alternatives >= 1
+
+
+def test_rank_one_swap_scores_are_exact(box_wrenches):
+    W, cs = box_wrenches
+    init, _ = run(W, cs, 3, "exact")
+    s = simplex(W[init.contacts])
+    rng = np.random.default_rng(0)
+    cand = rng.choice(len(W), 400, replace=False)
+    ZT = s.a @ W[cand].T + s.b[:, None]
+    score = _swap_scores(ZT, s.a, s.b, np.ones(7, bool), 1e-12)
+    checked = 0
+    for m in range(7):
+        for col, u in enumerate(cand):
+            trial = init.contacts.copy()
+            trial[m] = u
+            t = simplex(W[trial])
+            if t.form_closure:
+                assert score[m, col] == pytest.approx(t.quality, abs=1e-9)
+                checked += 1
+            else:
+                assert score[m, col] == -np.inf or score[m, col] <= 1e-9
+    assert checked > 50
+
+
+@pytest.mark.parametrize("method", ["exact", "paper"])
+def test_quality_strictly_increases(box_wrenches, method):
+    W, cs = box_wrenches
+    for seed in range(8):
+        init, opt = run(W, cs, seed, method)
+        h = np.array(opt.history)
+        assert h[0] == pytest.approx(simplex(W[init.contacts]).quality)
+        assert np.all(np.diff(h) > 0)
+        assert opt.quality == pytest.approx(simplex(W[opt.contacts]).quality)
+
+
+def test_paper_box_improvement_factor(box_wrenches):
+    """Section 4: initial quality far below the optimised one; mean factor >= 9 over 50 seeds."""
+    W, cs = box_wrenches
+    initial, final = [], []
+    for seed in range(50):
+        init, opt = run(W, cs, seed, "exact")
+        initial.append(opt.history[0])
+        final.append(opt.quality)
+    initial, final = np.array(initial), np.array(final)
+    factor = final / initial
+    assert np.mean(factor) >= 9, np.mean(factor)
+    assert np.median(final) > 5 * np.median(initial)
+
+
+def test_exact_reaches_at_least_the_paper_rule_on_average(box_wrenches):
+    W, cs = box_wrenches
+    exact = np.mean([run(W, cs, s, "exact")[1].quality for s in range(10)])
+    paper = np.mean([run(W, cs, s, "paper")[1].quality for s in range(10)])
+    assert exact >= paper
+
+
+def test_six_fixed_contacts_that_cannot_close_end_cleanly(box_part):
+    bottom = np.flatnonzero(box_part.mesh.face_normals[:, 2] < -0.9)[:6]
+    with pytest.raises(fc.NoFormClosureError) as exc:
+        fc.solve(box_part, fixed=[int(box_part.face_map[f]) for f in bottom], target_candidates=1000)
+    assert exc.value.kind == "search_exhausted"
