@@ -37,7 +37,7 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings) 
     """
     n = mesh.triangles
     errors: list[dict] = []
-    params = settings_in.model_dump(mode="json")
+    params = settings_in.model_dump(mode="json", exclude={"mesh_id"})
 
     fixed_faces: dict[int, int] = {}
     for i, item in enumerate(settings_in.fixed):

@@ -115,9 +115,9 @@ def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
 def _to_json(value) -> str:
     """Strict JSON; a stray NaN or infinity (JSON has neither) becomes null."""
     try:
-        return json.dumps(value, allow_nan=False)
+        return json.dumps(value, allow_nan=False, separators=(",", ":"))
     except ValueError:
-        return json.dumps(_finite(value), allow_nan=False)
+        return json.dumps(_finite(value), allow_nan=False, separators=(",", ":"))
 
 
 def _finite(value):

@@ -11,11 +11,12 @@ from __future__ import annotations
 import logging
 from http import HTTPStatus
 
-import fixture_core as fc
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
+
+import fixture_core as fc
 
 from ..core.problems import (
     PROBLEM_TYPES,
@@ -24,8 +25,12 @@ from ..core.problems import (
     problem_body,
     problem_from_fixture_error,
 )
+from ..models import Problem
 
-__all__ = ["PROBLEM_JSON", "install_problem_handler", "problem_response"]
+__all__ = [
+    "PROBLEM_JSON", "install_problem_handler", "problem_openapi", "problem_response",
+    "problem_responses",
+]
 
 log = logging.getLogger("service.errors")
 
@@ -88,17 +93,39 @@ def install_problem_handler(app: FastAPI) -> None:
         app.add_exception_handler(cls, problem_response)
 
 
-def problem_responses(*codes: str) -> dict:
-    """OpenAPI ``responses`` entries for routes that may answer with these problems."""
-    from ..models import Problem
+_PROBLEM_REF = "#/components/schemas/Problem"
 
+
+def problem_responses(*codes: str) -> dict:
+    """OpenAPI ``responses`` entries for routes that may answer with these problems.
+
+    The descriptions list the problem titles; :func:`problem_openapi` moves the schema to
+    ``application/problem+json``.
+    """
     out: dict = {}
     for code in codes:
         kind = PROBLEM_TYPES[code]
-        entry = out.setdefault(kind.status, {
-            "model": Problem,
-            "content": {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/Problem"}}},
-            "description": "",
-        })
+        entry = out.setdefault(kind.status, {"model": Problem, "description": ""})
         entry["description"] = "; ".join(filter(None, [entry["description"], kind.title]))
     return out
+
+
+def problem_openapi(spec: dict) -> dict:
+    """Make the OpenAPI document say what the handler does.
+
+    FastAPI documents error models as ``application/json`` and adds its own 422 schema to
+    every route with parameters; here every error response becomes a ``Problem`` served as
+    ``application/problem+json``, and the unused FastAPI schemas are dropped.
+    """
+    for path_item in spec.get("paths", {}).values():
+        for operation in path_item.values():
+            for status, response in operation.get("responses", {}).items():
+                if not status.isdigit() or int(status) < 400:
+                    continue
+                if status == "422" and response.get("description") == "Validation Error":
+                    response["description"] = "Validation error"
+                response["content"] = {PROBLEM_JSON: {"schema": {"$ref": _PROBLEM_REF}}}
+    schemas = spec.get("components", {}).get("schemas", {})
+    for name in ("HTTPValidationError", "ValidationError"):
+        schemas.pop(name, None)
+    return spec

@@ -1,0 +1,126 @@
+"""FastAPI dependencies: the application's services, opened once per process.
+
+:class:`Services` is the composition root. :func:`service.main.create_app` opens it in the
+lifespan (so merely building the app, as the OpenAPI export does, touches no files) and
+routes receive it, or one of its parts, through the ``*Dep`` annotations below.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import logging
+import os
+from dataclasses import dataclass
+from typing import Annotated
+
+import anyio
+from fastapi import Depends, Request
+
+from ..core.config import Settings
+from ..core.db import Database
+from ..core.metrics import ServiceMetrics
+from ..dispatcher import Dispatcher
+from ..jobs import JobQueue, JobStatus
+from ..storage import MeshStore
+
+__all__ = [
+    "DispatcherDep", "MeshStoreDep", "QueueDep", "Services", "ServicesDep", "SettingsDep",
+]
+
+log = logging.getLogger("service")
+
+
+@dataclass
+class Services:
+    """Everything a request handler may need, for one data directory."""
+
+    settings: Settings
+    db: Database
+    store: MeshStore
+    queue: JobQueue
+    dispatcher: Dispatcher
+    metrics: ServiceMetrics
+    parse_limiter: anyio.CapacityLimiter
+    lock_fd: int
+
+    @classmethod
+    def open(cls, settings: Settings) -> Services:
+        """Create the data directory layout, lock it, migrate the database, start workers.
+
+        Raises
+        ------
+        RuntimeError
+            When another service process already uses this data directory: two dispatchers
+            on one queue would run jobs twice.
+        """
+        for path in (settings.data_dir, settings.blob_dir, settings.jobs_dir, settings.tmp_dir):
+            path.mkdir(parents=True, exist_ok=True)
+        lock_fd = os.open(settings.data_dir / "service.lock", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(lock_fd)
+            raise RuntimeError(
+                f"another fixture service is running on data directory {settings.data_dir}"
+            ) from None
+        db = Database(settings.db_path)
+        db.migrate()
+        metrics = ServiceMetrics()
+        store = MeshStore(db, settings.blob_dir)
+        queue = JobQueue(db, settings.queue_limit)
+        dispatcher = Dispatcher(settings, queue, store, metrics)
+        services = cls(settings, db, store, queue, dispatcher, metrics,
+                       anyio.CapacityLimiter(max(1, settings.workers)), lock_fd)
+        services._register_gauges()
+        dispatcher.start()
+        log.info("data directory %s, %d workers (%s)", settings.data_dir.resolve(),
+                 settings.workers, settings.start_method)
+        return services
+
+    def _register_gauges(self) -> None:
+        def jobs_by_status():
+            return {(("status", s.value),): n for s, n in self.queue.counts().items()}
+
+        def queue_depth():
+            return self.queue.counts()[JobStatus.queued]
+
+        m = self.metrics
+        m.add_gauge("fixture_jobs", "Jobs in the database by status", jobs_by_status)
+        m.add_gauge("fixture_queue_depth", "Jobs waiting for a worker", queue_depth)
+        m.add_gauge("fixture_queue_limit", "Queued jobs beyond which submissions get 503",
+                    lambda: self.settings.queue_limit)
+        m.add_gauge("fixture_workers", "Worker slots", lambda: self.settings.workers)
+        m.add_gauge("fixture_workers_busy", "Worker slots running a job",
+                    lambda: self.dispatcher.busy)
+
+    def close(self) -> None:
+        self.dispatcher.stop()
+        self.db.close()
+        os.close(self.lock_fd)  # releases the data-directory lock
+
+
+def get_services(request: Request) -> Services:
+    return request.app.state.services
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.services.settings
+
+
+def get_store(request: Request) -> MeshStore:
+    return request.app.state.services.store
+
+
+def get_queue(request: Request) -> JobQueue:
+    return request.app.state.services.queue
+
+
+def get_dispatcher(request: Request) -> Dispatcher:
+    return request.app.state.services.dispatcher
+
+
+ServicesDep = Annotated[Services, Depends(get_services)]
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+MeshStoreDep = Annotated[MeshStore, Depends(get_store)]
+QueueDep = Annotated[JobQueue, Depends(get_queue)]
+DispatcherDep = Annotated[Dispatcher, Depends(get_dispatcher)]

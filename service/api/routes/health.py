@@ -1,0 +1,81 @@
+"""Operations endpoints: liveness, readiness, Prometheus metrics and problem-type pages."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from fastapi.responses import JSONResponse, PlainTextResponse
+
+from ...core.problems import PROBLEM_TYPES, ProblemError, problem_body, problem_uri
+from ...jobs import JobStatus
+from ...models import Health, Readiness
+from ..deps import ServicesDep
+from ..errors import PROBLEM_JSON, problem_responses
+
+router = APIRouter(tags=["operations"])
+
+PROMETHEUS_TEXT = "text/plain; version=0.0.4; charset=utf-8"
+
+
+@router.get("/healthz", operation_id="healthz", name="healthz", response_model=Health)
+def healthz() -> dict:
+    """The process is alive and serving HTTP."""
+    return {"status": "ok"}
+
+
+@router.get(
+    "/readyz",
+    operation_id="readyz", name="readyz",
+    response_model=Readiness,
+    responses=problem_responses("not-ready"),
+)
+def readyz(services: ServicesDep) -> JSONResponse:
+    """Ready for work: dispatcher alive, database writable, queue below its limit."""
+    checks: dict[str, str] = {}
+    ok = True
+    if services.dispatcher.alive:
+        checks["pool"] = f"ok ({services.dispatcher.busy}/{services.settings.workers} busy)"
+    else:
+        ok, checks["pool"] = False, "the dispatcher thread is not running"
+    try:
+        services.db.check_writable()
+        checks["database"] = "ok"
+    except Exception as exc:  # any failure here means "not ready", whatever its type
+        ok, checks["database"] = False, f"not writable: {exc}"
+    queued = services.queue.counts()[JobStatus.queued]
+    limit = services.settings.queue_limit
+    if queued < limit:
+        checks["queue"] = f"ok ({queued}/{limit} queued)"
+    else:
+        ok, checks["queue"] = False, f"full ({queued}/{limit} queued)"
+    if not ok:
+        failing = ", ".join(k for k, v in checks.items() if not v.startswith("ok"))
+        body = problem_body("not-ready", f"failing checks: {failing}", checks=checks)
+        return JSONResponse(body, status_code=503, media_type=PROBLEM_JSON,
+                            headers={"Retry-After": "5"})
+    return JSONResponse({"status": "ready", "checks": checks})
+
+
+@router.get(
+    "/metrics",
+    operation_id="metrics", name="metrics",
+    response_class=PlainTextResponse,
+    responses={200: {"content": {PROMETHEUS_TEXT: {"schema": {"type": "string"}}},
+                     "description": "Prometheus text exposition format 0.0.4"}},
+)
+def metrics(services: ServicesDep) -> PlainTextResponse:
+    """Jobs by status, queue depth, solve-seconds histogram, upload bytes, worker crashes."""
+    return PlainTextResponse(services.metrics.render(), media_type=PROMETHEUS_TEXT)
+
+
+@router.get(
+    "/problems/{code}",
+    operation_id="getProblemType", name="getProblemType",
+    responses=problem_responses("not-found"),
+)
+def problem_type(code: str) -> dict:
+    """Documentation of one problem ``type`` (the URIs in problem bodies point here)."""
+    kind = PROBLEM_TYPES.get(code)
+    if kind is None:
+        raise ProblemError("not-found", f"no problem type {code!r}")
+    return {"type": problem_uri(code), "title": kind.title, "status": kind.status,
+            "description": kind.description}

@@ -1,0 +1,156 @@
+"""``/v1/jobs``: submit, poll, list and cancel solver jobs, and fetch their contact meshes."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Header, Query, Request
+from fastapi.responses import FileResponse, JSONResponse
+
+from ...core.problems import ProblemError, field_error, validation_problem
+from ...jobs import JobRecord, JobStatus
+from ...models import Job, JobCreate, JobList, JobSettings
+from ...validation import request_hash, resolve_job
+from ..deps import QueueDep, Services, ServicesDep
+from ..errors import problem_responses
+from ..views import decode_cursor, encode_cursor, job_response, job_summary
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+
+IdempotencyKey = Annotated[
+    str | None,
+    Header(alias="Idempotency-Key", max_length=255,
+           description="Retries with the same key and body return the same job"),
+]
+
+_ACCEPTED = {"description": "Accepted; Location is the job's URL, poll it after Retry-After",
+             "headers": {"Location": {"schema": {"type": "string"}},
+                         "Retry-After": {"schema": {"type": "integer"}}}}
+
+
+def submit_job(services: Services, mesh_id: str, job_settings: JobSettings,
+               idempotency_key: str | None) -> tuple[JobRecord, bool]:
+    """Validate against the mesh and enqueue; shared by ``/v1/jobs`` and ``/v1/solve``."""
+    mesh = services.store.get(mesh_id)
+    if mesh is None:
+        raise validation_problem([field_error(["mesh_id"], f"no mesh with id {mesh_id}")])
+    params = resolve_job(job_settings, mesh, services.settings)
+    job, created = services.queue.submit(
+        mesh_id, params, params["time_limit_s"], idempotency_key,
+        request_hash(mesh_id, params) if idempotency_key is not None else None,
+    )
+    if created:
+        services.metrics.jobs_submitted.inc()
+        services.dispatcher.wake()
+    return job, created
+
+
+@router.post(
+    "",
+    operation_id="createJob", name="createJob",
+    status_code=202,
+    response_model=Job,
+    responses={202: _ACCEPTED,
+               **problem_responses("validation-error", "idempotency-key-reused", "queue-full")},
+)
+def create_job(body: JobCreate, request: Request, services: ServicesDep,
+               idempotency_key: IdempotencyKey = None) -> JSONResponse:
+    """Queue a solver job on an uploaded mesh; every field is checked before acceptance.
+
+    A retry with the same ``Idempotency-Key`` and body returns the first job (with
+    ``Idempotent-Replayed: true``); the same key with another body is a 422.
+    """
+    job, created = submit_job(services, body.mesh_id, body, idempotency_key)
+    return job_response(request, job, 202,
+                        None if created else {"Idempotent-Replayed": "true"})
+
+
+@router.get(
+    "",
+    operation_id="listJobs", name="listJobs",
+    response_model=JobList,
+    responses=problem_responses("validation-error"),
+)
+def list_jobs(
+    request: Request,
+    queue: QueueDep,
+    status: Annotated[list[JobStatus] | None, Query(description="Repeat for several")] = None,
+    mesh_id: Annotated[str | None, Query()] = None,
+    limit: Annotated[int, Query(ge=1, le=200)] = 50,
+    cursor: Annotated[str | None, Query(description="next_cursor of the previous page")] = None,
+) -> JSONResponse:
+    """Jobs, newest first, without their results; follow ``next_cursor`` (or ``Link``)."""
+    before = decode_cursor(cursor) if cursor else None
+    jobs = queue.list_jobs(status, mesh_id, limit + 1, before)
+    page, more = jobs[:limit], len(jobs) > limit
+    next_cursor = encode_cursor(page[-1].seq) if more else None
+    headers = {}
+    if next_cursor is not None:
+        url = request.url.include_query_params(cursor=next_cursor)
+        headers["Link"] = f'<{url}>; rel="next"'
+    return JSONResponse({"items": [job_summary(j) for j in page], "next_cursor": next_cursor},
+                        headers=headers)
+
+
+@router.get(
+    "/{job_id}",
+    operation_id="getJob", name="getJob",
+    response_model=Job,
+    responses={200: {"headers": {"Retry-After": {"schema": {"type": "integer"},
+                                                 "description": "While not finished"}}},
+               **problem_responses("job-not-found")},
+)
+def get_job(job_id: str, request: Request, queue: QueueDep):
+    """Status, progress, timestamps, and ``result`` (succeeded) or ``error`` (failed)."""
+    return job_response(request, queue.require(job_id))
+
+
+@router.post(
+    "/{job_id}:cancel",
+    operation_id="cancelJob", name="cancelJob",
+    response_model=Job,
+    responses=problem_responses("job-not-found", "job-finished"),
+)
+def cancel_job(job_id: str, request: Request, services: ServicesDep):
+    """Cancel a queued job, or stop a running one (its worker process is killed)."""
+    job, was_running = services.queue.cancel(job_id)
+    if was_running:
+        services.dispatcher.cancel(job_id)
+    return job_response(request, job)
+
+
+def _contact_mesh(services: Services, job_id: str, ext: str, media_type: str) -> FileResponse:
+    job = services.queue.require(job_id)
+    if job.status is not JobStatus.succeeded:
+        raise ProblemError("result-not-available",
+                           f"job {job_id} is {job.status.value}, not succeeded",
+                           job_id=job_id, status=job.status.value)
+    path = services.settings.jobs_dir / job_id / f"contact-mesh.{ext}"
+    if not path.is_file():
+        raise ProblemError("not-found", f"the contact mesh of job {job_id} is missing")
+    return FileResponse(path, media_type=media_type, filename=f"{job_id}-contact-mesh.{ext}")
+
+
+_MESH_NOTE = "Triangle k is candidate k of the job's result"
+
+
+@router.get("/{job_id}/contact-mesh.stl", operation_id="downloadContactMeshStl", name="downloadContactMeshStl",
+            response_class=FileResponse,
+            responses={200: {"content": {"model/stl": {"schema": {"type": "string",
+                                                                  "format": "binary"}}},
+                             "description": _MESH_NOTE},
+                       **problem_responses("job-not-found", "result-not-available")})
+def contact_mesh_stl(job_id: str, services: ServicesDep) -> FileResponse:
+    """The refined contact mesh as binary STL, for colouring regions by candidate."""
+    return _contact_mesh(services, job_id, "stl", "model/stl")
+
+
+@router.get("/{job_id}/contact-mesh.ply", operation_id="downloadContactMeshPly", name="downloadContactMeshPly",
+            response_class=FileResponse,
+            responses={200: {"content": {"application/ply": {"schema": {"type": "string",
+                                                                        "format": "binary"}}},
+                             "description": _MESH_NOTE},
+                       **problem_responses("job-not-found", "result-not-available")})
+def contact_mesh_ply(job_id: str, services: ServicesDep) -> FileResponse:
+    """The refined contact mesh as binary PLY (same triangles and order as the STL)."""
+    return _contact_mesh(services, job_id, "ply", "application/ply")

@@ -1,0 +1,149 @@
+"""``/v1/meshes``: upload, describe, download and delete STL files."""
+
+from __future__ import annotations
+
+from typing import Annotated, get_args
+
+from anyio import to_thread
+from fastapi import APIRouter, Query, Request
+from fastapi.responses import FileResponse, JSONResponse, Response
+
+from ...core.problems import field_error, validation_problem
+from ...models import Mesh, Units
+from ...storage import MeshRecord, inspect_stl
+from ...uploads import RAW_STL_TYPES, ReceivedFile, receive_upload
+from ...validation import check_units
+from ..deps import MeshStoreDep, Services, ServicesDep
+from ..errors import problem_responses
+from ..views import mesh_body
+
+router = APIRouter(prefix="/v1/meshes", tags=["meshes"])
+
+_BINARY = {"schema": {"type": "string", "format": "binary"}}
+#: The upload bodies are read from the raw request stream, so they are described by hand.
+UPLOAD_BODY = {
+    "required": True,
+    "content": {
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "required": ["file"],
+                "properties": {
+                    "file": {"type": "string", "format": "binary",
+                             "description": "The STL file, binary or ASCII"},
+                    "units": {"type": "string", "enum": list(get_args(Units))},
+                },
+            }
+        },
+        **{t: _BINARY for t in sorted(RAW_STL_TYPES)},
+    },
+}
+
+
+async def receive_stl(request: Request, services: Services, units_query: str | None,
+                      form_fields: frozenset[str] = frozenset({"units"})
+                      ) -> tuple[ReceivedFile, str | None]:
+    """Stream the request's STL to disk and settle its declared units.
+
+    Returns the upload (with its other form fields, e.g. ``params`` of ``/v1/solve``) and
+    the units from the query or the form (they must agree when both are given).
+    """
+    settings = services.settings
+    upload = await receive_upload(request, settings.tmp_dir, settings.max_upload_bytes,
+                                  form_fields=form_fields)
+    try:
+        units = check_units(units_query, "query")
+        form_units = check_units(upload.fields.get("units"), "form")
+        if units is not None and form_units is not None and units != form_units:
+            raise validation_problem([field_error(
+                ["units"], f"the query says {units!r} and the form says {form_units!r}",
+                location="form")])
+    except BaseException:
+        upload.discard()
+        raise
+    return upload, units or form_units
+
+
+async def store_stl(services: Services, upload: ReceivedFile, units: str | None
+                    ) -> tuple[MeshRecord, bool]:
+    """Validate a received STL and move it into the store; returns (mesh, created)."""
+    try:
+        # Parsing is CPU work: a worker thread keeps the event loop serving other requests,
+        # and the limiter bounds how many large files are in memory at once.
+        summary, fmt = await to_thread.run_sync(
+            inspect_stl, upload.path, services.settings.max_triangles,
+            limiter=services.parse_limiter)
+        mesh, created = await to_thread.run_sync(services.store.commit, upload, summary, fmt,
+                                                 units)
+    except BaseException:
+        upload.discard()
+        raise
+    if created:
+        services.metrics.uploads.inc()
+        services.metrics.upload_bytes.inc(upload.size)
+    return mesh, created
+
+
+@router.post(
+    "",
+    operation_id="uploadMesh", name="uploadMesh",
+    summary="Upload an STL (multipart field 'file' or raw body)",
+    status_code=201,
+    response_model=Mesh,
+    openapi_extra={"requestBody": UPLOAD_BODY},
+    responses={
+        200: {"model": Mesh, "description": "These bytes were uploaded before: the same mesh"},
+        201: {"description": "Stored; Location is the mesh's URL"},
+        **problem_responses("bad-request", "mesh-units-conflict", "payload-too-large",
+                            "unsupported-media-type", "invalid-mesh"),
+    },
+)
+async def upload_mesh(
+    request: Request,
+    services: ServicesDep,
+    units: Annotated[Units | None, Query(description="Units of the coordinates (echoed)")] = None,
+) -> Response:
+    """Store an STL; its id is the SHA-256 of the bytes, so re-uploading is harmless.
+
+    ``422 invalid-mesh`` names the defect (``reason``): empty, truncated, not_stl,
+    count_mismatch, non_finite, degenerate or too_many_triangles.
+    """
+    upload, units = await receive_stl(request, services, units)
+    mesh, created = await store_stl(services, upload, units)
+    location = str(request.url_for("getMesh", mesh_id=mesh.id))
+    return JSONResponse(mesh_body(mesh), status_code=201 if created else 200,
+                        headers={"Location": location})
+
+
+@router.get("/{mesh_id}", operation_id="getMesh", name="getMesh", response_model=Mesh,
+            responses=problem_responses("mesh-not-found"))
+def get_mesh(mesh_id: str, store: MeshStoreDep) -> JSONResponse:
+    """What loading the file found: triangle counts, watertightness, bounding box, ..."""
+    return JSONResponse(mesh_body(store.require(mesh_id)))
+
+
+@router.get(
+    "/{mesh_id}/stl",
+    operation_id="downloadMeshStl", name="downloadMeshStl",
+    response_class=FileResponse,
+    responses={200: {"content": {"model/stl": _BINARY}, "description": "The uploaded bytes"},
+               **problem_responses("mesh-not-found")},
+)
+def download_mesh(mesh_id: str, store: MeshStoreDep) -> FileResponse:
+    """The original file, byte for byte."""
+    mesh = store.require(mesh_id)
+    return FileResponse(store.blob_path(mesh.id), media_type="model/stl",
+                        filename=mesh.filename or f"{mesh.id}.stl")
+
+
+@router.delete("/{mesh_id}", operation_id="deleteMesh", name="deleteMesh", status_code=204,
+               response_class=Response,
+               responses=problem_responses("mesh-not-found", "mesh-in-use"))
+def delete_mesh(mesh_id: str, store: MeshStoreDep) -> Response:
+    """Delete a mesh; refused (409) while a job on it is queued or running.
+
+    Finished jobs on the mesh keep their results and contact meshes.
+    """
+    store.delete(mesh_id)
+    return Response(status_code=204)
+

@@ -1,0 +1,129 @@
+"""Response bodies built from records, and the headers that go with them.
+
+Job bodies are written by hand rather than through the pydantic models: a succeeded job's
+``result`` is stored as JSON text and is spliced into the body unchanged, so polling a job
+costs a row read, not a decode and re-encode of a large result. The pydantic models in
+:mod:`service.models` still document exactly these shapes in OpenAPI.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from datetime import UTC, datetime
+
+from fastapi import Request
+from fastapi.responses import Response
+
+from ..core.problems import field_error, validation_problem
+from ..jobs import JobRecord, JobStatus
+from ..storage import MeshRecord
+
+__all__ = [
+    "JSONBytes", "decode_cursor", "encode_cursor", "iso", "job_body", "job_headers",
+    "job_response", "mesh_body",
+]
+
+
+def iso(ts: float | None) -> str | None:
+    """RFC 3339 UTC timestamp with milliseconds."""
+    if ts is None:
+        return None
+    return datetime.fromtimestamp(ts, UTC).isoformat(timespec="milliseconds").replace(
+        "+00:00", "Z")
+
+
+class JSONBytes(Response):
+    """A response whose body is already JSON text."""
+
+    media_type = "application/json"
+
+
+def mesh_body(mesh: MeshRecord) -> dict:
+    s = mesh.summary
+    return {
+        "id": mesh.id,
+        "bytes": mesh.bytes,
+        "format": mesh.format,
+        "filename": mesh.filename,
+        "units": mesh.units,
+        "created_at": iso(mesh.created_at),
+        "triangles": s["triangles"],
+        "triangles_dropped": s["triangles_dropped"],
+        "dropped_degenerate": s["dropped_degenerate"],
+        "dropped_duplicate": s["dropped_duplicate"],
+        "watertight": s["watertight"],
+        "winding_repaired": s["winding_repaired"],
+        "bounding_box": s["bounding_box"],
+        "volume": s["volume"],
+        "center_of_mass": s["center_of_mass"],
+        "warnings": s["warnings"],
+    }
+
+
+def _progress(progress: dict | None) -> dict | None:
+    if progress is None:
+        return None
+    return {
+        "phase": progress.get("phase"),
+        "iteration": progress.get("iteration"),
+        "best_quality": progress.get("best_quality"),
+        "updated_at": iso(progress.get("updated_at")),
+        "worker_pid": progress.get("worker_pid"),
+    }
+
+
+def job_summary(job: JobRecord) -> dict:
+    """The job body without ``result`` (list entries)."""
+    return {
+        "id": job.id,
+        "mesh_id": job.mesh_id,
+        "params": job.params,
+        "status": job.status.value,
+        "progress": _progress(job.progress),
+        "created_at": iso(job.created_at),
+        "started_at": iso(job.started_at),
+        "finished_at": iso(job.finished_at),
+        "attempts": job.attempts,
+        "error": job.error,
+    }
+
+
+def job_body(job: JobRecord) -> bytes:
+    """The full job body as JSON bytes, the stored result text spliced in unchanged."""
+    head = json.dumps(job_summary(job), separators=(",", ":"))
+    return (head[:-1] + ',"result":' + (job.result_json or "null") + "}").encode()
+
+
+def job_headers(request: Request, job: JobRecord) -> dict:
+    """``Location`` always; ``Retry-After`` while the job is not finished."""
+    headers = {"Location": str(request.url_for("getJob", job_id=job.id))}
+    if not job.finished:
+        # Queued jobs wait for a whole job to end; running ones report progress often.
+        headers["Retry-After"] = "2" if job.status is JobStatus.queued else "1"
+    return headers
+
+
+def job_response(request: Request, job: JobRecord, status_code: int = 200,
+                 extra_headers: dict | None = None) -> JSONBytes:
+    headers = job_headers(request, job)
+    headers.update(extra_headers or {})
+    return JSONBytes(job_body(job), status_code=status_code, headers=headers)
+
+
+def encode_cursor(seq: int) -> str:
+    """Opaque pagination cursor: clients pass it back, never build it."""
+    return base64.urlsafe_b64encode(f"v1:{seq}".encode()).decode().rstrip("=")
+
+
+def decode_cursor(cursor: str) -> int:
+    try:
+        padded = cursor + "=" * (-len(cursor) % 4)
+        version, seq = base64.urlsafe_b64decode(padded.encode()).decode().split(":")
+        if version != "v1":
+            raise ValueError(version)
+        return int(seq)
+    except (ValueError, UnicodeDecodeError):
+        raise validation_problem(
+            [field_error(["cursor"], "not a cursor returned by this API", location="query")]
+        ) from None

@@ -1,0 +1,72 @@
+"""The application factory: :func:`create_app` builds the FastAPI app for given settings.
+
+Nothing touches the data directory until the app starts (the lifespan opens
+:class:`service.api.deps.Services`), so building an app is free: the OpenAPI export and the
+drift test do exactly that.
+"""
+
+from __future__ import annotations
+
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+
+from . import __version__
+from .api.deps import Services
+from .api.errors import install_problem_handler, problem_openapi
+from .api.routes import health, jobs, meshes, solve
+from .core.config import Settings
+
+__all__ = ["create_app"]
+
+DESCRIPTION = """\
+Form-closure fixtures and independent contact regions (Roa & Suarez 2007) for STL parts.
+
+Upload an STL (`POST /v1/meshes`), submit a job (`POST /v1/jobs`), poll it
+(`GET /v1/jobs/{id}`) and read `result.fixture` and `result.icr`. Errors are RFC 9457
+`application/problem+json`; each `type` is documented at `GET /problems/{code}`.
+"""
+
+#: Headers a browser client must be able to read from cross-origin responses.
+EXPOSED_HEADERS = ["Location", "Retry-After", "Link", "Idempotent-Replayed"]
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the app; ``settings`` defaults to :class:`Settings` read from the environment."""
+    settings = settings if settings is not None else Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        services = Services.open(settings)
+        app.state.services = services
+        try:
+            yield
+        finally:
+            services.close()
+
+    app = FastAPI(
+        title="fixture-service",
+        version=__version__,
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    install_problem_handler(app)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["*"],
+            allow_headers=["*"],
+            expose_headers=EXPOSED_HEADERS,
+        )
+    for module in (meshes, jobs, solve, health):
+        app.include_router(module.router)
+
+    def openapi() -> dict:
+        if app.openapi_schema is None:
+            app.openapi_schema = problem_openapi(FastAPI.openapi(app))
+        return app.openapi_schema
+
+    app.openapi = openapi
+    return app
