@@ -10,14 +10,23 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, StrictInt, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    FiniteFloat,
+    StrictInt,
+    Tag,
+    model_validator,
+)
 
 from .jobs import JobStatus
 
 __all__ = [
     "Cone", "FixedFace", "FixedPoint", "Forbidden", "Health", "Job", "JobCreate", "JobList",
     "JobSettings", "JobSummary", "Mesh", "Problem", "Progress", "Readiness", "Sphere", "Box",
-    "Units",
+    "Units", "error_location",
 ]
 
 #: Largest contact count (fixture_core.solver.MAX_CONTACTS) and fixed contacts (6: a
@@ -82,11 +91,48 @@ class Forbidden(_Strict):
     cones: list[Cone] = Field(default_factory=list, max_length=1000)
 
 
+def _fixed_kind(value) -> str | None:
+    if isinstance(value, dict):
+        return "point" if "point" in value else "face" if "face" in value else None
+    if isinstance(value, BaseModel):
+        return "point" if isinstance(value, FixedPoint) else "face"
+    return "index"
+
+
+_FIXED_TAGS = frozenset({"index", "face", "point"})
+
+
+def error_location(loc) -> list:
+    """A pydantic error location without the ``fixed`` union's tags.
+
+    ``("fixed", 1, "face", "face")`` becomes ``["fixed", 1, "face"]``: the client wrote no
+    tag, so the reported field must not contain one.
+    """
+    out: list = []
+    for i, part in enumerate(loc):
+        if (part in _FIXED_TAGS and i >= 2 and loc[i - 2] == "fixed"
+                and isinstance(loc[i - 1], int)):
+            continue
+        out.append(part)
+    return out
+
+FixedItem = Annotated[
+    Annotated[FaceIndex, Tag("index")] | Annotated[FixedFace, Tag("face")]
+    | Annotated[FixedPoint, Tag("point")],
+    Discriminator(
+        _fixed_kind,
+        custom_error_type="fixed_contact",
+        custom_error_message='a fixed contact is a face index, {"face": i} or '
+                             '{"point": [x, y, z]}',
+    ),
+]
+
+
 class JobSettings(_Strict):
     """Solver parameters of a job (``fixture_core.solve``) and its time limit."""
 
     contacts: Annotated[StrictInt, Field(ge=7, le=MAX_CONTACTS)] = 7
-    fixed: list[FaceIndex | FixedFace | FixedPoint] = Field(
+    fixed: list[FixedItem] = Field(
         default_factory=list, max_length=MAX_FIXED,
         description="Contacts fixed beforehand: face indices, {face} or {point}",
     )

@@ -16,7 +16,7 @@ from pydantic import ValidationError
 
 from .core.config import Settings
 from .core.problems import field_error, validation_problem
-from .models import FixedFace, FixedPoint, JobSettings, Units
+from .models import FixedFace, FixedPoint, JobSettings, Units, error_location
 from .storage import MeshRecord
 
 __all__ = ["check_units", "parse_settings_json", "request_hash", "resolve_job"]
@@ -103,7 +103,7 @@ def parse_settings_json(text: str | None, field: str = "params") -> JobSettings:
         return JobSettings.model_validate_json(text)
     except ValidationError as exc:
         raise validation_problem([
-            field_error([field, *err["loc"]], err["msg"], location="form")
+            field_error([field, *error_location(err["loc"])], err["msg"], location="form")
             for err in exc.errors(include_url=False)
         ]) from None
 

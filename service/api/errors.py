@@ -25,7 +25,7 @@ from ..core.problems import (
     problem_body,
     problem_from_fixture_error,
 )
-from ..models import Problem
+from ..models import Problem, error_location
 
 __all__ = [
     "PROBLEM_JSON", "install_problem_handler", "problem_openapi", "problem_response",
@@ -44,7 +44,7 @@ _HTTP_CODES = {400: "bad-request", 404: "not-found", 405: "method-not-allowed",
 def _validation_errors(exc: RequestValidationError) -> list[dict]:
     errors = []
     for err in exc.errors():
-        loc = list(err.get("loc", ()))
+        loc = error_location(err.get("loc", ()))
         location = str(loc.pop(0)) if loc else "body"
         errors.append(field_error(loc, err.get("msg", "invalid"), location=location))
     return errors

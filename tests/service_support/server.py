@@ -1,0 +1,117 @@
+"""A real service process for end-to-end tests: ``python -m service`` on a free loopback port.
+
+Settings go in through ``FIXTURE_*`` environment variables, exactly as an operator would set
+them; the data directory is a temporary folder, so every process starts from nothing unless
+a test restarts one on the same folder on purpose.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+
+REPO = Path(__file__).resolve().parents[2]
+
+#: Generous bounds on waits; they only stop a hung test, they measure nothing.
+START_TIMEOUT_S = 90.0
+
+
+def free_port() -> int:
+    """A loopback port that was free a moment ago (the server binds it next)."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+class ServiceProcess:
+    """One ``python -m service`` subprocess.
+
+    Parameters
+    ----------
+    data_dir : Path
+    **settings
+        Service settings, e.g. ``workers=1`` becomes ``FIXTURE_WORKERS=1``.
+    """
+
+    def __init__(self, data_dir: Path, **settings):
+        self.data_dir = Path(data_dir)
+        self.settings = {"workers": 2, "log_level": "info", **settings}
+        self.port: int | None = None
+        self.proc: subprocess.Popen | None = None
+        self.log_path = self.data_dir.parent / f"{self.data_dir.name}-server.log"
+        self._log = None
+
+    @property
+    def base_url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def start(self) -> ServiceProcess:
+        env = dict(os.environ)
+        env.update({f"FIXTURE_{k.upper()}": str(v) for k, v in self.settings.items()})
+        env["FIXTURE_DATA_DIR"] = str(self.data_dir)
+        env["FIXTURE_HOST"] = "127.0.0.1"
+        for attempt in range(3):
+            self.port = free_port()
+            env["FIXTURE_PORT"] = str(self.port)
+            self._log = open(self.log_path, "ab")
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "service"], cwd=REPO, env=env,
+                stdout=self._log, stderr=subprocess.STDOUT,
+            )
+            if self._wait_healthy():
+                return self
+            self.stop()
+            if attempt == 2:
+                raise RuntimeError(f"the service did not start; log:\n{self.log_text()}")
+        return self
+
+    def _wait_healthy(self) -> bool:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                return False  # e.g. the port was taken meanwhile: try another
+            try:
+                if httpx.get(self.base_url + "/healthz", timeout=2).status_code == 200:
+                    return True
+            except httpx.TransportError:
+                pass
+            time.sleep(0.1)
+        return False
+
+    def client(self, **kwargs) -> httpx.Client:
+        return httpx.Client(base_url=self.base_url, timeout=kwargs.pop("timeout", 60), **kwargs)
+
+    def stop(self) -> None:
+        """Graceful stop (SIGTERM), as an operator's service manager would do."""
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+        self._close_log()
+
+    def kill9(self) -> None:
+        """SIGKILL: no shutdown code runs, as in a crash or an OOM kill."""
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait(10)
+        self._close_log()
+
+    def _close_log(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+
+    def log_text(self) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")
+        except FileNotFoundError:
+            return ""

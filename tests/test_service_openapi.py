@@ -1,0 +1,67 @@
+"""The committed OpenAPI document matches the app, and documents every operation fully."""
+
+from __future__ import annotations
+
+import json
+
+from service.openapi_export import openapi_text
+from tests.service_support.server import REPO
+
+SPEC_PATH = REPO / "openapi" / "openapi.json"
+
+OPERATIONS = {
+    ("post", "/v1/meshes"): "uploadMesh",
+    ("get", "/v1/meshes/{mesh_id}"): "getMesh",
+    ("get", "/v1/meshes/{mesh_id}/stl"): "downloadMeshStl",
+    ("delete", "/v1/meshes/{mesh_id}"): "deleteMesh",
+    ("post", "/v1/jobs"): "createJob",
+    ("get", "/v1/jobs"): "listJobs",
+    ("get", "/v1/jobs/{job_id}"): "getJob",
+    ("post", "/v1/jobs/{job_id}:cancel"): "cancelJob",
+    ("get", "/v1/jobs/{job_id}/contact-mesh.stl"): "downloadContactMeshStl",
+    ("get", "/v1/jobs/{job_id}/contact-mesh.ply"): "downloadContactMeshPly",
+    ("post", "/v1/solve"): "solve",
+    ("get", "/healthz"): "healthz",
+    ("get", "/readyz"): "readyz",
+    ("get", "/metrics"): "metrics",
+    ("get", "/problems/{code}"): "getProblemType",
+}
+
+
+def test_committed_spec_matches_the_app():
+    assert SPEC_PATH.is_file(), "openapi/openapi.json is missing: run `make openapi`"
+    assert SPEC_PATH.read_text(encoding="utf-8") == openapi_text(), (
+        "openapi/openapi.json is out of date with the app: run `make openapi` and commit it"
+    )
+
+
+def test_operation_ids_are_the_stable_ones():
+    spec = json.loads(openapi_text())
+    found = {(method, path): op["operationId"]
+             for path, item in spec["paths"].items() for method, op in item.items()}
+    assert found == OPERATIONS
+
+
+def test_every_response_has_a_documented_body():
+    spec = json.loads(openapi_text())
+    for path, item in spec["paths"].items():
+        for method, op in item.items():
+            for status, response in op["responses"].items():
+                if status == "204":
+                    assert "content" not in response
+                    continue
+                content = response.get("content")
+                assert content, f"{method} {path} {status} has no documented body"
+                for media, body in content.items():
+                    assert body.get("schema"), f"{method} {path} {status} {media}: no schema"
+                if int(status) >= 400:
+                    assert list(content) == ["application/problem+json"], (method, path, status)
+
+
+def test_job_body_schema_names_the_issue_fields():
+    schemas = json.loads(openapi_text())["components"]["schemas"]
+    assert set(schemas["Job"]["properties"]) == {
+        "id", "mesh_id", "params", "status", "progress", "created_at", "started_at",
+        "finished_at", "attempts", "error", "result"}
+    assert schemas["JobStatus"]["enum"] == ["queued", "running", "succeeded", "failed",
+                                            "cancelled"]
