@@ -150,25 +150,56 @@ def edge_adjacency(faces: np.ndarray) -> sp.csr_array:
     return sp.csr_array((data, (np.r_[i, j], np.r_[j, i])), shape=(n, n))
 
 
-def _choose_h(part: Part, target: int) -> float:
+def _choose_h(part: Part, target: int, rng_seed: int = 0) -> float:
     mesh = part.mesh
-    if len(mesh.faces) >= target:
+    n_faces = len(mesh.faces)
+    if n_faces >= target:
         return float("inf")
-    # An equilateral triangle of side h has area 0.433 h^2; edge splitting makes triangles
-    # about half that on average, hence the factor. Then correct once from the real count.
+    # Splits depend only on edge lengths, and a shared edge has one length, so each face's
+    # children are a function of that face alone: the count for any h is a sum over faces,
+    # estimated without bias on a sample of them. Only the final refinement is done in full.
+    if n_faces > _SAMPLE_FACES:
+        rng = np.random.default_rng(rng_seed)
+        sample = np.sort(rng.choice(n_faces, _SAMPLE_FACES, replace=False))
+        factor = n_faces / _SAMPLE_FACES
+    else:
+        sample, factor = np.arange(n_faces), 1.0
+    faces = mesh.faces[sample]
     h = float(np.sqrt(mesh.area / (0.25 * target)))
-    # The count falls as h^-p with p = 2 while triangles are much larger than h and less
-    # when many are already small: a secant in log-log space finds h in a few refinements.
-    power, last = 2.0, None
-    for _ in range(8):
-        n = len(refine(mesh.vertices, mesh.faces, h)[1])
-        if abs(n - target) <= 0.1 * target:
-            break
+    # The count falls as h^-p with p = 2 while triangles are much larger than h and less when
+    # many are already small: secant steps in log-log space until the target is bracketed,
+    # then geometric bisection (the count is a step function of h: a uniform mesh jumps 4x).
+    power, last, lo, hi = 2.0, None, None, None
+    for _ in range(16):
+        n = factor * _child_count(mesh.vertices, faces, h)
+        if abs(n - target) <= 0.05 * target:
+            return h
+        if n > target:
+            lo = (h, n)  # h too small
+        else:
+            hi = (h, n)
+        if lo and hi:
+            if hi[0] / lo[0] < 1.002:
+                break
+            h = float(np.sqrt(lo[0] * hi[0]))
+            continue
         if last is not None and last[1] != n and last[0] != h:
             power = float(np.clip(-np.log(n / last[1]) / np.log(h / last[0]), 0.3, 2.5))
         last = (h, n)
         h *= float((n / target) ** (1.0 / power))
-    return h
+    found = [x for x in (lo, hi) if x is not None]
+    return min(found, key=lambda x: abs(np.log(x[1] / target)))[0]
+
+
+_SAMPLE_FACES = 400
+
+
+def _child_count(vertices, faces, h) -> int:
+    """Number of triangles :func:`refine` makes of ``faces`` (refined independently)."""
+    # Give each face its own vertices so the faces refine independently of one another.
+    tri = vertices[faces].reshape(-1, 3)
+    own = np.arange(len(tri)).reshape(-1, 3)
+    return len(refine(tri, own, h)[1])
 
 
 def build_contact_set(

@@ -89,6 +89,32 @@ def infeasibility_certificate(
     t, _, relative = weakest_twist(W)
     if relative < RANK_TOL:
         return Certificate("free_twist", t, float(np.min(W @ t)))
+    # Constraint generation: the LP on a sample of the rows, then on the rows its answer
+    # violates, until the answer holds for all of them. If the origin is strictly inside the
+    # hull of a subset it is inside the hull of all, so an infeasible sub-LP ends it at once.
+    rng = np.random.default_rng(0)
+    rows = rng.choice(len(W), min(len(W), _LP_SAMPLE), replace=False)
+    for _ in range(50):
+        e = _separating(W[rows])
+        if e is None:
+            return None
+        margin_all = W @ e
+        violated = np.flatnonzero(margin_all < -tolerances.feasibility * 1e3)
+        if not len(violated):
+            return Certificate("separating_hyperplane", e, float(margin_all.min()))
+        worst = violated[np.argsort(margin_all[violated])[:_LP_SAMPLE]]
+        rows = np.union1d(rows, worst)
+    e = _separating(W)
+    if e is None:
+        return None
+    return Certificate("separating_hyperplane", e, float(np.min(W @ e)))
+
+
+_LP_SAMPLE = 5000
+
+
+def _separating(W: np.ndarray, tol: float = 1e-6) -> np.ndarray | None:
+    """Unit ``e`` with ``W e >= -tol``, or None when the LP proves there is none."""
     # Normalising by the mean wrench keeps |e| >= 1/max|w|, so HiGHS's absolute feasibility
     # tolerance is also a relative one; the answer is checked again on the unit vector.
     mean = W.mean(axis=0)
@@ -104,7 +130,6 @@ def infeasibility_certificate(
     if res.status != 0:
         return None
     e = res.x / np.linalg.norm(res.x)
-    margin = float(np.min(W @ e))
-    if margin < -tolerances.feasibility * 1e3:
+    if float(np.min(W @ e)) < -tol:
         return None  # only approximately feasible: not a proof, let the search decide
-    return Certificate("separating_hyperplane", e, margin)
+    return e

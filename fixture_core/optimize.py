@@ -98,18 +98,28 @@ def _swap_scores(ZT, a, b, movable, eps):
     return out
 
 
-def _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps):
-    """Best single swap among candidates ``pool[rows]``: (quality, pool row, vertex)."""
-    ZT = s.a @ Wp[rows].T + s.b[:, None]  # (7, P)
-    score = _swap_scores(ZT, s.a, s.b, mask, eps)
-    if min_distance > 0:
-        cand = pool[rows]
-        d2 = ((points[None, contacts, :] - points[cand, None, :]) ** 2).sum(-1).T
-        close = (d2 < min_distance**2).astype(np.int64)  # (7, P)
-        # Swapping m is allowed only if no *other* contact is too close.
-        score[(close.sum(0, keepdims=True) - close) > 0] = -np.inf
-    m, k = np.unravel_index(int(np.argmax(score)), score.shape)
-    return float(score[m, k]), int(pool[rows[k]]), int(m)
+def _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps, floor=-np.inf):
+    """Best single swap among candidates ``pool[rows]`` beating ``floor``: (quality, row of W, vertex)."""
+    best = (floor, -1, -1)
+    # Blocks of columns keep the (7, block) temporaries in cache: several times faster than
+    # one pass over a million candidates, and the memory stays bounded.
+    for start in range(0, len(rows), _BLOCK):
+        block = rows[start:start + _BLOCK]
+        ZT = s.a @ Wp[block].T + s.b[:, None]  # (7, P)
+        score = _swap_scores(ZT, s.a, s.b, mask, eps)
+        if min_distance > 0:
+            cand = pool[block]
+            d2 = ((points[None, contacts, :] - points[cand, None, :]) ** 2).sum(-1).T
+            close = (d2 < min_distance**2).astype(np.int64)  # (7, P)
+            # Swapping m is allowed only if no *other* contact is too close.
+            score[(close.sum(0, keepdims=True) - close) > 0] = -np.inf
+        m, k = np.unravel_index(int(np.argmax(score)), score.shape)
+        if score[m, k] > best[0]:
+            best = (float(score[m, k]), int(pool[block[k]]), int(m))
+    return best
+
+
+_BLOCK = 8192
 
 
 def optimize_exact(
@@ -162,7 +172,7 @@ def optimize_exact(
             break
         mask = movable.copy()
         mask[q_idx] = False  # the facet opposite q survives a swap of q: no gain possible
-        best = _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps)
+        best = _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps, floor)
         evaluated += len(rows) * int(mask.sum())
         q_new, k, m = best
         if not q_new > floor:

@@ -28,6 +28,8 @@ from .wrench import default_torque_scale, twist_of_singular_vector, wrenches
 __all__ = ["solve", "validate_params", "MAX_CONTACTS"]
 
 MAX_CONTACTS = 64
+#: Above twice this many allowed candidates, each start first works on a random sample.
+COARSE_CANDIDATES = 50_000
 _OPTIMIZERS = {"exact": optimize_exact, "paper": optimize_paper}
 
 
@@ -241,16 +243,36 @@ def solve(
     iters = {"search": [], "optimize": [], "search_restarts": [], "search_alternatives": []}
     for r in range(params["restarts"]):
         rng = np.random.default_rng([params["seed"], r])
-        init = initial_fixture(
-            W, pool, fixed_rows, rng, P, params["min_distance"], tolerances=tolerances,
-            progress=lambda ph, it, q: report(ph, it),
-        )
+        # Coarse to fine on large candidate sets: Algorithms 1 and 2 on a random sample, then
+        # Algorithm 2 again on samples four times larger, ending on every candidate. The end
+        # point is still a local optimum over all single swaps of the full set; most steps
+        # just cost less.
+        levels = _levels(pool, rng)
+        try:
+            init = initial_fixture(
+                W, levels[0], fixed_rows, rng, P, params["min_distance"], tolerances=tolerances,
+                progress=lambda ph, it, q: report(ph, it),
+            )
+        except NoFormClosureError:
+            if len(levels) == 1:
+                raise
+            init = initial_fixture(
+                W, pool, fixed_rows, rng, P, params["min_distance"], tolerances=tolerances,
+                progress=lambda ph, it, q: report(ph, it),
+            )
         clock.lap("search")
         movable = init.contacts < N
-        opt = optimizer(
-            W, init.contacts, movable, pool, P, params["min_distance"], tolerances=tolerances,
-            progress=lambda ph, it, q: report(ph, it, q),
-        )
+        opt = None
+        for level in levels:
+            step = optimizer(
+                W, init.contacts if opt is None else opt.contacts, movable, level, P,
+                params["min_distance"], tolerances=tolerances,
+                progress=lambda ph, it, q: report(ph, it, q),
+            )
+            if opt is not None:
+                step = type(step)(step.contacts, step.quality, opt.history + step.history[1:],
+                                  opt.evaluated + step.evaluated)
+            opt = step
         if n > 7:
             opt = optimize_hull(
                 W, opt.contacts, movable, pool, P, n, params["min_distance"],
@@ -347,12 +369,24 @@ def solve(
         "candidates_allowed": int(len(pool)),
         "fixed_snap_distance": _list(fx.snap_distance),
         "upper_bound": ub_info,
+        "coarse_to_fine": bool(len(pool) > 2 * COARSE_CANDIDATES),
         "quality_history": [float(q) for q in best.history],
     }
     frame = Frame(tuple(center), float(L), N, cs.max_edge,
                   "center_of_mass" if part.watertight else "surface_centroid")
     return FixtureResult(fixture, initial, tuple(alts), icr, ub, frame, tuple(warnings), stats,
                          twist, part, cs)
+
+
+def _levels(pool: np.ndarray, rng: np.random.Generator) -> list:
+    """Nested random samples of ``pool``, each four times larger, the last one ``pool`` itself."""
+    sizes = []
+    size = COARSE_CANDIDATES
+    while 2 * size < len(pool):
+        sizes.append(size)
+        size *= 4
+    order = rng.permutation(len(pool))
+    return [np.sort(pool[order[:k]]) for k in sizes] + [pool]
 
 
 def _list(a):
