@@ -187,3 +187,29 @@ def test_metrics_render_prometheus_text():
     assert 'fixture_solve_seconds_bucket{outcome="succeeded",le="0.5"} 1' in text
     assert 'fixture_solve_seconds_bucket{outcome="succeeded",le="0.25"} 0' in text
     assert "fixture_upload_bytes_total 100" in text and "fixture_queue_depth 4" in text
+
+
+def test_unexpected_errors_are_500_problems_without_traceback():
+    import anyio
+    import httpx
+
+    from service.main import create_app
+
+    app = create_app(Settings(_env_file=None))
+
+    @app.get("/boom")
+    def boom():
+        raise RuntimeError("secret internals")
+
+    async def call():
+        # The ASGI transport does not run the lifespan: this route needs no data directory.
+        transport = httpx.ASGITransport(app=app, raise_app_exceptions=False)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t") as c:
+            return await c.get("/boom")
+
+    response = anyio.run(call)
+    assert response.status_code == 500
+    assert response.headers["content-type"] == "application/problem+json"
+    body = response.json()
+    assert body["type"] == "/problems/internal-error" and body["instance"] == "/boom"
+    assert "secret" not in response.text and "Traceback" not in response.text

@@ -1,7 +1,9 @@
-"""pytest fixtures for the service tests; test modules import the ones they use.
+"""pytest fixtures for the service tests, made per test module.
 
-Fixtures here are module-scoped: each test module gets its own server process and data
-directory, so modules cannot disturb each other's queues.
+A module binds them with ``service = service_fixture()`` and ``client = client_fixture()``
+(importing fixture functions instead would trip the linter's redefinition check on every
+test argument). The server fixture is module-scoped: each test module gets its own server
+process and data directory, so modules cannot disturb each other's queues.
 """
 
 from __future__ import annotations
@@ -11,15 +13,24 @@ import pytest
 from .server import ServiceProcess
 
 
-@pytest.fixture(scope="module")
-def service(tmp_path_factory):
-    """A running service with two workers and a fresh data directory."""
-    proc = ServiceProcess(tmp_path_factory.mktemp("service") / "data", workers=2).start()
-    yield proc
-    proc.stop()
+def service_fixture(**settings):
+    """A module-scoped fixture: a running service (two workers by default), fresh data."""
+
+    @pytest.fixture(scope="module")
+    def service(tmp_path_factory):
+        proc = ServiceProcess(tmp_path_factory.mktemp("service") / "data", **settings).start()
+        yield proc
+        proc.stop()
+
+    return service
 
 
-@pytest.fixture
-def client(service):
-    with service.client() as c:
-        yield c
+def client_fixture():
+    """A function-scoped ``httpx.Client`` on the module's ``service``."""
+
+    @pytest.fixture
+    def client(service):
+        with service.client() as c:
+            yield c
+
+    return client
