@@ -86,35 +86,57 @@ def section_pipeline(runs):
           f"(incl. contact set, feasibility LP) {tot * 1e3:.1f} ms; median quality {med([x[2] for x in rows]):.4f}; "
           f"median Algorithm 2 iterations {med([x[3] for x in rows])}. Paper: 25 s (Matlab, Pentium IV).")
 
-def _scaling_child(n):
+def _scaling_child(n, native):
     import tracemalloc
 
-    part = fc.load_part(paper_box(3422))
     tracemalloc.start()
     t = time.perf_counter()
-    r = fc.solve(part, target_candidates=n, restarts=1, upper_bound=False)
-    wall = time.perf_counter() - t
+    if native:
+        part = fc.load_part(paper_box(n))  # n triangles: the candidates are the input itself
+        target = 1
+    else:
+        part = fc.load_part(paper_box(3422))
+        target = n
+    load = time.perf_counter() - t
+    runs = [fc.solve(part, target_candidates=target, restarts=1, upper_bound=False, seed=s)
+            for s in range(3)]
     _, peak = tracemalloc.get_traced_memory()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(json.dumps({"n": len(r.contact_set), "wall": wall, "sec": r.stats["seconds"],
-                      "peak_traced_mib": peak / 2**20, "max_rss_mib": rss, "quality": r.quality}))
+    sec = {p: med([r.stats["seconds"].get(p, 0.0) for r in runs]) for p in PHASES}
+    print(json.dumps({"n": len(runs[0].contact_set), "sec": sec, "build": load,
+                      "peak_traced_mib": peak / 2**20, "max_rss_mib": rss,
+                      "quality": med([r.quality for r in runs]),
+                      "qualities": [r.quality for r in runs],
+                      "totals": [r.stats["seconds"]["total"] for r in runs]}))
+
 
 def section_scaling():
-    print("\n## Scaling (3,422-triangle box refined to N candidates, one start, no upper bound)\n")
-    print("Each size in its own process; peak = numpy/Python allocations traced by tracemalloc, "
-          "max RSS includes the interpreter and libraries.\n")
-    head = ["target", "candidates", "contact set s", "feasibility s", "search s", "optimize s",
-            "regions s", "total s", "us / candidate", "peak traced MiB", "max RSS MiB", "quality"]
+    print("\n## Scaling: time and memory against the number of candidates (one start, no upper bound)\n")
+    print("Each size in its own process. *Native*: a box meshed with exactly N triangles, used as "
+          "they are (the candidates are the input). *Refined*: the 3,422-triangle box refined to "
+          "about N candidates (conforming midpoint splits, so the count moves in steps). Peak = "
+          "allocations traced by tracemalloc (includes building the mesh); max RSS includes the "
+          "interpreter and libraries. `total` is the solve() call, after the part is loaded; phase "
+          "columns and quality are medians of seeds 0, 1, 2.\n")
+    head = ["input", "candidates", "contact set s", "feasibility s", "search s", "optimize s",
+            "regions s", "total s", "us / candidate", "peak traced MiB", "max RSS MiB", "quality",
+            "totals (3 seeds) s"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
-    for n in (1_000, 10_000, 100_000, 1_000_000):
-        out = subprocess.run([sys.executable, __file__, "--scaling-child", str(n)], capture_output=True,
-                             text=True, check=True).stdout
-        d = json.loads(out.strip().splitlines()[-1])
-        s = d["sec"]
-        row = [n, d["n"], *[f"{s[p]:.3f}" for p in ("contact_set", "feasibility", "search", "optimize", "regions", "total")],
-               f"{s['total'] / d['n'] * 1e6:.2f}", f"{d['peak_traced_mib']:.0f}", f"{d['max_rss_mib']:.0f}", f"{d['quality']:.4f}"]
-        print("| " + " | ".join(map(str, row)) + " |", flush=True)
+    for native in (True, False):
+        for n in (1_000, 10_000, 100_000, 1_000_000):
+            if not native and n < 3422:
+                continue
+            out = subprocess.run([sys.executable, __file__, "--scaling-child", str(n)] + (["--native"] if native else []),
+                                 capture_output=True, text=True, check=True).stdout
+            d = json.loads(out.strip().splitlines()[-1])
+            s = d["sec"]
+            label = f"native {n}" if native else f"refined to ~{n}"
+            row = [label, d["n"], *[f"{s[p]:.3f}" for p in ("contact_set", "feasibility", "search", "optimize", "regions", "total")],
+                   f"{s['total'] / d['n'] * 1e6:.2f}", f"{d['peak_traced_mib']:.0f}", f"{d['max_rss_mib']:.0f}", f"{d['quality']:.4f}",
+                   " / ".join(f"{t:.2f}" for t in d["totals"])]
+            print("| " + " | ".join(map(str, row)) + " |", flush=True)
+
 
 def random_baseline(part, seconds, seed=0, batch=4096, target_candidates=20_000):
     """Best closed-form quality of uniform random 7-subsets of the same candidates in ``seconds``."""
@@ -169,9 +191,10 @@ def main():
     ap.add_argument("--sections", default="meshes,pipeline,scaling,baseline,methods")
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--scaling-child", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--native", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.scaling_child:
-        _scaling_child(args.scaling_child)
+        _scaling_child(args.scaling_child, args.native)
         return
 
     print(f"# fixture_core benchmarks\n\nMachine: {platform.machine()}, {os.cpu_count()} cores, Python "

@@ -179,7 +179,7 @@ def _choose_h(part: Part, target: int, rng_seed: int = 0) -> float:
         else:
             hi = (h, n)
         if lo and hi:
-            if hi[0] / lo[0] < 1.002:
+            if hi[0] / lo[0] < 1.02:
                 break
             h = float(np.sqrt(lo[0] * hi[0]))
             continue

@@ -17,7 +17,7 @@ from .errors import InvalidParameterError, NoFormClosureError, SolveCancelled
 from .feasibility import infeasibility_certificate, weakest_twist
 from .optimize import METHODS, optimize_exact, optimize_hull, optimize_paper
 from .part import load_part
-from .quality import hull_quality
+from .quality import quality as exact_quality
 from .regions import ZONES, contact_regions
 from .result import ICR, Contact, Fixture, FixtureResult, Frame, Region
 from .search import initial_fixture
@@ -289,12 +289,9 @@ def solve(
     order = sorted(range(len(runs)), key=lambda i: -runs[i][1].quality)
     best_init, best = runs[order[0]]
 
-    def fixture_of(idx, q=None):
-        idx = np.asarray(idx)
-        if q is None:
-            q, ok = hull_quality(W[idx], tolerances) if len(idx) > 7 else (None, None)
+    def fixture_of(idx):
         items = []
-        for row in idx:
+        for row in np.asarray(idx):
             if row >= N:
                 j = row - N
                 items.append(Contact(int(fx.candidates[j]), int(fx.faces[j]),
@@ -302,9 +299,9 @@ def solve(
             else:
                 items.append(Contact(int(row), int(cs.source_face[row]), tuple(cs.points[row]),
                                      tuple(cs.normals[row]), False))
-        from .quality import quality as exact_quality
-        qq, ok = exact_quality(W[idx], tolerances)
-        return Fixture(tuple(items), float(qq), bool(ok))
+        # Recomputed from the returned contacts, so the reported quality is the real one.
+        q, ok = exact_quality(W[idx], tolerances)
+        return Fixture(tuple(items), float(q), bool(ok))
 
     fixture = fixture_of(best.contacts)
     initial = fixture_of(best_init.contacts)
