@@ -38,6 +38,9 @@ __all__ = ["PROGRESS_INTERVAL_S", "run_job", "solver_kwargs"]
 #: Least time between two progress messages; the solver reports every iteration.
 PROGRESS_INTERVAL_S = 0.2
 _PARENT_POLL_S = 0.5
+#: Niceness added to worker processes (bench_service.py: poll p99 7 ms instead of 230 ms
+#: with both cores solving).
+WORKER_NICE = 10
 
 
 def solver_kwargs(params: dict) -> dict:
@@ -74,6 +77,9 @@ def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
         Where to write ``contact-mesh.stl`` and ``contact-mesh.ply``.
     max_triangles : int
     """
+    # Solving is batch work: below the API process in CPU priority, so that polls and
+    # uploads are answered promptly even when every core runs a solver.
+    os.nice(WORKER_NICE)
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
     pid = os.getpid()
     last = {"phase": None, "time": 0.0}

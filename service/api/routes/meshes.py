@@ -117,8 +117,9 @@ async def upload_mesh(
 
 @router.get("/{mesh_id}", operation_id="getMesh", name="getMesh", response_model=Mesh,
             responses=problem_responses("mesh-not-found"))
-def get_mesh(mesh_id: str, store: MeshStoreDep) -> JSONResponse:
+async def get_mesh(mesh_id: str, store: MeshStoreDep) -> JSONResponse:
     """What loading the file found: triangle counts, watertightness, bounding box, ..."""
+    # On the event loop like GET /v1/jobs/{id}: one WAL read by primary key.
     return JSONResponse(mesh_body(store.require(mesh_id)))
 
 
