@@ -1,0 +1,36 @@
+# fixture-service: the HTTP API (python -m service) with its solver worker processes.
+#   docker build -t fixture-service .
+#   docker run -p 8000:8000 -v fixture-data:/data fixture-service
+FROM python:3.11-slim
+
+# FIXTURE_HOST: all interfaces inside the container (the embedded default is loopback only).
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    FIXTURE_HOST=0.0.0.0 \
+    FIXTURE_PORT=8000 \
+    FIXTURE_DATA_DIR=/data
+
+# The same install as the README, as root into the image's site-packages.
+WORKDIR /src
+COPY pyproject.toml README.md ./
+COPY fixture_core ./fixture_core
+COPY service ./service
+RUN pip install . && rm -rf /src
+
+# Run as an unprivileged user that owns only the data volume.
+RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin fixture \
+    && mkdir -p /data && chown fixture:fixture /data
+USER fixture
+WORKDIR /home/fixture
+VOLUME ["/data"]
+EXPOSE 8000
+
+# Liveness through the service's own endpoint; python is the only tool the image is sure of.
+HEALTHCHECK --interval=30s --timeout=5s --start-period=30s --retries=3 \
+    CMD ["python", "-c", "import os, urllib.request; urllib.request.urlopen('http://127.0.0.1:%s/healthz' % os.environ.get('FIXTURE_PORT', '8000'), timeout=4)"]
+
+# uvicorn via the service's entry point: FIXTURE_HOST, FIXTURE_PORT and the other
+# FIXTURE_* settings apply. Exec form, so SIGTERM reaches it and running jobs are re-queued.
+CMD ["python", "-m", "service"]
