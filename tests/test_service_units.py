@@ -213,3 +213,13 @@ def test_unexpected_errors_are_500_problems_without_traceback():
     body = response.json()
     assert body["type"] == "/problems/internal-error" and body["instance"] == "/boom"
     assert "secret" not in response.text and "Traceback" not in response.text
+
+
+def test_retention_purges_only_old_finished_jobs(queue):
+    old, _ = queue.submit("m", {}, 1.0)
+    queue.claim_next()
+    assert queue.finish(old.id, 1, JobStatus.succeeded, result_json="{}")
+    waiting, _ = queue.submit("m", {}, 1.0)
+    assert queue.purge_finished(time.time() - 3600) == []
+    assert queue.purge_finished(time.time() + 1) == [old.id]
+    assert queue.get(old.id) is None and queue.get(waiting.id) is not None

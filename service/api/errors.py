@@ -15,6 +15,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 
 import fixture_core as fc
 
@@ -63,6 +64,10 @@ def _problem_of(exc: Exception) -> tuple[dict, int, dict]:
         body = problem_body("validation-error", f"invalid field{'s' if len(errors) > 1 else ''}:"
                                                 f" {names}", errors=errors)
         return body, 422, {}
+    if isinstance(exc, ClientDisconnect):
+        # Nobody reads this answer; a 400 keeps it out of the error log.
+        return problem_body("bad-request", "the client disconnected before the request body "
+                                           "ended"), 400, {}
     if isinstance(exc, StarletteHTTPException):
         status = exc.status_code
         code = _HTTP_CODES.get(status)

@@ -25,6 +25,7 @@ __all__ = [
 ]
 
 PROBLEM_BASE = "/problems/"
+_STANDARD_MEMBERS = frozenset({"type", "title", "status", "detail", "instance"})
 
 
 @dataclass(frozen=True)
@@ -111,7 +112,10 @@ def problem_body(code: str, detail: str, *, status: int | None = None, **extensi
         body["status"] = status
     body["detail"] = detail
     for key, value in extensions.items():
-        body[key] = _plain(value)
+        # Extension members never replace the standard ones (a core error detail named
+        # "status" must not change the HTTP status a client reads).
+        if key not in _STANDARD_MEMBERS:
+            body[key] = _plain(value)
     return body
 
 

@@ -24,7 +24,8 @@ def healthz() -> dict:
 
 @router.get(
     "/readyz",
-    operation_id="readyz", name="readyz",
+    operation_id="readyz",
+    name="readyz",
     response_model=Readiness,
     responses=problem_responses("not-ready"),
 )
@@ -57,7 +58,8 @@ def readyz(services: ServicesDep) -> JSONResponse:
 
 @router.get(
     "/metrics",
-    operation_id="metrics", name="metrics",
+    operation_id="metrics",
+    name="metrics",
     response_class=PlainTextResponse,
     responses={200: {"content": {PROMETHEUS_TEXT: {"schema": {"type": "string"}}},
                      "description": "Prometheus text exposition format 0.0.4"}},
@@ -69,7 +71,8 @@ def metrics(services: ServicesDep) -> PlainTextResponse:
 
 @router.get(
     "/problems/{code}",
-    operation_id="getProblemType", name="getProblemType",
+    operation_id="getProblemType",
+    name="getProblemType",
     responses=problem_responses("not-found"),
 )
 def problem_type(code: str) -> dict:

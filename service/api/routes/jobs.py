@@ -47,7 +47,8 @@ def submit_job(services: Services, mesh_id: str, job_settings: JobSettings,
 
 @router.post(
     "",
-    operation_id="createJob", name="createJob",
+    operation_id="createJob",
+    name="createJob",
     status_code=202,
     response_model=Job,
     responses={202: _ACCEPTED,
@@ -67,7 +68,8 @@ def create_job(body: JobCreate, request: Request, services: ServicesDep,
 
 @router.get(
     "",
-    operation_id="listJobs", name="listJobs",
+    operation_id="listJobs",
+    name="listJobs",
     response_model=JobList,
     responses=problem_responses("validation-error"),
 )
@@ -94,7 +96,8 @@ def list_jobs(
 
 @router.get(
     "/{job_id}",
-    operation_id="getJob", name="getJob",
+    operation_id="getJob",
+    name="getJob",
     response_model=Job,
     responses={200: {"headers": {"Retry-After": {"schema": {"type": "integer"},
                                                  "description": "While not finished"}}},
@@ -110,7 +113,8 @@ async def get_job(job_id: str, request: Request, queue: QueueDep):
 
 @router.post(
     "/{job_id}:cancel",
-    operation_id="cancelJob", name="cancelJob",
+    operation_id="cancelJob",
+    name="cancelJob",
     response_model=Job,
     responses=problem_responses("job-not-found", "job-finished"),
 )
@@ -137,23 +141,31 @@ def _contact_mesh(services: Services, job_id: str, ext: str, media_type: str) ->
 _MESH_NOTE = "Triangle k is candidate k of the job's result"
 
 
-@router.get("/{job_id}/contact-mesh.stl", operation_id="downloadContactMeshStl", name="downloadContactMeshStl",
-            response_class=FileResponse,
-            responses={200: {"content": {"model/stl": {"schema": {"type": "string",
-                                                                  "format": "binary"}}},
-                             "description": _MESH_NOTE},
-                       **problem_responses("job-not-found", "result-not-available")})
+def _mesh_download(media_type: str) -> dict:
+    return {200: {"content": {media_type: {"schema": {"type": "string", "format": "binary"}}},
+                  "description": _MESH_NOTE},
+            **problem_responses("job-not-found", "result-not-available")}
+
+
+@router.get(
+    "/{job_id}/contact-mesh.stl",
+    operation_id="downloadContactMeshStl",
+    name="downloadContactMeshStl",
+    response_class=FileResponse,
+    responses=_mesh_download("model/stl"),
+)
 def contact_mesh_stl(job_id: str, services: ServicesDep) -> FileResponse:
     """The refined contact mesh as binary STL, for colouring regions by candidate."""
     return _contact_mesh(services, job_id, "stl", "model/stl")
 
 
-@router.get("/{job_id}/contact-mesh.ply", operation_id="downloadContactMeshPly", name="downloadContactMeshPly",
-            response_class=FileResponse,
-            responses={200: {"content": {"application/ply": {"schema": {"type": "string",
-                                                                        "format": "binary"}}},
-                             "description": _MESH_NOTE},
-                       **problem_responses("job-not-found", "result-not-available")})
+@router.get(
+    "/{job_id}/contact-mesh.ply",
+    operation_id="downloadContactMeshPly",
+    name="downloadContactMeshPly",
+    response_class=FileResponse,
+    responses=_mesh_download("application/ply"),
+)
 def contact_mesh_ply(job_id: str, services: ServicesDep) -> FileResponse:
     """The refined contact mesh as binary PLY (same triangles and order as the STL)."""
     return _contact_mesh(services, job_id, "ply", "application/ply")

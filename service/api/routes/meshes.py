@@ -86,7 +86,8 @@ async def store_stl(services: Services, upload: ReceivedFile, units: str | None
 
 @router.post(
     "",
-    operation_id="uploadMesh", name="uploadMesh",
+    operation_id="uploadMesh",
+    name="uploadMesh",
     summary="Upload an STL (multipart field 'file' or raw body)",
     status_code=201,
     response_model=Mesh,
@@ -115,8 +116,13 @@ async def upload_mesh(
                         headers={"Location": location})
 
 
-@router.get("/{mesh_id}", operation_id="getMesh", name="getMesh", response_model=Mesh,
-            responses=problem_responses("mesh-not-found"))
+@router.get(
+    "/{mesh_id}",
+    operation_id="getMesh",
+    name="getMesh",
+    response_model=Mesh,
+    responses=problem_responses("mesh-not-found"),
+)
 async def get_mesh(mesh_id: str, store: MeshStoreDep) -> JSONResponse:
     """What loading the file found: triangle counts, watertightness, bounding box, ..."""
     # On the event loop like GET /v1/jobs/{id}: one WAL read by primary key.
@@ -125,7 +131,8 @@ async def get_mesh(mesh_id: str, store: MeshStoreDep) -> JSONResponse:
 
 @router.get(
     "/{mesh_id}/stl",
-    operation_id="downloadMeshStl", name="downloadMeshStl",
+    operation_id="downloadMeshStl",
+    name="downloadMeshStl",
     response_class=FileResponse,
     responses={200: {"content": {"model/stl": _BINARY}, "description": "The uploaded bytes"},
                **problem_responses("mesh-not-found")},
@@ -137,9 +144,14 @@ def download_mesh(mesh_id: str, store: MeshStoreDep) -> FileResponse:
                         filename=mesh.filename or f"{mesh.id}.stl")
 
 
-@router.delete("/{mesh_id}", operation_id="deleteMesh", name="deleteMesh", status_code=204,
-               response_class=Response,
-               responses=problem_responses("mesh-not-found", "mesh-in-use"))
+@router.delete(
+    "/{mesh_id}",
+    operation_id="deleteMesh",
+    name="deleteMesh",
+    status_code=204,
+    response_class=Response,
+    responses=problem_responses("mesh-not-found", "mesh-in-use"),
+)
 def delete_mesh(mesh_id: str, store: MeshStoreDep) -> Response:
     """Delete a mesh; refused (409) while a job on it is queued or running.
 

@@ -48,7 +48,8 @@ _SOLVE_BODY = {
 
 @router.post(
     "/v1/solve",
-    operation_id="solve", name="solve",
+    operation_id="solve",
+    name="solve",
     status_code=202,
     response_model=Job,
     openapi_extra={"requestBody": _SOLVE_BODY},
@@ -87,5 +88,7 @@ async def solve(
     deadline = time.monotonic() + wait
     while not job.finished and time.monotonic() < deadline:
         await anyio.sleep(min(_POLL_S, max(0.0, deadline - time.monotonic())))
-        job = await to_thread.run_sync(services.queue.require, job.id)
+        if await request.is_disconnected():
+            break  # the job stays queued; only the wait is abandoned
+        job = services.queue.require(job.id)  # a WAL read, as in GET /v1/jobs/{id}
     return job_response(request, job, 200 if job.finished else 202)
