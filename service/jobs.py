@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 
 from .core.db import Database
-from .core.problems import ProblemError
+from .core.problems import ProblemError, field_error, validation_problem
 
 __all__ = ["ACTIVE", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
 
@@ -118,7 +118,8 @@ class JobQueue:
         Raises
         ------
         ProblemError
-            ``idempotency-key-reused`` (422), ``mesh-not-found``, ``queue-full`` (503).
+            ``idempotency-key-reused`` (422), ``validation-error`` (422: the mesh is gone),
+            ``queue-full`` (503).
         """
         with self.db.transaction() as tx:
             if idempotency_key is not None:
@@ -136,8 +137,7 @@ class JobQueue:
                     return JobRecord.from_row(row), False
             if tx.execute("SELECT 1 FROM meshes WHERE id = ?", (mesh_id,)).fetchone() is None:
                 # Checked again inside the transaction: the mesh may have just been deleted.
-                raise ProblemError("mesh-not-found", f"no mesh with id {mesh_id!r}",
-                                   mesh_id=mesh_id)
+                raise validation_problem([field_error(["mesh_id"], f"no mesh with id {mesh_id}")])
             queued = tx.execute("SELECT COUNT(*) FROM jobs WHERE status = 'queued'").fetchone()[0]
             if queued >= self.queue_limit:
                 raise ProblemError(
