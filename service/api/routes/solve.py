@@ -56,8 +56,9 @@ _SOLVE_BODY = {
     responses={
         200: {"model": Job, "description": "The job finished within ?wait"},
         202: {"description": "The job is queued or running; Location is its URL"},
-        **problem_responses("bad-request", "payload-too-large", "unsupported-media-type",
-                            "invalid-mesh", "validation-error", "idempotency-key-reused",
+        **problem_responses("bad-request", "mesh-units-conflict", "payload-too-large",
+                            "unsupported-media-type", "invalid-mesh", "validation-error",
+                            "idempotency-key-reused",
                             "queue-full"),
     },
 )
