@@ -41,6 +41,8 @@ class Part:
     watertight : bool
     winding_repaired : bool
         Some faces were flipped to make the winding consistent or outward.
+    bodies : int
+        Connected components (more than one is fixtured as one rigid part, with a warning).
     center_of_mass : (3,) float64
         Of the solid when watertight, else the area-weighted surface centroid.
     volume : float or None
@@ -58,6 +60,7 @@ class Part:
     dropped_duplicate: int
     watertight: bool
     winding_repaired: bool
+    bodies: int
     center_of_mass: np.ndarray
     volume: float | None
     size: float
@@ -81,6 +84,7 @@ class Part:
             "dropped_duplicate": self.dropped_duplicate,
             "watertight": self.watertight,
             "winding_repaired": self.winding_repaired,
+            "bodies": self.bodies,
             "bounding_box": {
                 "min": [float(x) for x in self.bounds[0]],
                 "max": [float(x) for x in self.bounds[1]],
@@ -212,6 +216,11 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     if winding_repaired:
         what = "inconsistent" if not winding_ok else "inverted (pointing inward)"
         warnings.append(f"winding was {what}: {changed} triangles flipped")
+    bodies = int(mesh.body_count)
+    if bodies > 1:
+        warnings.append(
+            f"the mesh has {bodies} disconnected bodies; they are fixtured as one rigid part"
+        )
     if watertight:
         com = np.asarray(mesh.center_mass, dtype=np.float64)
         volume = float(mesh.volume)
@@ -227,6 +236,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         dropped_duplicate=n_duplicate,
         watertight=watertight,
         winding_repaired=winding_repaired,
+        bodies=bodies,
         center_of_mass=com,
         volume=volume,
         size=size,

@@ -57,3 +57,10 @@ def test_summary_is_plain_json(box_part):
     s = box_part.summary()
     json.dumps(s)
     assert s["triangles"] == 3422 and s["watertight"] and abs(s["volume"] - 6.0) < 1e-9
+
+
+def test_disconnected_bodies_are_reported():
+    tri = trimesh.creation.box().triangles
+    part = fc.load_part(np.concatenate([tri, tri + 5.0]))
+    assert part.bodies == 2 and part.summary()["bodies"] == 2
+    assert any("2 disconnected bodies" in w for w in part.warnings)
