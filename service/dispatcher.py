@@ -40,8 +40,6 @@ log = logging.getLogger("service.dispatcher")
 
 #: Least time between two progress writes of one job (the worker sends more often).
 PROGRESS_FLUSH_S = 0.25
-#: Finished jobs past their retention are swept this often.
-HOUSEKEEPING_S = 60.0
 
 
 @dataclass
@@ -190,7 +188,7 @@ class Dispatcher:
                 self._time_out(attempt)
         self._flush_progress(now)
         if now >= self._next_housekeeping:
-            self._next_housekeeping = now + HOUSEKEEPING_S
+            self._next_housekeeping = now + self.settings.housekeeping_s
             self._housekeeping()
 
     def _timeout(self) -> float:
@@ -224,7 +222,8 @@ class Dispatcher:
             target=run_job,
             name=f"fixture-job-{job.id}",
             args=(writer, job.id, os.fspath(self.store.blob_path(job.mesh_id)), job.params,
-                  os.fspath(out_dir), self.settings.max_triangles),
+                  os.fspath(out_dir), self.settings.max_triangles,
+                  self.settings.worker_memory_bytes),
             daemon=True,
         )
         try:
@@ -317,8 +316,15 @@ class Dispatcher:
     def _housekeeping(self) -> None:
         retention = self.settings.result_retention_s
         if retention > 0:
-            for job_id in self.queue.purge_finished(time.time() - retention):
+            cutoff = time.time() - retention
+            jobs = self.queue.purge_finished(cutoff)
+            for job_id in jobs:
                 shutil.rmtree(self.settings.jobs_dir / job_id, ignore_errors=True)
+            meshes = self.store.purge_unreferenced(cutoff)
+            if jobs or meshes:
+                log.info("retention: purged %d finished jobs and %d unreferenced meshes",
+                         len(jobs), len(meshes),
+                         extra={"purged_jobs": len(jobs), "purged_meshes": len(meshes)})
         # Upload temporaries older than an hour were left by a crash mid-upload.
         cutoff = time.time() - 3600
         for path in Path(self.settings.tmp_dir).glob("upload-*"):

@@ -16,6 +16,7 @@ from enum import StrEnum
 
 from .core.db import Database
 from .core.problems import ProblemError, field_error, validation_problem
+from .core.security import current_owner
 
 __all__ = ["ACTIVE", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
 
@@ -121,6 +122,11 @@ class JobQueue:
             ``idempotency-key-reused`` (422), ``validation-error`` (422: the mesh is gone),
             ``queue-full`` (503).
         """
+        owner = current_owner()
+        shown_key = idempotency_key
+        if idempotency_key is not None and owner:
+            # Keys are per tenant: another tenant's key of the same spelling is another key.
+            idempotency_key = f"{owner}:{idempotency_key}"
         with self.db.transaction() as tx:
             if idempotency_key is not None:
                 row = tx.execute(
@@ -130,12 +136,17 @@ class JobQueue:
                     if row["request_hash"] != request_hash:
                         raise ProblemError(
                             "idempotency-key-reused",
-                            f"Idempotency-Key {idempotency_key!r} was used for job {row['id']} "
+                            f"Idempotency-Key {shown_key!r} was used for job {row['id']} "
                             f"with a different request body",
                             job_id=row["id"],
                         )
                     return JobRecord.from_row(row), False
-            if tx.execute("SELECT 1 FROM meshes WHERE id = ?", (mesh_id,)).fetchone() is None:
+            if owner is None:
+                held = tx.execute("SELECT 1 FROM meshes WHERE id = ?", (mesh_id,))
+            else:
+                held = tx.execute("SELECT 1 FROM mesh_owners WHERE mesh_id = ? AND owner = ?",
+                                  (mesh_id, owner))
+            if held.fetchone() is None:
                 # Checked again inside the transaction: the mesh may have just been deleted.
                 raise validation_problem([field_error(["mesh_id"], f"no mesh with id {mesh_id}")])
             queued = tx.execute("SELECT COUNT(*) FROM jobs WHERE status = 'queued'").fetchone()[0]
@@ -149,15 +160,17 @@ class JobQueue:
             job_id = str(uuid.uuid4())
             tx.execute(
                 "INSERT INTO jobs (id, mesh_id, params, time_limit_s, status, created_at,"
-                " idempotency_key, request_hash) VALUES (?, ?, ?, ?, 'queued', ?, ?, ?)",
+                " idempotency_key, request_hash, owner) VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?)",
                 (job_id, mesh_id, json.dumps(params), time_limit_s, time.time(),
-                 idempotency_key, request_hash),
+                 idempotency_key, request_hash, owner or ""),
             )
             row = tx.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
         return JobRecord.from_row(row), True
 
     def get(self, job_id: str) -> JobRecord | None:
-        row = self.db.connect().execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        """The job, scoped to :func:`current_owner` (another tenant's job is ``None``)."""
+        sql, args = _scoped("SELECT * FROM jobs WHERE id = ?", (job_id,))
+        row = self.db.connect().execute(sql, args).fetchone()
         return None if row is None else JobRecord.from_row(row)
 
     def require(self, job_id: str) -> JobRecord:
@@ -175,6 +188,10 @@ class JobQueue:
     ) -> list[JobRecord]:
         """Newest first; ``before_seq`` continues a listing (keyset pagination)."""
         where, args = [], []
+        owner = current_owner()
+        if owner is not None:
+            where.append("owner = ?")
+            args.append(owner)
         if statuses:
             where.append(f"status IN ({','.join('?' * len(statuses))})")
             args.extend(s.value for s in statuses)
@@ -198,7 +215,7 @@ class JobQueue:
         """
         now = time.time()
         with self.db.transaction() as tx:
-            row = tx.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            row = tx.execute(*_scoped("SELECT * FROM jobs WHERE id = ?", (job_id,))).fetchone()
             if row is None:
                 raise ProblemError("job-not-found", f"no job with id {job_id!r}", job_id=job_id)
             status = JobStatus(row["status"])
@@ -308,3 +325,11 @@ class JobQueue:
             ids = [r["id"] for r in rows]
             tx.executemany("DELETE FROM jobs WHERE id = ?", [(i,) for i in ids])
         return ids
+
+
+def _scoped(sql: str, args: tuple) -> tuple[str, tuple]:
+    """``sql`` (with a WHERE clause) restricted to the current owner's jobs."""
+    owner = current_owner()
+    if owner is None:
+        return sql, args
+    return sql + " AND owner = ?", (*args, owner)

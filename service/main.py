@@ -15,6 +15,7 @@ from fastapi.middleware.cors import CORSMiddleware
 from . import __version__
 from .api.deps import Services
 from .api.errors import install_problem_handler, problem_openapi
+from .api.middleware import RequestContextMiddleware
 from .api.routes import health, jobs, meshes, solve
 from .core.config import Settings
 
@@ -29,7 +30,7 @@ Upload an STL (`POST /v1/meshes`), submit a job (`POST /v1/jobs`), poll it
 """
 
 #: Headers a browser client must be able to read from cross-origin responses.
-EXPOSED_HEADERS = ["Location", "Retry-After", "Link", "Idempotent-Replayed"]
+EXPOSED_HEADERS = ["Location", "Retry-After", "Link", "Idempotent-Replayed", "X-Request-ID"]
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -52,6 +53,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     install_problem_handler(app)
+    # Added before CORS, so that CORS is the outer layer: preflights need no key, and 401 and
+    # 429 answers carry the CORS headers a browser needs to read them.
+    app.add_middleware(RequestContextMiddleware, settings=settings)
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from .core.db import Database
 from .core.problems import ProblemError
+from .core.security import current_owner
 from .uploads import ReceivedFile
 
 __all__ = ["MeshRecord", "MeshStore", "inspect_stl"]
@@ -106,7 +107,20 @@ class MeshStore:
         return self.blob_dir / mesh_id[:2] / f"{mesh_id}.stl"
 
     def get(self, mesh_id: str) -> MeshRecord | None:
-        row = self.db.connect().execute("SELECT * FROM meshes WHERE id = ?", (mesh_id,)).fetchone()
+        """The mesh, as the caller sees it (their declared units, file name and time).
+
+        Scoped to :func:`current_owner`: another tenant's mesh is ``None``, exactly like one
+        that does not exist.
+        """
+        owner = current_owner()
+        conn = self.db.connect()
+        if owner is None:
+            row = conn.execute("SELECT * FROM meshes WHERE id = ?", (mesh_id,)).fetchone()
+        else:
+            row = conn.execute(
+                "SELECT m.id, m.bytes, m.triangles, m.format, m.summary, o.units, o.filename,"
+                " o.created_at FROM meshes m JOIN mesh_owners o ON o.mesh_id = m.id "
+                "WHERE m.id = ? AND o.owner = ?", (mesh_id, owner)).fetchone()
         return None if row is None else MeshRecord.from_row(row)
 
     def require(self, mesh_id: str) -> MeshRecord:
@@ -118,29 +132,47 @@ class MeshStore:
     def commit(
         self, upload: ReceivedFile, summary: dict, fmt: str, units: str | None
     ) -> tuple[MeshRecord, bool]:
-        """Store a validated upload; returns the mesh and whether it is new.
+        """Store a validated upload; returns the mesh and whether it is new *to the caller*.
 
         Re-uploading known bytes returns the stored mesh. Declared ``units`` are kept from
-        the first upload that declares any; declaring other units later is a ``409``.
+        the caller's first upload that declares any; declaring other units later is a
+        ``409``. Bytes another tenant uploaded before are new to this caller (``True``):
+        the answer does not reveal that someone else has the same file.
+
+        Nothing is half-stored: the blob is renamed into place and the rows are inserted in
+        one transaction; when that fails the blob is removed again (unless it was there
+        before).
         """
         mesh_id = upload.sha256
+        owner = current_owner() or ""
         with self._lock:
-            existing = self.get(mesh_id)
-            if existing is not None:
+            exists = self.db.connect().execute(
+                "SELECT 1 FROM meshes WHERE id = ?", (mesh_id,)).fetchone() is not None
+            mine = self._owner_row(mesh_id, owner) if exists else None
+            if mine is not None:
                 upload.discard()
-                if units is None or existing.units == units:
-                    return existing, False
-                if existing.units is not None:
+                if units is None or mine["units"] == units:
+                    return self._as_owner(mesh_id, owner), False
+                if mine["units"] is not None:
                     raise ProblemError(
                         "mesh-units-conflict",
-                        f"mesh {mesh_id} was uploaded with units {existing.units!r}, "
+                        f"mesh {mesh_id} was uploaded with units {mine['units']!r}, "
                         f"not {units!r}",
                         mesh_id=mesh_id,
-                        units=existing.units,
+                        units=mine["units"],
                     )
                 with self.db.transaction() as tx:
-                    tx.execute("UPDATE meshes SET units = ? WHERE id = ?", (units, mesh_id))
-                return self.require(mesh_id), False
+                    tx.execute("UPDATE mesh_owners SET units = ? WHERE mesh_id = ? AND owner = ?",
+                               (units, mesh_id, owner))
+                return self._as_owner(mesh_id, owner), False
+            now = time.time()
+            if exists:
+                upload.discard()
+                with self.db.transaction() as tx:
+                    tx.execute(
+                        "INSERT INTO mesh_owners (mesh_id, owner, units, filename, created_at)"
+                        " VALUES (?, ?, ?, ?, ?)", (mesh_id, owner, units, upload.filename, now))
+                return self._as_owner(mesh_id, owner), True
             target = self.blob_path(mesh_id)
             target.parent.mkdir(parents=True, exist_ok=True)
             os.replace(upload.path, target)
@@ -152,30 +184,65 @@ class MeshStore:
                 summary=summary,
                 units=units,
                 filename=upload.filename,
-                created_at=time.time(),
+                created_at=now,
             )
-            with self.db.transaction() as tx:
-                tx.execute(
-                    "INSERT INTO meshes (id, bytes, triangles, format, summary, units, filename,"
-                    " created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                    (record.id, record.bytes, record.triangles, record.format,
-                     json.dumps(summary), units, record.filename, record.created_at),
-                )
+            try:
+                with self.db.transaction() as tx:
+                    tx.execute(
+                        "INSERT INTO meshes (id, bytes, triangles, format, summary, units,"
+                        " filename, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                        (record.id, record.bytes, record.triangles, record.format,
+                         json.dumps(summary), units, record.filename, record.created_at),
+                    )
+                    tx.execute(
+                        "INSERT INTO mesh_owners (mesh_id, owner, units, filename, created_at)"
+                        " VALUES (?, ?, ?, ?, ?)", (mesh_id, owner, units, upload.filename, now))
+            except BaseException:
+                # No row, so no blob either: a blob without a row would never be served,
+                # and never cleaned up.
+                try:
+                    os.unlink(target)
+                except FileNotFoundError:
+                    pass
+                raise
             return record, True
 
+    def _owner_row(self, mesh_id: str, owner: str):
+        return self.db.connect().execute(
+            "SELECT * FROM mesh_owners WHERE mesh_id = ? AND owner = ?", (mesh_id, owner)
+        ).fetchone()
+
+    def _as_owner(self, mesh_id: str, owner: str) -> MeshRecord:
+        token = _owner_scope(owner)
+        try:
+            return self.require(mesh_id)
+        finally:
+            token()
+
     def delete(self, mesh_id: str) -> None:
-        """Delete a mesh and its blob; ``409`` while a job on it is queued or running."""
+        """Delete the caller's mesh; ``409`` while a job of theirs on it is queued or running.
+
+        The blob and the mesh row go when no tenant holds the mesh any more.
+        """
+        owner = current_owner()
         with self._lock:
             with self.db.transaction() as tx:
-                if tx.execute("SELECT 1 FROM meshes WHERE id = ?", (mesh_id,)).fetchone() is None:
+                if owner is None:
+                    found = tx.execute("SELECT 1 FROM meshes WHERE id = ?", (mesh_id,))
+                else:
+                    found = tx.execute("SELECT 1 FROM mesh_owners WHERE mesh_id = ? AND "
+                                       "owner = ?", (mesh_id, owner))
+                if found.fetchone() is None:
                     raise ProblemError(
                         "mesh-not-found", f"no mesh with id {mesh_id!r}", mesh_id=mesh_id
                     )
-                active = tx.execute(
-                    "SELECT id FROM jobs WHERE mesh_id = ? AND status IN ('queued', 'running')"
-                    " ORDER BY seq",
-                    (mesh_id,),
-                ).fetchall()
+                sql = ("SELECT id FROM jobs WHERE mesh_id = ? AND status IN "
+                       "('queued', 'running')")
+                args: tuple = (mesh_id,)
+                if owner is not None:
+                    sql += " AND owner = ?"
+                    args = (mesh_id, owner)
+                active = tx.execute(sql + " ORDER BY seq", args).fetchall()
                 if active:
                     ids = [row["id"] for row in active]
                     raise ProblemError(
@@ -185,8 +252,48 @@ class MeshStore:
                         mesh_id=mesh_id,
                         jobs=ids,
                     )
+                if owner is not None:
+                    tx.execute("DELETE FROM mesh_owners WHERE mesh_id = ? AND owner = ?",
+                               (mesh_id, owner))
+                    if tx.execute("SELECT 1 FROM mesh_owners WHERE mesh_id = ?",
+                                  (mesh_id,)).fetchone() is not None:
+                        return  # another tenant still has it
                 tx.execute("DELETE FROM meshes WHERE id = ?", (mesh_id,))
             try:
                 os.unlink(self.blob_path(mesh_id))
             except FileNotFoundError:
                 pass
+
+    def purge_unreferenced(self, older_than: float) -> list[str]:
+        """Retention: drop meshes held since before ``older_than`` that no job references.
+
+        Per tenant: a tenant's hold on a mesh goes when it is older than the cut-off and no
+        job of that tenant refers to it; a mesh nobody holds any more loses its row and blob.
+        A mesh with a job (of anyone) on it is kept. Returns the ids whose blobs were deleted.
+        """
+        with self._lock:
+            with self.db.transaction() as tx:
+                tx.execute(
+                    "DELETE FROM mesh_owners WHERE created_at < ? AND NOT EXISTS (SELECT 1 FROM "
+                    "jobs j WHERE j.mesh_id = mesh_owners.mesh_id AND j.owner = "
+                    "mesh_owners.owner)", (older_than,))
+                rows = tx.execute(
+                    "SELECT id FROM meshes m WHERE created_at < ? AND NOT EXISTS (SELECT 1 FROM "
+                    "mesh_owners o WHERE o.mesh_id = m.id) AND NOT EXISTS (SELECT 1 FROM jobs j"
+                    " WHERE j.mesh_id = m.id)", (older_than,)).fetchall()
+                ids = [r["id"] for r in rows]
+                tx.executemany("DELETE FROM meshes WHERE id = ?", [(i,) for i in ids])
+            for mesh_id in ids:
+                try:
+                    os.unlink(self.blob_path(mesh_id))
+                except FileNotFoundError:
+                    pass
+        return ids
+
+
+def _owner_scope(owner: str):
+    """Look up as ``owner`` for a moment; returns the function that restores the scope."""
+    from .core.security import owner_var
+
+    token = owner_var.set(owner)
+    return lambda: owner_var.reset(token)

@@ -60,8 +60,24 @@ def _watch_parent(parent_pid: int) -> None:
             os._exit(3)
 
 
+def _limit_memory(limit_bytes: int) -> None:
+    """Cap this process's address space: an allocation beyond it raises MemoryError."""
+    if limit_bytes > 0:
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_AS, (limit_bytes, limit_bytes))
+
+
+def _out_of_memory(limit_bytes: int) -> dict:
+    return problem_body(
+        "out-of-memory",
+        "the solver needed more memory than this worker may use"
+        + (f" ({limit_bytes} bytes, the worker_memory_bytes setting)" if limit_bytes else ""),
+        limit_bytes=limit_bytes or None)
+
+
 def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
-            max_triangles: int) -> None:
+            max_triangles: int, memory_limit: int = 0) -> None:
     """Solve one job and send the outcome through ``conn``; the process target.
 
     Parameters
@@ -76,12 +92,16 @@ def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
     out_dir : str
         Where to write ``contact-mesh.stl`` and ``contact-mesh.ply``.
     max_triangles : int
+    memory_limit : int
+        Address-space limit in bytes (``RLIMIT_AS``); 0 for none.
     """
     # Solving is batch work: below the API process in CPU priority, so that polls and
     # uploads are answered promptly even when every core runs a solver.
     os.nice(WORKER_NICE)
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
     pid = os.getpid()
+    # After the watcher thread (its stack is mapped already), before anything job-sized.
+    _limit_memory(memory_limit)
     last = {"phase": None, "time": 0.0}
 
     def progress(phase: str, iteration: int, best_quality) -> None:
@@ -108,7 +128,7 @@ def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
     except fc.FixtureError as exc:
         conn.send(("error", problem_from_fixture_error(exc)))
     except MemoryError:
-        conn.send(("error", problem_body("solver-error", "the solver ran out of memory")))
+        conn.send(("error", _out_of_memory(memory_limit)))
     except Exception as exc:
         # The traceback goes to the server log (stderr is inherited), never to the client.
         traceback.print_exc(file=sys.stderr)

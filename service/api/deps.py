@@ -63,7 +63,7 @@ class Services:
             raise RuntimeError(
                 f"another fixture service is running on data directory {settings.data_dir}"
             ) from None
-        db = Database(settings.db_path)
+        db = Database(settings.db_path, busy_timeout_s=settings.db_busy_timeout_s)
         db.migrate()
         metrics = ServiceMetrics()
         store = MeshStore(db, settings.blob_dir)

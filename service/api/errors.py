@@ -26,6 +26,7 @@ from ..core.problems import (
     problem_body,
     problem_from_fixture_error,
 )
+from ..core.security import current_request_id
 from ..models import Problem, error_location
 
 __all__ = [
@@ -38,8 +39,39 @@ log = logging.getLogger("service.errors")
 PROBLEM_JSON = "application/problem+json"
 
 #: Starlette HTTP errors that have a problem type of their own.
-_HTTP_CODES = {400: "bad-request", 404: "not-found", 405: "method-not-allowed",
-               413: "payload-too-large", 415: "unsupported-media-type"}
+_HTTP_CODES = {400: "bad-request", 401: "unauthorized", 404: "not-found",
+               405: "method-not-allowed", 413: "payload-too-large", 415: "unsupported-media-type",
+               429: "rate-limited"}
+
+
+def storage_problem(exc: BaseException) -> ProblemError | None:
+    """The problem of a failed disk or database write, or ``None`` for other errors.
+
+    A full disk is ``507``; a read-only or failing data directory and a database that stays
+    locked are ``503`` with ``Retry-After``.
+    """
+    import errno
+    import sqlite3
+
+    if isinstance(exc, sqlite3.OperationalError):
+        text = str(exc).lower()
+        if "locked" in text or "busy" in text:
+            return ProblemError("database-busy", "the database is locked by other writers",
+                                headers={"Retry-After": "2"})
+        if "full" in text:
+            return ProblemError("insufficient-storage", "the database's disk is full")
+        if "readonly" in text or "read-only" in text or "disk i/o" in text or "unable to open" in text:
+            return ProblemError("storage-unavailable", f"the database cannot be written: {exc}",
+                                headers={"Retry-After": "30"})
+        return None
+    if isinstance(exc, OSError) and not isinstance(exc, ConnectionError):
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            return ProblemError("insufficient-storage", "the data directory's disk is full")
+        if exc.errno in (errno.EROFS, errno.EACCES, errno.EPERM, errno.EIO):
+            return ProblemError("storage-unavailable",
+                                f"the data directory cannot be written ({errno.errorcode.get(exc.errno, exc.errno)})",
+                                headers={"Retry-After": "30"})
+    return None
 
 
 def _validation_errors(exc: RequestValidationError) -> list[dict]:
@@ -68,6 +100,9 @@ def _problem_of(exc: Exception) -> tuple[dict, int, dict]:
         # Nobody reads this answer; a 400 keeps it out of the error log.
         return problem_body("bad-request", "the client disconnected before the request body "
                                            "ended"), 400, {}
+    storage = storage_problem(exc)
+    if storage is not None:
+        return storage.body(), storage.status, storage.headers
     if isinstance(exc, StarletteHTTPException):
         status = exc.status_code
         code = _HTTP_CODES.get(status)
@@ -88,6 +123,9 @@ async def problem_response(request: Request, exc: Exception) -> JSONResponse:
     """Render ``exc`` as ``application/problem+json``."""
     body, status, headers = _problem_of(exc)
     body.setdefault("instance", request.url.path)
+    request_id = current_request_id()
+    if request_id is not None:
+        body["request_id"] = request_id
     return JSONResponse(body, status_code=status, headers=headers, media_type=PROBLEM_JSON)
 
 
@@ -130,7 +168,31 @@ def problem_openapi(spec: dict) -> dict:
                 if status == "422" and response.get("description") == "Validation Error":
                     response["description"] = "Validation error"
                 response["content"] = {PROBLEM_JSON: {"schema": {"$ref": _PROBLEM_REF}}}
-    schemas = spec.get("components", {}).get("schemas", {})
+    # What RequestContextMiddleware may answer on any /v1 route.
+    for path, path_item in spec.get("paths", {}).items():
+        if not path.startswith("/v1/"):
+            continue
+        for method, operation in path_item.items():
+            responses = operation.setdefault("responses", {})
+            added = {"401": "Unauthorized (keys are configured and none or a wrong one was "
+                            "sent)",
+                     "429": "Too many requests (the key's rate limit); see Retry-After",
+                     "503": "Storage unavailable or database busy; see Retry-After"}
+            if method == "post":
+                added["507"] = "Insufficient storage"
+                added["413"] = "Payload too large"
+                added["422"] = "Validation error"
+            for status, description in added.items():
+                entry = responses.setdefault(status, {"description": description})
+                entry["content"] = {PROBLEM_JSON: {"schema": {"$ref": _PROBLEM_REF}}}
+            operation["security"] = [{"bearerAuth": []}, {"apiKeyHeader": []}, {}]
+    components = spec.setdefault("components", {})
+    components["securitySchemes"] = {
+        "bearerAuth": {"type": "http", "scheme": "bearer",
+                       "description": "An API key from the service's api_keys settings"},
+        "apiKeyHeader": {"type": "apiKey", "in": "header", "name": "X-API-Key"},
+    }
+    schemas = components.get("schemas", {})
     for name in ("HTTPValidationError", "ValidationError"):
         schemas.pop(name, None)
     return spec

@@ -56,6 +56,33 @@ class Settings(BaseSettings):
         How worker processes are started. Never ``fork``: the API process has threads.
     log_level : str
         uvicorn's log level.
+    log_format : {"json", "text"}
+        ``json``: one JSON object per line (time, level, logger, message, request id, ...).
+    api_keys : list of str
+        Accepted API keys (comma-separated or a JSON list in the environment). When any key
+        is configured (here or in ``api_key_file``), every ``/v1`` route needs one, as
+        ``Authorization: Bearer <key>`` or ``X-API-Key``. Only their SHA-256 is kept.
+    api_key_file : Path or None
+        A file of SHA-256 hex digests of accepted keys, one a line (``#`` comments allowed).
+    metrics_require_key : bool
+        ``/metrics`` needs a key too (when keys are configured).
+    allow_remote_without_keys : bool
+        Needed to listen on a non-loopback address with no keys configured.
+    rate_limit_per_s, rate_limit_burst : float, int
+        Token bucket per key (or per anonymous client) on ``/v1``: refill rate and size.
+        ``0`` disables rate limiting.
+    max_json_bytes : int
+        Largest JSON request body (``POST /v1/jobs``); enforced while reading (``413``).
+    max_json_depth : int
+        Deepest nesting of arrays and objects accepted in a JSON body.
+    max_form_fields : int
+        Most parts in a multipart upload.
+    worker_memory_bytes : int
+        Address-space limit (``RLIMIT_AS``) of each worker process; ``0`` for none.
+    db_busy_timeout_s : float
+        How long a database write waits for another writer before answering ``503``.
+    housekeeping_s : float
+        How often the retention purge and the temporary-file sweep run.
     """
 
     model_config = SettingsConfigDict(
@@ -76,8 +103,21 @@ class Settings(BaseSettings):
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
     start_method: Literal["forkserver", "spawn"] = "forkserver"
     log_level: Literal["critical", "error", "warning", "info", "debug", "trace"] = "info"
+    log_format: Literal["json", "text"] = "json"
+    api_keys: Annotated[list[str], NoDecode] = Field(default_factory=list, repr=False)
+    api_key_file: Path | None = None
+    metrics_require_key: bool = False
+    allow_remote_without_keys: bool = False
+    rate_limit_per_s: float = Field(default=0.0, ge=0)
+    rate_limit_burst: int = Field(default=100, ge=1)
+    max_json_bytes: int = Field(default=1024 * 1024, ge=1024)
+    max_json_depth: int = Field(default=32, ge=2, le=500)
+    max_form_fields: int = Field(default=8, ge=1, le=1000)
+    worker_memory_bytes: int = Field(default=0, ge=0)
+    db_busy_timeout_s: float = Field(default=10.0, gt=0)
+    housekeeping_s: float = Field(default=60.0, gt=0)
 
-    @field_validator("cors_origins", mode="before")
+    @field_validator("cors_origins", "api_keys", mode="before")
     @classmethod
     def _split_origins(cls, value):
         # Environment variables are strings: accept "a,b" as well as a JSON list.
@@ -98,6 +138,22 @@ class Settings(BaseSettings):
                 f"job_time_max_s ({self.job_time_max_s})"
             )
         return self
+
+    def api_key_hashes(self) -> frozenset[str]:
+        """SHA-256 hex digests of every accepted key (``api_keys`` and ``api_key_file``)."""
+        import hashlib
+
+        hashes = {hashlib.sha256(k.encode()).hexdigest() for k in self.api_keys if k}
+        if self.api_key_file is not None:
+            for line in Path(self.api_key_file).read_text().splitlines():
+                line = line.split("#", 1)[0].strip().lower()
+                if not line:
+                    continue
+                if len(line) != 64 or any(c not in "0123456789abcdef" for c in line):
+                    raise ValueError(f"{self.api_key_file}: not a SHA-256 hex digest: "
+                                     f"{line[:8]}...")
+                hashes.add(line)
+        return frozenset(hashes)
 
     # Derived paths: not settings of their own, so that one data_dir moves everything.
     @property

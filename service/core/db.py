@@ -20,7 +20,7 @@ from pathlib import Path
 
 __all__ = ["Database", "SCHEMA_VERSION"]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (
@@ -51,12 +51,33 @@ CREATE TABLE IF NOT EXISTS jobs (
     attempts        INTEGER NOT NULL DEFAULT 0,
     error           TEXT,                 -- JSON problem details
     result          TEXT,                 -- JSON, fixture_core's FixtureResult.to_dict()
-    idempotency_key TEXT UNIQUE,
-    request_hash    TEXT
+    idempotency_key TEXT UNIQUE,          -- '<owner>:<key>' when keys are configured
+    request_hash    TEXT,
+    owner           TEXT NOT NULL DEFAULT ''  -- see mesh_owners
 );
 CREATE INDEX IF NOT EXISTS jobs_status_seq ON jobs (status, seq);
 CREATE INDEX IF NOT EXISTS jobs_mesh_seq ON jobs (mesh_id, seq);
+-- Meshes are content-addressed, so two tenants uploading the same bytes share one blob and
+-- one meshes row; each tenant's access (and what they declared) is a row here. The owner is
+-- a prefix of the API key's SHA-256, '' when no keys are configured.
+CREATE TABLE IF NOT EXISTS mesh_owners (
+    mesh_id    TEXT NOT NULL REFERENCES meshes (id) ON DELETE CASCADE,
+    owner      TEXT NOT NULL,
+    units      TEXT,
+    filename   TEXT,
+    created_at REAL NOT NULL,
+    PRIMARY KEY (mesh_id, owner)
+);
 """
+
+#: Version 1 -> 2: owners of jobs and meshes (everything existing belongs to owner '').
+_MIGRATE_1_2 = [
+    "ALTER TABLE jobs ADD COLUMN owner TEXT NOT NULL DEFAULT ''",
+    "INSERT OR IGNORE INTO mesh_owners (mesh_id, owner, units, filename, created_at) "
+    "SELECT id, '', units, filename, created_at FROM meshes",
+]
+_INDEXES = "CREATE INDEX IF NOT EXISTS jobs_owner_seq ON jobs (owner, seq);"
+
 
 
 class Database:
@@ -129,11 +150,17 @@ class Database:
                     "INSERT INTO meta (key, value) VALUES ('schema_version', ?)",
                     (str(SCHEMA_VERSION),),
                 )
+            elif int(row["value"]) == 1:
+                for statement in _MIGRATE_1_2:
+                    tx.execute(statement)
+                tx.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'",
+                           (str(SCHEMA_VERSION),))
             elif int(row["value"]) != SCHEMA_VERSION:
                 raise RuntimeError(
                     f"{self.path} has schema version {row['value']}, this service expects "
                     f"{SCHEMA_VERSION}"
                 )
+        conn.executescript(_INDEXES)
 
     def check_writable(self) -> None:
         """Raise unless a write transaction can be taken and committed now (for /readyz)."""

@@ -47,6 +47,9 @@ PROBLEM_TYPES: dict[str, ProblemType] = {
     for p in [
         ProblemType("bad-request", 400, "Bad request",
                     "The request could not be read (for example malformed multipart data)."),
+        ProblemType("unauthorized", 401, "Unauthorized",
+                    "This service needs an API key: 'Authorization: Bearer <key>' or "
+                    "'X-API-Key: <key>'."),
         ProblemType("not-found", 404, "Not found", "No resource at this URL."),
         ProblemType("mesh-not-found", 404, "Mesh not found", "No mesh has this id."),
         ProblemType("job-not-found", 404, "Job not found",
@@ -81,6 +84,20 @@ PROBLEM_TYPES: dict[str, ProblemType] = {
         ProblemType("no-form-closure", 422, "No form closure",
                     "No form-closure fixture exists with the allowed contacts; 'certificate' "
                     "is a twist that every allowed contact fails to resist."),
+        ProblemType("json-too-deep", 422, "JSON nested too deeply",
+                    "The JSON body nests arrays and objects deeper than the service's "
+                    "max_json_depth setting."),
+        ProblemType("rate-limited", 429, "Too many requests",
+                    "This API key sent more requests than its rate limit allows; retry after "
+                    "the Retry-After delay."),
+        ProblemType("insufficient-storage", 507, "Insufficient storage",
+                    "The service's disk is full; nothing of this request was stored."),
+        ProblemType("storage-unavailable", 503, "Storage unavailable",
+                    "The service's data directory cannot be written (read-only or failing); "
+                    "nothing of this request was stored. Retry later."),
+        ProblemType("database-busy", 503, "Database busy",
+                    "The database stayed locked by other writers for longer than the "
+                    "service waits; nothing was changed. Retry after the Retry-After delay."),
         ProblemType("queue-full", 503, "Queue full",
                     "Too many jobs are waiting; retry after the Retry-After delay."),
         ProblemType("not-ready", 503, "Not ready", "A readiness check failed; see 'checks'."),
@@ -90,6 +107,9 @@ PROBLEM_TYPES: dict[str, ProblemType] = {
                     "The job ran longer than its time_limit_s and its worker was stopped."),
         ProblemType("worker-crashed", None, "Worker crashed",
                     "The worker process running the job died (killed, or out of memory)."),
+        ProblemType("out-of-memory", None, "Out of memory",
+                    "The job needed more memory than its worker may use (the "
+                    "worker_memory_bytes address-space limit); the worker was freed."),
         ProblemType("attempts-exhausted", None, "Attempts exhausted",
                     "The service stopped while the job ran, more often than max_attempts."),
         ProblemType("solver-error", None, "Solver error",
