@@ -57,7 +57,7 @@ class Optimized:
         return len(self.history) - 1
 
 
-def _swap_scores(ZT, a, b, movable, eps):
+def _swap_scores(ZT, a, b, movable, eps, floor=-np.inf):
     """Exact quality of the simplex with vertex ``m`` replaced by each candidate, for all ``m``.
 
     Parameters
@@ -70,19 +70,32 @@ def _swap_scores(ZT, a, b, movable, eps):
         Rows of the current ``A^-1``.
     movable : (7,) bool
         Vertices that may be replaced.
+    floor : float
+        Swaps whose quality cannot exceed this are left at ``-inf`` without being scored.
+        Exact screening: a swap's quality is at most the new distance of any single facet,
+        and near an optimum the facets that are now closest to the origin rule out almost
+        every candidate at a seventh of the cost of the full score.
 
     Returns
     -------
     (7, P) float64
         Quality after swapping vertex ``m`` (row) for the candidate (column); ``-inf`` where
-        the swap loses form closure or ``m`` may not be replaced.
+        the swap loses form closure, ``m`` may not be replaced, or it cannot beat ``floor``.
     """
     G = a @ a.T
     diag = G.diagonal()[:, None]
     out = np.full(ZT.shape, -np.inf)
+    closest_first = np.argsort(b / np.sqrt(G.diagonal()))
     with np.errstate(divide="ignore", invalid="ignore"):
         for m in np.flatnonzero(movable):
             cols = np.flatnonzero(ZT[m] > eps)  # z_m <= 0: the origin leaves the simplex
+            if floor > 0:
+                for i in [i for i in closest_first if i != m][:_SCREENS]:
+                    zr = ZT[m, cols]
+                    t = ZT[i, cols] / zr
+                    bi = b[i] - t * b[m]
+                    ni = G[i, i] - t * (2 * G[i, m] - t * G[m, m])
+                    cols = cols[bi > floor * np.sqrt(np.maximum(ni, 0.0))]
             if not len(cols):
                 continue
             z = ZT[:, cols]
@@ -98,6 +111,10 @@ def _swap_scores(ZT, a, b, movable, eps):
     return out
 
 
+#: Facets used to screen candidates before the full score.
+_SCREENS = 3
+
+
 def _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps, floor=-np.inf):
     """Best single swap among candidates ``pool[rows]`` beating ``floor``: (quality, row of W, vertex)."""
     best = (floor, -1, -1)
@@ -106,7 +123,7 @@ def _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps, 
     for start in range(0, len(rows), _BLOCK):
         block = rows[start:start + _BLOCK]
         ZT = s.a @ Wp[block].T + s.b[:, None]  # (7, P)
-        score = _swap_scores(ZT, s.a, s.b, mask, eps)
+        score = _swap_scores(ZT, s.a, s.b, mask, eps, floor)
         if min_distance > 0:
             cand = pool[block]
             d2 = ((points[None, contacts, :] - points[cand, None, :]) ** 2).sum(-1).T

@@ -54,6 +54,21 @@ def test_rank_one_swap_scores_are_exact(box_wrenches):
     assert checked > 50
 
 
+def test_screening_keeps_every_swap_that_beats_the_floor(box_wrenches):
+    W, cs = box_wrenches
+    for seed in range(5):
+        init, opt = run(W, cs, seed, "exact")
+        for contacts in (init.contacts, opt.contacts):
+            s = simplex(W[contacts])
+            ZT = s.a @ W.T + s.b[:, None]
+            mask = np.arange(7) != s.closest
+            full = _swap_scores(ZT, s.a, s.b, mask, 1e-12)
+            screened = _swap_scores(ZT, s.a, s.b, mask, 1e-12, floor=s.quality)
+            above = full > s.quality
+            np.testing.assert_array_equal(screened[above], full[above])
+            assert np.all(screened[~above] <= s.quality)
+
+
 @pytest.mark.parametrize("method", ["exact", "paper"])
 def test_quality_strictly_increases(box_wrenches, method):
     W, cs = box_wrenches
