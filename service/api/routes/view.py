@@ -1,0 +1,73 @@
+"""The web page: ``GET /`` (upload, solve, look) and ``GET /v1/jobs/{id}/view`` (one job).
+
+Both answer the same single HTML page from ``service/static``; the page reads the job id
+from its own URL. ``/static/...`` serves the page's script, style and the vendored three.js
+(see ``service/static/vendor/README.md``). Nothing is built at run time and the page loads
+nothing from the network.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import APIRouter
+from fastapi.responses import FileResponse, HTMLResponse
+
+from ...core.problems import ProblemError
+from ..deps import QueueDep
+from ..errors import problem_responses
+
+router = APIRouter(tags=["web"])
+
+STATIC_DIR = (Path(__file__).resolve().parents[2] / "static").resolve()
+
+_TYPES = {".js": "text/javascript; charset=utf-8", ".css": "text/css; charset=utf-8",
+          ".html": "text/html; charset=utf-8", ".md": "text/markdown; charset=utf-8",
+          ".txt": "text/plain; charset=utf-8", "": "text/plain; charset=utf-8"}
+
+#: Same-origin only: no inline script, no remote anything. three.js compiles shaders, which
+#: needs no 'unsafe-eval'; blob: is for the screenshots the page may offer.
+CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
+       "connect-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'self'")
+
+_PAGE_HEADERS = {"Content-Security-Policy": CSP, "X-Content-Type-Options": "nosniff",
+                 "Cache-Control": "no-cache"}
+
+_HTML = {200: {"content": {"text/html": {"schema": {"type": "string"}}},
+               "description": "The single-page viewer"}}
+
+
+def _page() -> HTMLResponse:
+    html = (STATIC_DIR / "index.html").read_text(encoding="utf-8")
+    return HTMLResponse(html, headers=_PAGE_HEADERS)
+
+
+@router.get("/", operation_id="webPage", name="webPage", response_class=HTMLResponse,
+            responses=_HTML)
+def web_page() -> HTMLResponse:
+    """The web front-end: upload an STL, set the job, watch it solve, see the fixture in 3-D."""
+    return _page()
+
+
+@router.get(
+    "/v1/jobs/{job_id}/view",
+    operation_id="viewJob",
+    name="viewJob",
+    response_class=HTMLResponse,
+    responses={**_HTML, **problem_responses("job-not-found")},
+)
+def view_job(job_id: str, queue: QueueDep) -> HTMLResponse:
+    """The web viewer opened on one job (a link for a PLM record); follows it live if unfinished."""
+    queue.require(job_id)
+    return _page()
+
+
+@router.get("/static/{path:path}", include_in_schema=False)
+def static_file(path: str) -> FileResponse:
+    target = (STATIC_DIR / path).resolve()
+    if not target.is_relative_to(STATIC_DIR) or not target.is_file():
+        raise ProblemError("not-found", f"no static file {path!r}")
+    media_type = _TYPES.get(target.suffix, "application/octet-stream")
+    return FileResponse(target, media_type=media_type,
+                        headers={"X-Content-Type-Options": "nosniff",
+                                 "Cache-Control": "public, max-age=300"})
