@@ -21,6 +21,7 @@ from .tolerances import DEFAULT_TOLERANCES, Tolerances
 __all__ = ["ContactSet", "build_contact_set", "refine"]
 
 _MAX_ROUNDS = 64
+_NEXT = np.array([1, 2, 0])
 
 
 @dataclass(frozen=True)
@@ -85,9 +86,10 @@ def refine(vertices: np.ndarray, faces: np.ndarray, h: float):
     F = np.asarray(faces, np.int64)
     parent = np.arange(len(F), dtype=np.int64)
     for _ in range(_MAX_ROUNDS):
-        a_, b_ = F, np.roll(F, -1, axis=1)  # edge k joins corners k and k+1
-        lengths = np.linalg.norm(V[a_] - V[b_], axis=2)
-        s = lengths > h  # (F, 3); the same for both faces of an edge: same endpoints
+        a_, b_ = F, F[:, _NEXT]  # edge k joins corners k and k+1
+        d = V[a_] - V[b_]
+        # (F, 3); the same for both faces of an edge: same endpoints, same length.
+        s = np.einsum("ijk,ijk->ij", d, d) > h * h
         if not s.any():
             break
         lo, hi = np.minimum(a_[s], b_[s]), np.maximum(a_[s], b_[s])
