@@ -16,7 +16,7 @@ from . import __version__
 from .api.deps import Services
 from .api.errors import install_problem_handler, problem_openapi
 from .api.middleware import RequestContextMiddleware
-from .api.routes import health, jobs, meshes, solve
+from .api.routes import events, exports, health, jobs, meshes, solve, view
 from .core.config import Settings
 
 __all__ = ["create_app"]
@@ -64,7 +64,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_headers=["*"],
             expose_headers=EXPOSED_HEADERS,
         )
-    for module in (meshes, jobs, solve, health):
+    for module in (meshes, jobs, solve, health, events, exports, view):
         app.include_router(module.router)
 
     def openapi() -> dict:
