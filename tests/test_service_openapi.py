@@ -25,6 +25,13 @@ OPERATIONS = {
     ("get", "/readyz"): "readyz",
     ("get", "/metrics"): "metrics",
     ("get", "/problems/{code}"): "getProblemType",
+    # issue 5: the web page, the job viewer, live events and the exports
+    ("get", "/"): "webPage",
+    ("get", "/v1/jobs/{job_id}/view"): "viewJob",
+    ("get", "/v1/jobs/{job_id}/events"): "streamJobEvents",
+    ("get", "/v1/jobs/{job_id}/result.glb"): "downloadResultGlb",
+    ("get", "/v1/jobs/{job_id}/result.ply"): "downloadResultPly",
+    ("get", "/v1/jobs/{job_id}/regions.csv"): "downloadRegionsCsv",
 }
 
 
