@@ -16,6 +16,11 @@ serve: $(STAMP)
 	$(BIN)/python -m service
 
 test: $(STAMP)
+	@# Browser tests need Debian's chromium; install it where we may (root with apt-get, as
+	@# in CI). Elsewhere they skip and say why. Never `playwright install` (it downloads).
+	-@command -v chromium >/dev/null || ! command -v apt-get >/dev/null || [ "$$(id -u)" != 0 ] \
+		|| (apt-get update -qq && apt-get install -y -qq chromium) \
+		|| echo "chromium could not be installed: the browser tests will skip"
 	$(BIN)/ruff check fixture_core service tests bench
 	$(BIN)/python -m pytest
 
