@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import SolveCancelled
-from .quality import hull_quality, simplex
+from .quality import hull_quality, simplex, unit_hyperplane
 from .search import far_enough
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
@@ -204,21 +204,6 @@ def optimize_exact(
     return Optimized(contacts, s.quality, tuple(history), evaluated)
 
 
-def _tangent_hyperplane(P5: np.ndarray, Q: float, reference: np.ndarray) -> np.ndarray | None:
-    """Unit ``g`` with ``g . p = Q`` for the 5 points ``P5`` ((5, 6)), the solution nearest ``reference``."""
-    u, sv, vt = np.linalg.svd(P5)
-    if sv[-1] <= 1e-12 * sv[0]:
-        return None
-    k = vt[-1]  # null direction of the 5 points
-    g0 = np.linalg.lstsq(P5, np.full(5, Q), rcond=None)[0]
-    g0 -= (g0 @ k) * k  # minimum-norm solution is orthogonal to the null space
-    r2 = 1.0 - g0 @ g0
-    if r2 < 0:
-        return None
-    g1, g2 = g0 + np.sqrt(r2) * k, g0 - np.sqrt(r2) * k
-    return g1 if g1 @ reference >= g2 @ reference else g2
-
-
 def optimize_paper(
     W: np.ndarray,
     contacts: np.ndarray,
@@ -264,7 +249,7 @@ def optimize_paper(
             for omit in rest:
                 subset = [i for i in rest if i != omit]
                 # The current facet through subset + w_m is the one opposite `omit`.
-                g = _tangent_hyperplane(W[contacts[subset]], Q, normals[omit])
+                g = unit_hyperplane(W[contacts[subset]], np.full(5, Q), normals[omit])
                 if g is None:
                     break
                 G.append(g)

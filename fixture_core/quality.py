@@ -16,7 +16,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
-__all__ = ["Simplex", "simplex", "simplex_quality", "hull_quality", "quality"]
+__all__ = ["Simplex", "simplex", "simplex_quality", "hull_quality", "quality", "unit_hyperplane"]
 
 
 @dataclass(frozen=True)
@@ -156,3 +156,35 @@ def quality(W: np.ndarray, tolerances: Tolerances = DEFAULT_TOLERANCES):
         s = simplex(W, tolerances)
         return s.quality, s.form_closure
     return hull_quality(W, tolerances)
+
+
+def unit_hyperplane(A: np.ndarray, rhs: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
+    """Unit normal ``g`` with ``A g = rhs``, five equations in R^6.
+
+    The solutions form a line ``g0 + s k`` (``g0`` the minimum-norm one, ``k`` the null
+    direction of ``A``), which meets the unit sphere twice; the one nearer ``reference`` is
+    returned. Used for hyperplanes at a given distance from the origin through given wrenches:
+    section 3.2's ``H'_l`` and section 3.4's zone hyperplanes.
+
+    Parameters
+    ----------
+    A : (5, 6) float64
+    rhs : (5,) float64
+    reference : (6,) float64
+
+    Returns
+    -------
+    (6,) float64 or None
+        None when ``A`` is rank-deficient or no unit solution exists.
+    """
+    _, sv, vt = np.linalg.svd(A)
+    if sv[-1] <= 1e-12 * sv[0]:
+        return None
+    k = vt[-1]
+    g0 = np.linalg.lstsq(A, rhs, rcond=None)[0]
+    g0 -= (g0 @ k) * k  # the minimum-norm solution is orthogonal to the null space
+    r2 = 1.0 - g0 @ g0
+    if r2 < 0:
+        return None
+    g1, g2 = g0 + np.sqrt(r2) * k, g0 - np.sqrt(r2) * k
+    return g1 if g1 @ reference >= g2 @ reference else g2

@@ -26,7 +26,7 @@ import scipy.sparse as sp
 from scipy.spatial import ConvexHull, cKDTree
 
 from .errors import InvalidParameterError
-from .quality import simplex
+from .quality import simplex, unit_hyperplane
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = ["Regions", "contact_regions", "grow", "hull_facets", "ZONES"]
@@ -120,16 +120,9 @@ def paper_fixed_normals(Wf: np.ndarray, fixed: np.ndarray, q_r: float, normals: 
             continue
         rows = [Wf[i] for i in fx] + [Wf[i] - Wf[mv[0]] for i in mv[1:]]
         rhs = [q_r] * len(fx) + [0.0] * (len(mv) - 1)
-        A = np.array(rows)
-        _, sv, vt = np.linalg.svd(A)
-        k = vt[-1]
-        g0 = np.linalg.lstsq(A, np.array(rhs), rcond=None)[0]
-        g0 -= (g0 @ k) * k
-        r2 = 1.0 - g0 @ g0
-        if r2 < 0:
-            continue  # the fixed wrenches are within q_r of the origin: keep the proven plane
-        g1, g2 = g0 + np.sqrt(r2) * k, g0 - np.sqrt(r2) * k
-        out[facet] = g1 if g1 @ normals[facet] >= g2 @ normals[facet] else g2
+        g = unit_hyperplane(np.array(rows), np.array(rhs), normals[facet])
+        if g is not None:  # else the fixed wrenches are within q_r: keep the proven plane
+            out[facet] = g
     return out
 
 
