@@ -331,8 +331,8 @@ class Dispatcher:
             try:
                 if path.stat().st_mtime < cutoff:
                     path.unlink()
-            except FileNotFoundError:
-                pass
+            except OSError:
+                pass  # gone meanwhile, or a read-only disk: the next sweep tries again
 
     def _shutdown(self) -> None:
         for attempt in list(self._running.values()):

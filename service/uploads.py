@@ -61,8 +61,8 @@ class ReceivedFile:
     def discard(self) -> None:
         try:
             os.unlink(self.path)
-        except FileNotFoundError:
-            pass
+        except OSError:
+            pass  # gone already, or a read-only disk (which the start-up sweep retries)
 
 
 class _Sink:
@@ -70,7 +70,8 @@ class _Sink:
 
     def __init__(self, tmp_dir: Path, limit: int):
         fd, name = tempfile.mkstemp(prefix="upload-", suffix=".part", dir=tmp_dir)
-        self.file = os.fdopen(fd, "wb")
+        # Unbuffered: a full disk fails the write() that hits it, never a later close().
+        self.file = os.fdopen(fd, "wb", buffering=0)
         self.path = Path(name)
         self.limit = limit
         self.size = 0
@@ -83,14 +84,23 @@ class _Sink:
         self.hash.update(chunk)
         # Page-cache writes of request-sized chunks take microseconds; doing them inline
         # keeps the copy simple without holding the event loop noticeably.
-        self.file.write(chunk)
+        view = memoryview(chunk)
+        while view:
+            view = view[self.file.write(view):]
 
     def finish(self, filename: str | None, fields: dict[str, str]) -> ReceivedFile:
-        self.file.close()
+        try:
+            self.file.close()
+        except BaseException:
+            self.abort()
+            raise
         return ReceivedFile(self.path, self.hash.hexdigest(), self.size, filename, fields)
 
     def abort(self) -> None:
-        self.file.close()
+        try:
+            self.file.close()
+        except OSError:
+            pass  # the disk that failed the write may fail the close too
         try:
             os.unlink(self.path)
         except FileNotFoundError:
@@ -121,6 +131,7 @@ async def receive_upload(
     max_bytes: int,
     *,
     form_fields: frozenset[str] = frozenset({"units"}),
+    max_parts: int = 8,
 ) -> ReceivedFile:
     """Stream the request's STL (raw body or multipart field ``file``) to a temporary file.
 
@@ -133,6 +144,8 @@ async def receive_upload(
         Largest accepted file.
     form_fields : frozenset of str
         Non-file multipart fields that are accepted (anything else is a 422).
+    max_parts : int
+        Most parts in a multipart body (a 422 beyond).
 
     Raises
     ------
@@ -149,7 +162,8 @@ async def receive_upload(
         boundary = options.get(b"boundary")
         if not boundary:
             raise ProblemError("bad-request", "multipart/form-data without a boundary")
-        return await _receive_multipart(request, boundary, tmp_dir, max_bytes, form_fields)
+        return await _receive_multipart(request, boundary, tmp_dir, max_bytes, form_fields,
+                                        max_parts)
     if media_type in RAW_STL_TYPES or not media_type:
         if announced is not None and announced > max_bytes:
             raise _too_large(max_bytes)
@@ -172,8 +186,10 @@ async def receive_upload(
 class _FormReader:
     """python-multipart callbacks: the ``file`` part goes to a sink, small fields to memory."""
 
-    def __init__(self, sink: _Sink, form_fields: frozenset[str]):
+    def __init__(self, sink: _Sink, form_fields: frozenset[str], max_parts: int = 8):
         self.sink = sink
+        self.max_parts = max_parts
+        self.parts = 0
         self.form_fields = form_fields
         self.fields: dict[str, str] = {}
         self.filename: str | None = None
@@ -198,6 +214,10 @@ class _FormReader:
         }
 
     def _part_begin(self) -> None:
+        self.parts += 1
+        if self.parts > self.max_parts:
+            raise _field_problem("(form)", f"more than {self.max_parts} parts in the multipart "
+                                           f"body (max_form_fields)")
         self._disposition = b""
         self._name = ""
         self._buffer = bytearray()
@@ -224,7 +244,9 @@ class _FormReader:
             self.got_file = True
             self._into_file = True
             raw_name = options.get(b"filename")
-            self.filename = raw_name.decode("utf-8", "replace") if raw_name else None
+            self.filename = clean_filename(raw_name) if raw_name else None
+        elif self._name in self.fields:
+            raise _field_problem(self._name, "this form field is given twice")
         elif self._name not in self.form_fields:
             allowed = ", ".join(sorted({"file", *self.form_fields}))
             raise _field_problem(self._name or "(unnamed)", f"unknown form field; use {allowed}")
@@ -242,15 +264,39 @@ class _FormReader:
             self.fields[self._name] = self._buffer.decode("utf-8", "replace")
 
 
+#: Longest stored file name, in UTF-8 bytes (the common file-system limit).
+MAX_FILENAME_BYTES = 255
+
+
+def clean_filename(raw: bytes) -> str | None:
+    """The base name of a client's file name; ``422`` when overlong or with control codes.
+
+    The name is metadata only (never used to build a path), but it is echoed in JSON and in
+    ``Content-Disposition``, so it is kept printable and short. Directories are dropped:
+    ``C:\\parts\\a.stl`` and ``../../a.stl`` are both ``a.stl``.
+    """
+    try:
+        name = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise _field_problem("file", "the file name is not valid UTF-8") from None
+    name = name.replace("\\", "/").rsplit("/", 1)[-1].strip()
+    if any(ord(c) < 32 or ord(c) == 127 for c in name):
+        raise _field_problem("file", "the file name contains control characters")
+    if len(name.encode()) > MAX_FILENAME_BYTES:
+        raise _field_problem("file", f"the file name is longer than {MAX_FILENAME_BYTES} bytes")
+    return name or None
+
+
 def _field_problem(name: str, detail: str) -> ProblemError:
     return validation_problem([field_error([name], detail, location="form")])
 
 
 async def _receive_multipart(
-    request: Request, boundary: bytes, tmp_dir: Path, max_bytes: int, form_fields: frozenset[str]
+    request: Request, boundary: bytes, tmp_dir: Path, max_bytes: int, form_fields: frozenset[str],
+    max_parts: int = 8,
 ) -> ReceivedFile:
     sink = _Sink(tmp_dir, max_bytes)
-    reader = _FormReader(sink, form_fields)
+    reader = _FormReader(sink, form_fields, max_parts)
     # No max_size for the parser: it truncates silently. The sink limits the file part and
     # the loop below the whole body.
     parser = MultipartParser(boundary, reader.callbacks())

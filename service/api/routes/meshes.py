@@ -50,7 +50,7 @@ async def receive_stl(request: Request, services: Services, units_query: str | N
     """
     settings = services.settings
     upload = await receive_upload(request, settings.tmp_dir, settings.max_upload_bytes,
-                                  form_fields=form_fields)
+                                  form_fields=form_fields, max_parts=settings.max_form_fields)
     try:
         units = check_units(units_query, "query")
         form_units = check_units(upload.fields.get("units"), "form")
