@@ -29,7 +29,7 @@ def _succeeded(services: Services, job_id: str) -> tuple[JobRecord, Path]:
     if job.status is not JobStatus.succeeded:
         raise ProblemError("result-not-available",
                            f"job {job_id} is {job.status.value}, not succeeded",
-                           job_id=job_id, status=job.status.value)
+                           job_id=job_id, job_status=job.status.value)
     path = services.settings.jobs_dir / job_id / "contact-mesh.stl"
     if not path.is_file() or job.result_json is None:
         raise ProblemError("not-found", f"the contact mesh of job {job_id} is missing")
