@@ -641,6 +641,31 @@ $("alpha-slider").addEventListener("change", (e) => {
   submit({ ...lastParams, alpha });
 });
 
+// For tests and scripted use: up to n faces of the uploaded part that a click at (x, y), in
+// client pixels, would pick (the face is the first thing under that pixel).
+state.visibleFaces = function visibleFaces(n = 1, stride = 7) {
+  if (!partMesh || !partGroup.visible) return [];
+  const rect = canvas.getBoundingClientRect();
+  const pos = partMesh.geometry.attributes.position;
+  const raycaster = new THREE.Raycaster();
+  const out = [];
+  for (let f = 0; f < pos.count / 3 && out.length < n; f += stride) {
+    const c = new THREE.Vector3();
+    for (let k = 0; k < 3; k++) c.add(new THREE.Vector3().fromBufferAttribute(pos, 3 * f + k));
+    c.multiplyScalar(1 / 3);
+    const ndc = c.clone().project(camera);
+    if (Math.abs(ndc.x) > 0.9 || Math.abs(ndc.y) > 0.9) continue;
+    const x = Math.round(rect.left + ((ndc.x + 1) / 2) * rect.width);
+    const y = Math.round(rect.top + ((1 - ndc.y) / 2) * rect.height);
+    const exact = new THREE.Vector2(((x - rect.left) / rect.width) * 2 - 1,
+      -((y - rect.top) / rect.height) * 2 + 1);
+    raycaster.setFromCamera(exact, camera);
+    const hit = raycaster.intersectObject(partMesh, false)[0];
+    if (hit && hit.faceIndex === f) out.push({ face: f, x, y });
+  }
+  return out;
+};
+
 // --- start -------------------------------------------------------------------------------------
 function start() {
   const m = /^\/v1\/jobs\/([^/]+)\/view\/?$/.exec(location.pathname);

@@ -1,0 +1,304 @@
+"""The web page in a real browser: Debian's chromium driven by Playwright, on a live service.
+
+``make test`` installs chromium when it may (root with apt-get); elsewhere these tests skip
+and say why. Playwright's own browser download (``playwright install``) is never used.
+WebGL runs on SwiftShader (no GPU). Screenshots go to ``tests/artifacts/``: look at them.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.service_support.server import REPO
+from tests.service_support.stl import SHARED_MESHES, binary_stl
+
+pytestmark = pytest.mark.e2e
+
+CHROMIUM = Path(os.environ.get("FIXTURE_TEST_CHROMIUM", "/usr/bin/chromium"))
+ARTIFACTS = REPO / "tests" / "artifacts"
+BROWSER_ARGS = [
+    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+    "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+]
+#: Standard deviation of the canvas' grey levels above which it is not blank (a blank
+#: canvas is one flat colour: 0).
+BLANK_STD = 8.0
+#: The part used: a real machined block when the shared meshes are present.
+SHARED_PART = SHARED_MESHES / "featuretype.stl"
+
+try:
+    from playwright.sync_api import sync_playwright
+except ImportError:  # pragma: no cover - the test extra installs it
+    sync_playwright = None
+
+if sync_playwright is None:
+    pytest.skip("the playwright package is not installed (pip install -e '.[test]')",
+                allow_module_level=True)
+if not CHROMIUM.is_file():
+    pytest.skip(f"no chromium at {CHROMIUM}: `make test` installs Debian's chromium when run "
+                "as root with apt-get; otherwise `apt-get install chromium`",
+                allow_module_level=True)
+
+from PIL import Image  # noqa: E402  (after the skips: pillow comes with the test extra too)
+
+from tests.service_support.api import wait_job  # noqa: E402
+from tests.service_support.fixtures import client_fixture, service_fixture  # noqa: E402
+
+service = service_fixture()
+client = client_fixture()
+
+
+@pytest.fixture(scope="module")
+def part_file(tmp_path_factory, request) -> Path:
+    if SHARED_PART.is_file():
+        return SHARED_PART
+    mesh = request.getfixturevalue("bracket_mesh")  # generated (tests/conftest.py)
+    path = tmp_path_factory.mktemp("part") / "bracket.stl"
+    path.write_bytes(binary_stl(np.asarray(mesh.triangles)))
+    return path
+
+
+@pytest.fixture(scope="module")
+def browser_context():
+    profile = tempfile.mkdtemp(prefix="fixture-chromium-")
+    with sync_playwright() as p:
+        context = p.chromium.launch_persistent_context(
+            profile, executable_path=str(CHROMIUM), headless=True, args=BROWSER_ARGS,
+            viewport={"width": 1280, "height": 800}, accept_downloads=False,
+        )
+        try:
+            yield context
+        finally:
+            context.close()
+
+
+class Page:
+    """A browser tab with its console errors collected and small helpers."""
+
+    def __init__(self, context, base_url: str):
+        self.page = context.new_page()
+        self.base_url = base_url
+        self.errors: list[str] = []
+        self.page.on("console", lambda m: m.type == "error" and self.errors.append(m.text))
+        self.page.on("pageerror", lambda e: self.errors.append(f"page error: {e}"))
+        self.page.on("requestfailed", lambda r: self.errors.append(f"request failed: {r.url}"))
+        self.requests: list[str] = []
+        self.page.on("request", lambda r: self.requests.append(r.url))
+
+    def goto(self, path: str):
+        self.page.goto(self.base_url + path)
+        self.wait("window.fixtureState && window.fixtureState.ready", 30)
+
+    def state(self) -> dict:
+        return self.page.evaluate("JSON.parse(JSON.stringify(window.fixtureState))")
+
+    def wait(self, expression: str, timeout_s: float = 120.0):
+        """Poll a JS expression (page.evaluate is not subject to the page's CSP, unlike
+        wait_for_function, which would need 'unsafe-eval')."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            value = self.page.evaluate(expression)
+            if value:
+                return value
+            if time.monotonic() > deadline:
+                raise AssertionError(f"not true within {timeout_s} s: {expression}; state "
+                                     f"{self.state()}; console errors {self.errors}")
+            time.sleep(0.1)
+
+    def wait_rendered(self):
+        """Until two animation frames have passed since the last state change."""
+        self.page.evaluate("new Promise(r => requestAnimationFrame(() => "
+                           "requestAnimationFrame(r)))")
+
+    def solve_settings(self, target_candidates=2000, restarts=1):
+        self.page.click("#params-section details summary")
+        self.page.fill("#target_candidates", str(target_candidates))
+        self.page.fill("#restarts", str(restarts))
+
+    def canvas_pixels(self, name: str) -> np.ndarray:
+        """Screenshot of the page to tests/artifacts/<name>.png; the canvas' pixels."""
+        self.wait_rendered()
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        self.page.screenshot(path=str(ARTIFACTS / f"{name}.png"))
+        png = self.page.locator("#canvas").screenshot()
+        (ARTIFACTS / f"{name}-canvas.png").write_bytes(png)
+        return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.float64)
+
+    def close(self):
+        self.page.close()
+
+
+@pytest.fixture
+def page(browser_context, service):
+    tab = Page(browser_context, service.base_url)
+    yield tab
+    tab.close()
+
+
+def assert_drawn(pixels: np.ndarray, min_coloured: int = 40) -> None:
+    """Not blank, and showing saturated (region or marker) colours besides the grey part."""
+    grey = pixels.mean(axis=2)
+    assert grey.std() > BLANK_STD, f"the canvas looks blank (std {grey.std():.2f})"
+    saturation = pixels.max(axis=2) - pixels.min(axis=2)
+    coloured = int((saturation > 60).sum())
+    assert coloured >= min_coloured, f"only {coloured} coloured pixels: no markers or regions?"
+    part = int((grey < 200).sum())
+    assert part > 0.02 * grey.size, "the part covers almost nothing of the canvas"
+
+
+def assert_result_shown(state: dict, job: dict) -> None:
+    result = job["result"]
+    contacts = len(result["fixture"]["contacts"])
+    regions = [r for r in result["icr"]["regions"] if r["size"] > 0]
+    assert state["jobStatus"] == "succeeded"
+    assert state["markers"] == contacts and state["arrows"] == contacts
+    assert state["regions"] == len(result["icr"]["regions"])
+    assert state["coloredRegions"] == len(regions) > 0
+    covered = set()
+    for r in regions:
+        covered.update(r["candidates"])
+    assert state["coloredTriangles"] == len(covered)
+    assert state["quality"] == pytest.approx(result["fixture"]["quality"])
+    assert state["alpha"] == result["icr"]["alpha"]
+
+
+def test_page_loads_offline_without_console_errors(page):
+    page.goto("/")
+    state = page.state()
+    assert state["mode"] == "upload" and state["jobId"] is None
+    assert not page.errors, page.errors
+    # Everything the page loads comes from the service itself: no network.
+    assert page.requests and all(u.startswith(page.base_url) or u.startswith("data:")
+                                 for u in page.requests), page.requests
+    assert page.page.title() == "fixture-service"
+
+
+def test_upload_solve_and_see_the_fixture(page, client, part_file):
+    page.goto("/")
+    page.page.set_input_files("#file", str(part_file))
+    page.wait("window.fixtureState.meshId && !document.getElementById('submit').disabled", 60)
+    mesh = client.get(f"/v1/meshes/{page.state()['meshId']}").json()
+    assert page.state()["faceCount"] == mesh["triangles"]
+    page.solve_settings()
+    page.page.click("#submit")
+    page.wait("window.fixtureState.jobStatus === 'succeeded' && window.fixtureState.markers > 0")
+    state = page.state()
+    job = wait_job(client, state["jobId"])
+    assert_result_shown(state, job)
+    # Progress came as server-sent events, ending with the end event.
+    assert state["events"][0] == "status" and state["events"][-1] == "end"
+    assert "progress" in state["events"]
+    assert page.page.locator("#summary-quality-q").inner_text() == (
+        f"{job['result']['fixture']['quality']:.4f}")
+    rows = page.page.locator("#regions tbody tr")
+    assert rows.count() == len(job["result"]["fixture"]["contacts"])
+    assert_drawn(page.canvas_pixels("web-result"))
+    assert not page.errors, page.errors
+
+
+def test_drop_a_file_pick_faces_and_solve_with_them(page, client, part_file):
+    page.goto("/")
+    data = base64.b64encode(part_file.read_bytes()).decode()
+    page.page.evaluate(
+        """([b64, name]) => {
+            const bytes = Uint8Array.from(atob(b64), c => c.charCodeAt(0));
+            const dt = new DataTransfer();
+            dt.items.add(new File([bytes], name, {type: "model/stl"}));
+            const drop = document.getElementById("drop");
+            drop.dispatchEvent(new DragEvent("dragover", {dataTransfer: dt, bubbles: true, cancelable: true}));
+            drop.dispatchEvent(new DragEvent("drop", {dataTransfer: dt, bubbles: true, cancelable: true}));
+        }""", [data, part_file.name])
+    page.wait("window.fixtureState.meshId && !document.getElementById('submit').disabled", 60)
+    assert page.page.locator("#drop-text").inner_text() == part_file.name
+    page.wait_rendered()
+    faces = page.page.evaluate("window.fixtureState.visibleFaces(2, 13)")
+    assert len(faces) == 2, faces
+    forbid, fix = faces
+    page.page.check("input[name=pick][value=forbidden]")
+    page.page.mouse.click(forbid["x"], forbid["y"])
+    page.page.check("input[name=pick][value=fixed]")
+    page.page.mouse.click(fix["x"], fix["y"])
+    state = page.state()
+    assert state["forbidden"] == [forbid["face"]] and state["fixed"] == [fix["face"]]
+    assert page.page.locator("#fixed-list").inner_text() == str(fix["face"])
+    page.canvas_pixels("web-picks")
+    page.page.check("input[name=pick][value=orbit]")
+    page.solve_settings()
+    page.page.click("#submit")
+    page.wait("window.fixtureState.jobStatus === 'succeeded' && window.fixtureState.markers > 0")
+    job = wait_job(client, page.state()["jobId"])
+    assert job["params"]["fixed"] == [fix["face"]]
+    assert job["params"]["forbidden"]["faces"] == [forbid["face"]]
+    fixed = [c for c in job["result"]["fixture"]["contacts"] if c["fixed"]]
+    assert [c["face"] for c in fixed] == [fix["face"]]
+    assert forbid["face"] not in {c["face"] for c in job["result"]["fixture"]["contacts"]}
+    assert_result_shown(page.state(), job)
+    assert not page.errors, page.errors
+
+
+@pytest.fixture(scope="module")
+def finished_job(service, part_file):
+    from tests.service_support.api import submit, upload_id
+
+    with service.client() as c:
+        mesh_id = upload_id(c, part_file.read_bytes())
+        job = wait_job(c, submit(c, mesh_id, target_candidates=2000, restarts=1,
+                                 alpha=0.75)["id"])
+    assert job["status"] == "succeeded", job["error"]
+    return job
+
+
+def test_job_view_page_shows_one_job(page, client, finished_job):
+    page.goto(f"/v1/jobs/{finished_job['id']}/view")
+    page.wait("window.fixtureState.jobStatus === 'succeeded' && window.fixtureState.markers > 0")
+    state = page.state()
+    assert state["mode"] == "view" and state["jobId"] == finished_job["id"]
+    assert_result_shown(state, finished_job)
+    assert page.page.locator("#upload-section").is_hidden()
+    links = page.page.locator("#downloads a")
+    hrefs = [links.nth(i).get_attribute("href") for i in range(links.count())]
+    for name in ("result.glb", "result.ply", "regions.csv", "view"):
+        href = f"/v1/jobs/{finished_job['id']}/{name}"
+        assert href in hrefs
+        assert client.get(href).status_code == 200
+    assert_drawn(page.canvas_pixels("web-view"))
+    assert not page.errors, page.errors
+
+
+def test_alpha_slider_recomputes_the_regions_for_the_same_fixture(page, client, finished_job):
+    page.goto(f"/v1/jobs/{finished_job['id']}/view")
+    page.wait("window.fixtureState.jobStatus === 'succeeded' && window.fixtureState.markers > 0")
+    page.page.evaluate("""() => {
+        const s = document.getElementById("alpha-slider");
+        s.value = "0.4";
+        s.dispatchEvent(new Event("input"));
+        s.dispatchEvent(new Event("change"));
+    }""")
+    page.wait(f"window.fixtureState.jobId !== {finished_job['id']!r} && "
+              "window.fixtureState.jobStatus === 'succeeded' && window.fixtureState.alpha === 0.4")
+    state = page.state()
+    job = wait_job(client, state["jobId"])
+    assert job["params"]["alpha"] == 0.4
+    assert {k: v for k, v in job["params"].items() if k != "alpha"} == {
+        k: v for k, v in finished_job["params"].items() if k != "alpha"}
+    before, after = finished_job["result"], job["result"]
+    assert [c["candidate"] for c in after["fixture"]["contacts"]] == [
+        c["candidate"] for c in before["fixture"]["contacts"]], "the same seed, the same fixture"
+    # Lower alpha, larger (never smaller) regions.
+    size_before = {r["contact"]: r["size"] for r in before["icr"]["regions"]}
+    for r in after["icr"]["regions"]:
+        assert r["size"] >= size_before.get(r["contact"], 0)
+    assert sum(r["size"] for r in after["icr"]["regions"]) > sum(size_before.values())
+    assert_result_shown(state, job)
+    assert page.page.locator("#alpha-out").inner_text() == "0.4"
+    assert_drawn(page.canvas_pixels("web-alpha"))
+    assert not page.errors, page.errors
