@@ -1,7 +1,8 @@
 """Command line: ``python -m fixture_core solve PART.stl [options]``.
 
 Prints the result's JSON on stdout (or writes it to ``--json OUT``), a one-line summary on
-stderr, and a progress line while the long phases run. Exit status: 0 success, 2 bad input,
+stderr, and, on a terminal, a progress bar over the starts of the multi-start search.
+``--glb OUT.glb`` writes the fixture for 3-D viewers (:mod:`fixture_core.export`). Exit status: 0 success, 2 bad input,
 3 no form-closure fixture exists.
 """
 
@@ -10,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 
 from .errors import FixtureError, NoFormClosureError
 from .solver import solve
@@ -28,24 +28,49 @@ def _int_list(text: str) -> list[int]:
 
 
 class _Progress:
-    """A single self-overwriting stderr line, at most ten updates a second."""
+    """A tqdm bar on stderr over the multi-start search: starts done, phase, best quality.
 
-    def __init__(self, stream):
-        self.stream, self.last, self.shown = stream, 0.0, False
+    The solver's ``progress(phase, iteration, best_quality)`` does not say which start it is
+    in, so starts are counted from its reports: a start ends with ``optimize`` and the next
+    one begins with ``search`` or with the optimiser's iteration counter back at 1. The count
+    is held below ``restarts`` until the ``regions`` phase, which comes after the last start.
+    """
+
+    #: Least seconds between two redraws.
+    MIN_INTERVAL_S = 0.1
+
+    def __init__(self, stream, restarts: int):
+        from tqdm import tqdm
+
+        self.restarts = max(1, int(restarts))
+        self.bar = tqdm(total=self.restarts, desc="load", unit="start", file=stream,
+                        leave=False, dynamic_ncols=True, mininterval=self.MIN_INTERVAL_S,
+                        bar_format="{desc:<12} {bar} {n_fmt}/{total_fmt} starts "
+                                   "[{elapsed}]{postfix}")
+        self.phase, self.iteration, self.starts = None, 0, 0
+
+    def _count(self, phase, iteration):
+        if phase in ("regions", "upper_bound"):
+            return self.restarts
+        new_start = (self.phase == "optimize" and phase == "search") or (
+            phase == "optimize" and self.phase == "optimize" and iteration == 1
+            and self.iteration > 1)
+        return min(self.starts + new_start, self.restarts - 1)
 
     def __call__(self, phase, iteration, best):
-        now = time.monotonic()
-        if now - self.last > 0.1:
-            q = "" if best is None else f"  best quality {best:.4f}"
-            self.stream.write(f"\r{phase:<12} iteration {iteration:>5}{q}   ")
-            self.stream.flush()
-            self.last, self.shown = now, True
+        starts = self._count(phase, iteration)
+        if starts != self.starts:
+            self.bar.update(starts - self.starts)
+            self.starts = starts
+        self.phase, self.iteration = phase, iteration
+        self.bar.set_description_str(phase, refresh=False)
+        postfix = f"iteration {iteration}" + ("" if best is None else f", best Q {best:.4f}")
+        self.bar.set_postfix_str(postfix, refresh=False)
+        self.bar.update(0)  # redraws at most every mininterval
         return False
 
     def done(self):
-        if self.shown:
-            self.stream.write("\r" + " " * 60 + "\r")
-            self.stream.flush()
+        self.bar.close()
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -68,6 +93,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--no-upper-bound", action="store_true")
     s.add_argument("--json", metavar="OUT", help="write the JSON here instead of stdout")
     s.add_argument("--contact-mesh", metavar="OUT.stl", help="export the contact mesh")
+    s.add_argument("--glb", metavar="OUT.glb",
+                   help="export the fixture as glTF: regions coloured, contacts marked")
     return p
 
 
@@ -77,7 +104,7 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse exits 2 on bad usage, which is our code too
         return int(exc.code or 0)
-    progress = _Progress(sys.stderr) if sys.stderr.isatty() else None
+    progress = _Progress(sys.stderr, args.restarts) if sys.stderr.isatty() else None
     try:
         result = solve(
             args.part,
@@ -114,6 +141,11 @@ def main(argv=None) -> int:
         sys.stdout.write(text + "\n")
     if args.contact_mesh:
         result.contact_set.to_trimesh().export(args.contact_mesh)
+    if args.glb:
+        from .export import to_glb
+
+        with open(args.glb, "wb") as fh:
+            fh.write(to_glb(data, result.contact_set.to_trimesh()))
     ratio = data["quality_ratio"]
     print(
         f"quality {data['fixture']['quality']:.4f} (initial {data['initial_fixture']['quality']:.4f}"
