@@ -106,6 +106,8 @@ class Page:
         wait_for_function, which would need 'unsafe-eval')."""
         deadline = time.monotonic() + timeout_s
         while True:
+            crashed = [e for e in self.errors if e.startswith("page error")]
+            assert not crashed, f"the page's script failed: {crashed}"
             value = self.page.evaluate(expression)
             if value:
                 return value

@@ -257,7 +257,13 @@ $("clear-picks").addEventListener("click", () => {
   repaintPart();
 });
 
-// --- HTTP --------------------------------------------------------------------------------------
+// --- HTTP ------------------------------------------------------------------------------------
+// The API key (only needed when the service has keys) lives in this tab's sessionStorage.
+try {
+  $("api_key").value = sessionStorage.getItem("fixture-api-key") || "";
+  $("api_key").addEventListener("change", () => sessionStorage.setItem("fixture-api-key",
+    $("api_key").value.trim()));
+} catch (_) { /* storage disabled: the field still works for this page */ }
 function headers(extra = {}) {
   const key = $("api_key").value.trim();
   return key ? { ...extra, "X-API-Key": key } : extra;
