@@ -179,6 +179,7 @@ def problem_openapi(spec: dict) -> dict:
                      "429": "Too many requests (the key's rate limit); see Retry-After",
                      "503": "Storage unavailable or database busy; see Retry-After"}
             if method == "post":
+                added["400"] = "Bad request (the body could not be read)"
                 added["507"] = "Insufficient storage"
                 added["413"] = "Payload too large"
                 added["422"] = "Validation error"

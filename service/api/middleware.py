@@ -25,7 +25,7 @@ from starlette.requests import ClientDisconnect, Request
 from starlette.responses import JSONResponse
 
 from ..core.config import Settings
-from ..core.problems import problem_body
+from ..core.problems import field_error, problem_body
 from ..core.security import (
     KeyRing,
     TokenBucketLimiter,
@@ -193,6 +193,9 @@ class RequestContextMiddleware:
                 depth = json_depth(json.loads(body), depth_limit)
             except RecursionError:
                 depth = depth_limit + 1
+            except UnicodeDecodeError:
+                raise _Refused(422, "validation-error", "the JSON body is not valid UTF-8",
+                               errors=[field_error([], "not valid UTF-8 text")]) from None
             except ValueError:
                 depth = 0  # not JSON: the framework's parser reports it with its position
             if depth > depth_limit:
