@@ -304,3 +304,35 @@ def test_alpha_slider_recomputes_the_regions_for_the_same_fixture(page, client, 
     assert page.page.locator("#alpha-out").inner_text() == "0.4"
     assert_drawn(page.canvas_pixels("web-alpha"))
     assert not page.errors, page.errors
+
+
+def test_the_page_works_with_api_keys(browser_context, tmp_path, part_file):
+    """With keys configured, the key typed in the page goes with every call (also the
+    event stream, which is why the page reads it with fetch rather than EventSource)."""
+    from tests.service_support.server import ServiceProcess
+
+    keyed = ServiceProcess(tmp_path / "data", workers=1, api_keys="k-web-test").start()
+    tab = Page(browser_context, keyed.base_url)
+    try:
+        tab.goto("/")
+        tab.page.click("#params-section details summary")
+        tab.page.fill("#api_key", "k-web-test")
+        tab.page.dispatch_event("#api_key", "change")
+        tab.page.set_input_files("#file", str(part_file))
+        tab.wait("window.fixtureState.meshId && !document.getElementById('submit').disabled", 60)
+        tab.page.fill("#target_candidates", "2000")
+        tab.page.fill("#restarts", "1")
+        tab.page.click("#submit")
+        tab.wait("window.fixtureState.jobStatus === 'succeeded' && "
+                 "window.fixtureState.markers > 0")
+        state = tab.state()
+        assert "progress" in state["events"] or "end" in state["events"]
+        assert state["coloredRegions"] > 0 and not state["errors"]
+        assert not tab.errors, tab.errors
+        with keyed.client() as c:
+            assert c.get(f"/v1/jobs/{state['jobId']}").status_code == 401
+            ok = c.get(f"/v1/jobs/{state['jobId']}", headers={"X-API-Key": "k-web-test"})
+            assert ok.status_code == 200 and ok.json()["status"] == "succeeded"
+    finally:
+        tab.close()
+        keyed.stop()
