@@ -554,7 +554,21 @@ function renderResult(job, buffer, raw) {
     arrow.name = `contact_${i}_arrow`;
     arrows.add(arrow);
   });
-  resultGroup.add(markers, arrows);
+  // Faint copies drawn through the part, so that contacts on the far side show too.
+  const ghosts = new THREE.Group();
+  for (const object of [...markers.children, ...arrows.children]) {
+    const ghost = object.clone();
+    ghost.traverse((o) => {
+      if (o.material) {
+        o.material = new THREE.MeshBasicMaterial({ color: o.material.color, transparent: true,
+          opacity: 0.3, depthTest: false, depthWrite: false });
+      }
+    });
+    ghost.renderOrder = 1;
+    ghosts.add(ghost);
+  }
+  ghosts.name = "hidden_contacts";
+  resultGroup.add(markers, arrows, ghosts);
   resultGroup.visible = true;
   partGroup.visible = false;
   if (!keepCamera || state.mode === "view") fitView(surface);
