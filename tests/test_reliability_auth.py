@@ -159,6 +159,19 @@ def test_same_bytes_are_each_tenants_own(client, alpha_job):
     assert client.get(f"/v1/jobs/{job.json()['id']}", headers=A).status_code == 404
 
 
+def test_solve_in_one_call_belongs_to_the_caller(client):
+    data = binary_stl(box_triangles((2.5, 1.5, 1.0), 1))
+    response = client.post("/v1/solve", files={"file": ("s.stl", data, "model/stl")},
+                           data={"params": json.dumps(FAST)}, headers=B)
+    assert response.status_code in (200, 202), response.text
+    job = response.json()
+    assert client.get(f"/v1/jobs/{job['id']}", headers=B).status_code == 200
+    assert client.get(f"/v1/jobs/{job['id']}", headers=A).status_code == 404
+    assert client.get(f"/v1/meshes/{job['mesh_id']}", headers=A).status_code == 404
+    assert client.get(f"/v1/meshes/{job['mesh_id']}", headers=B).status_code == 200
+    wait_job(_Authed(client, B), job["id"])
+
+
 def test_idempotency_keys_are_per_tenant(client, alpha_job):
     mesh = client.post("/v1/meshes", content=BOX_STL, headers={**B, "Content-Type": "model/stl"})
     assert mesh.status_code in (200, 201)
