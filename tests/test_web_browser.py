@@ -336,3 +336,37 @@ def test_the_page_works_with_api_keys(browser_context, tmp_path, part_file):
     finally:
         tab.close()
         keyed.stop()
+
+
+def test_view_of_a_running_job_follows_it_live(page, client, part_file):
+    from tests.service_support.api import submit, upload_id
+
+    mesh_id = upload_id(client, part_file.read_bytes())
+    job = submit(client, mesh_id, target_candidates=20_000, restarts=3, upper_bound=False)
+    page.goto(f"/v1/jobs/{job['id']}/view")
+    page.wait("window.fixtureState.jobStatus === 'succeeded' && window.fixtureState.markers > 0")
+    state = page.state()
+    assert state["events"][0] == "status" and state["events"][-1] == "end"
+    assert_result_shown(state, wait_job(client, job["id"]))
+    assert page.page.locator("#status-line").inner_text() == "succeeded"
+    assert not page.errors, page.errors
+
+
+def test_a_failed_job_shows_its_problem(page, tmp_path):
+    import trimesh
+
+    box = tmp_path / "box.stl"
+    box.write_bytes(trimesh.creation.box((3.0, 2.0, 1.0)).export(file_type="stl"))
+    page.goto("/")
+    page.page.set_input_files("#file", str(box))
+    page.wait("window.fixtureState.meshId && !document.getElementById('submit').disabled", 60)
+    # Only two triangles of one side left: no fixture can hold the part.
+    page.page.evaluate("window.fixtureState.forbidden.push(2, 3, 4, 5, 6, 7, 8, 9, 10, 11)")
+    page.solve_settings()
+    page.page.click("#submit")
+    page.wait("window.fixtureState.jobStatus === 'failed'")
+    message = page.page.locator("#error")
+    assert message.is_visible()
+    assert "form closure" in message.inner_text().lower()
+    assert page.state()["markers"] == 0
+    assert not page.errors, page.errors
