@@ -14,6 +14,8 @@ from __future__ import annotations
 import colorsys
 import csv
 import io
+import json
+import struct
 
 import numpy as np
 import trimesh
@@ -232,9 +234,39 @@ def fixture_scene(result: dict, contact_mesh) -> trimesh.Scene:
     return scene
 
 
+#: Every primitive's material: white, so that the vertex colours show as they are. glTF's
+#: default material is fully metallic, which most viewers draw almost black without an
+#: environment map.
+_MATERIAL = {"name": "vertex_colours", "doubleSided": True,
+             "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, 1.0],
+                                      "metallicFactor": 0.0, "roughnessFactor": 0.8}}
+
+
+def _with_material(glb: bytes) -> bytes:
+    """The GLB with :data:`_MATERIAL` on every primitive that has no material."""
+    magic, version, _ = struct.unpack_from("<4sII", glb, 0)
+    if magic != b"glTF" or version != 2:
+        raise ValueError("not a glTF 2.0 binary")
+    json_len, json_type = struct.unpack_from("<II", glb, 12)
+    if json_type != 0x4E4F534A:
+        raise ValueError("the first GLB chunk is not JSON")
+    doc = json.loads(glb[20:20 + json_len])
+    rest = glb[20 + json_len:]
+    materials = doc.setdefault("materials", [])
+    index = len(materials)
+    materials.append(_MATERIAL)
+    for mesh in doc.get("meshes", []):
+        for primitive in mesh.get("primitives", []):
+            primitive.setdefault("material", index)
+    text = json.dumps(doc, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 4)
+    out = struct.pack("<II", len(text), 0x4E4F534A) + text + rest
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(out)) + out
+
+
 def to_glb(result: dict, contact_mesh) -> bytes:
-    """Binary glTF of :func:`fixture_scene`."""
-    return fixture_scene(result, contact_mesh).export(file_type="glb")
+    """Binary glTF of :func:`fixture_scene` (vertex colours on a white, matte material)."""
+    return _with_material(fixture_scene(result, contact_mesh).export(file_type="glb"))
 
 
 def to_ply(result: dict, contact_mesh) -> bytes:

@@ -40,6 +40,22 @@ def _load_glb(data: bytes) -> trimesh.Scene:
     return trimesh.load(io.BytesIO(data), file_type="glb", process=False)
 
 
+def glb_face_colors(geometry: trimesh.Trimesh) -> np.ndarray:
+    """Per-face RGBA of a mesh loaded from our GLB: its three vertices' colour (COLOR_0).
+
+    With a material, trimesh loads the visual as TextureVisuals and keeps COLOR_0 as the
+    vertex attribute ``color``; each face has three private vertices of one colour.
+    """
+    visual = geometry.visual
+    if visual.kind == "texture":
+        colors = np.asarray(visual.vertex_attributes["color"])
+    else:
+        colors = np.asarray(visual.vertex_colors)
+    per_corner = colors[geometry.faces]
+    assert (per_corner == per_corner[:, :1]).all(), "a face with vertices of several colours"
+    return per_corner[:, 0]
+
+
 def _expected_colors(result: dict, n: int) -> np.ndarray:
     colors = np.tile(np.array(export.NEUTRAL, np.uint8), (n, 1))
     palette = export.contact_colors(len(result["fixture"]["contacts"]))
@@ -66,7 +82,7 @@ def test_glb_face_colours_match_the_regions(which, request):
     assert len(surface.faces) == n
     # Triangle k is still candidate k: same centroids in the same order.
     np.testing.assert_allclose(surface.triangles.mean(1), mesh.triangles.mean(1), atol=1e-5)
-    colors = np.asarray(surface.visual.face_colors)
+    colors = glb_face_colors(surface)
     np.testing.assert_array_equal(colors, _expected_colors(result, n))
     palette = export.contact_colors(len(result["fixture"]["contacts"]))
     for region in result["icr"]["regions"]:
@@ -75,6 +91,23 @@ def test_glb_face_colours_match_the_regions(which, request):
     for region in result["icr"]["regions"]:
         in_region[region["candidates"]] = True
     assert (colors[~in_region] == export.NEUTRAL).all()
+
+
+def test_glb_materials_show_the_vertex_colours(box_solved):
+    import json
+    import struct
+
+    _, result, mesh = box_solved
+    glb = export.to_glb(result, mesh)
+    assert glb[:4] == b"glTF" and struct.unpack_from("<I", glb, 8)[0] == len(glb)
+    n = struct.unpack_from("<I", glb, 12)[0]
+    doc = json.loads(glb[20:20 + n])
+    (material,) = doc["materials"]
+    assert material["pbrMetallicRoughness"]["metallicFactor"] == 0.0
+    assert material["pbrMetallicRoughness"]["baseColorFactor"] == [1.0, 1.0, 1.0, 1.0]
+    for m in doc["meshes"]:
+        for primitive in m["primitives"]:
+            assert primitive["material"] == 0 and "COLOR_0" in primitive["attributes"]
 
 
 def test_glb_has_a_marker_and_an_arrow_per_contact(box_solved):
@@ -89,7 +122,7 @@ def test_glb_has_a_marker_and_an_arrow_per_contact(box_solved):
         sphere_tf, sphere_geom = scene.graph[f"contact_{i}"]
         np.testing.assert_allclose(sphere_tf[:3, 3], point, atol=1e-6 * size)
         sphere = scene.geometry[sphere_geom]
-        assert (np.asarray(sphere.visual.face_colors) == palette[i]).all()
+        assert (glb_face_colors(sphere) == palette[i]).all()
         arrow_tf, arrow_geom = scene.graph[f"contact_{i}_arrow"]
         arrow = scene.geometry[arrow_geom].copy()
         arrow.apply_transform(arrow_tf)
@@ -139,8 +172,7 @@ def test_builders_take_plain_triangles_too(box_solved):
     _, result, mesh = box_solved
     tris = np.asarray(mesh.triangles)
     surface = _load_glb(export.to_glb(result, tris)).geometry["contact_mesh"]
-    np.testing.assert_array_equal(surface.visual.face_colors,
-                                  _expected_colors(result, len(tris)))
+    np.testing.assert_array_equal(glb_face_colors(surface), _expected_colors(result, len(tris)))
 
 
 def test_a_foreign_contact_mesh_is_refused(box_solved):

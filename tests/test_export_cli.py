@@ -12,6 +12,7 @@ import trimesh
 
 from fixture_core import cli, export
 from fixture_core.shapes import grid_box
+from tests.test_export import glb_face_colors
 
 
 def _part(tmp_path):
@@ -32,7 +33,7 @@ def test_glb_option_writes_the_coloured_fixture(tmp_path):
     scene = trimesh.load(glb, file_type="glb", process=False)
     surface = scene.geometry["contact_mesh"]
     assert len(surface.faces) == result["frame"]["candidate_count"]
-    colors = np.asarray(surface.visual.face_colors)
+    colors = glb_face_colors(surface)
     palette = export.contact_colors(len(result["fixture"]["contacts"]))
     for region in result["icr"]["regions"]:
         assert (colors[region["candidates"]] == palette[region["contact"]]).all()

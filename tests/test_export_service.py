@@ -15,6 +15,7 @@ from tests.service_support.api import FAST, LONG, submit, upload_id, wait_job, w
 from tests.service_support.checks import _inside
 from tests.service_support.fixtures import client_fixture, service_fixture
 from tests.service_support.stl import binary_stl, box_triangles
+from tests.test_export import glb_face_colors
 
 pytestmark = pytest.mark.e2e
 
@@ -47,7 +48,7 @@ def test_glb_loads_back_with_region_colours_and_markers(client, solved):
     result = job["result"]
     surface = scene.geometry["contact_mesh"]
     assert len(surface.faces) == len(contact_tris)
-    colors = np.asarray(surface.visual.face_colors)
+    colors = glb_face_colors(surface)
     palette = export.contact_colors(len(result["fixture"]["contacts"]))
     covered = np.zeros(len(contact_tris), bool)
     for region in result["icr"]["regions"]:
