@@ -354,3 +354,22 @@ def test_retention_purges_old_finished_jobs_and_unreferenced_meshes(server):
         assert f"{busy_mesh}.stl" in blobs(data)
         assert c.post(f"/v1/jobs/{busy['id']}:cancel").status_code == 200
     assert "retention: purged" in svc.log_text()
+
+
+# -- time limit ------------------------------------------------------------------------------
+
+def test_time_limit_frees_the_only_worker_for_the_next_job(server):
+    svc = server(workers=1, job_time_max_s=30, job_time_default_s=10)
+    with svc.client() as c:
+        mesh_id = upload_id(c, BOX_STL)
+        slow = submit(c, mesh_id, target_candidates=100_000, restarts=100, upper_bound=False,
+                      time_limit_s=1.0)
+        after = submit(c, mesh_id, **FAST)  # queued behind it on the one worker
+        stopped = wait_job(c, slow["id"])
+        assert stopped["status"] == "failed"
+        assert stopped["error"]["type"] == "/problems/time-limit-exceeded"
+        assert "time limit of 1.0 s" in stopped["error"]["detail"]
+        pid = stopped["progress"]["worker_pid"]
+        wait_until(lambda: os.path.exists(f"/proc/{pid}"), lambda alive: not alive, timeout=30)
+        done = wait_job(c, after["id"])
+        assert done["status"] == "succeeded" and done["result"]["fixture"]["form_closure"]
