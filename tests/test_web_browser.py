@@ -8,6 +8,7 @@ WebGL runs on SwiftShader (no GPU). Screenshots go to ``tests/artifacts/``: look
 from __future__ import annotations
 
 import base64
+import hashlib
 import io
 import os
 import tempfile
@@ -359,7 +360,9 @@ def test_a_failed_job_shows_its_problem(page, tmp_path):
     box.write_bytes(trimesh.creation.box((3.0, 2.0, 1.0)).export(file_type="stl"))
     page.goto("/")
     page.page.set_input_files("#file", str(box))
-    page.wait("window.fixtureState.meshId && !document.getElementById('submit').disabled", 60)
+    sha = hashlib.sha256(box.read_bytes()).hexdigest()
+    page.wait(f"window.fixtureState.meshId === '{sha}' && window.fixtureState.faceCount === 12"
+              " && !document.getElementById('submit').disabled", 60)
     # Only two triangles of one side left: no fixture can hold the part.
     page.page.evaluate("window.fixtureState.forbidden.push(2, 3, 4, 5, 6, 7, 8, 9, 10, 11)")
     page.solve_settings()

@@ -131,7 +131,7 @@ def _contact_mesh(services: Services, job_id: str, ext: str, media_type: str) ->
     if job.status is not JobStatus.succeeded:
         raise ProblemError("result-not-available",
                            f"job {job_id} is {job.status.value}, not succeeded",
-                           job_id=job_id, status=job.status.value)
+                           job_id=job_id, job_status=job.status.value)
     path = services.settings.jobs_dir / job_id / f"contact-mesh.{ext}"
     if not path.is_file():
         raise ProblemError("not-found", f"the contact mesh of job {job_id} is missing")
