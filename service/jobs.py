@@ -1,4 +1,4 @@
-"""Jobs and the queue that holds them, in SQLite (modelled on arq's ``jobs.py``).
+"""Jobs and the queue that holds them, in the job store (modelled on arq's ``jobs.py``).
 
 The queue is the ``jobs`` table: a job is *queued* until the dispatcher claims it for a free
 worker, so cancelling a queued job is a row update. Every state change is one conditional
@@ -18,7 +18,10 @@ from .core.db import Database
 from .core.problems import ProblemError, field_error, validation_problem
 from .core.security import current_owner
 
-__all__ = ["ACTIVE", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
+__all__ = ["ACTIVE", "LEASE_S", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
+
+#: How long a claimed attempt stays its executor's without a renewal (see JobQueue.renew).
+LEASE_S = 30.0
 
 
 class JobStatus(StrEnum):
@@ -241,8 +244,28 @@ class JobQueue:
         return counts
 
     # -- dispatcher side --------------------------------------------------------------------
-    def claim_next(self) -> ClaimedJob | None:
-        """Mark the oldest queued job running (one more attempt) and return it."""
+    def claim_next(self, runner: str = "", lease_s: float = LEASE_S) -> ClaimedJob | None:
+        """Mark the oldest queued job running (one more attempt) and return it.
+
+        ``runner`` names the executor that takes it, and the attempt is leased to it for
+        ``lease_s`` (see :meth:`renew`). On PostgreSQL several replicas claim at once: each
+        locks only the row it takes and skips rows another replica is taking.
+        """
+        now = time.time()
+        if self.db.dialect.name == "postgresql":
+            with self.db.transaction(immediate=False) as tx:
+                row = tx.execute(
+                    "UPDATE jobs SET status = 'running', attempts = attempts + 1, "
+                    "started_at = ?, progress = NULL, runner = ?, lease_until = ? "
+                    "WHERE id = (SELECT id FROM jobs WHERE status = 'queued' ORDER BY seq "
+                    "LIMIT 1 FOR UPDATE SKIP LOCKED) "
+                    "RETURNING id, mesh_id, params, time_limit_s, attempts",
+                    (now, runner, now + lease_s),
+                ).fetchone()
+            if row is None:
+                return None
+            return ClaimedJob(row["id"], row["mesh_id"], json.loads(row["params"]),
+                              row["time_limit_s"], row["attempts"])
         with self.db.transaction() as tx:
             row = tx.execute(
                 "SELECT * FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1"
@@ -252,11 +275,31 @@ class JobQueue:
             attempt = row["attempts"] + 1
             tx.execute(
                 "UPDATE jobs SET status = 'running', attempts = ?, started_at = ?, "
-                "progress = NULL WHERE id = ?",
-                (attempt, time.time(), row["id"]),
+                "progress = NULL, runner = ?, lease_until = ? WHERE id = ?",
+                (attempt, now, runner, now + lease_s, row["id"]),
             )
         return ClaimedJob(row["id"], row["mesh_id"], json.loads(row["params"]),
                           row["time_limit_s"], attempt)
+
+    def renew(self, attempts: list[tuple[str, int]], lease_s: float = LEASE_S) -> None:
+        """Extend the leases of running attempts ``(job_id, attempt)`` this executor holds."""
+        if not attempts:
+            return
+        with self.db.transaction(immediate=False) as tx:
+            tx.executemany(
+                "UPDATE jobs SET lease_until = ? WHERE id = ? AND attempts = ? "
+                "AND status = 'running'",
+                [(time.time() + lease_s, job_id, attempt) for job_id, attempt in attempts],
+            )
+
+    def statuses(self, job_ids: list[str]) -> dict[str, JobStatus]:
+        """The status of each job (for an executor to notice cancels made elsewhere)."""
+        if not job_ids:
+            return {}
+        rows = self.db.connect().execute(
+            f"SELECT id, status FROM jobs WHERE id IN ({','.join('?' * len(job_ids))})",
+            tuple(job_ids))
+        return {r["id"]: JobStatus(r["status"]) for r in rows}
 
     def release(self, job_id: str, attempt: int) -> None:
         """Put a claimed job back in the queue (its worker never started, or is being stopped)."""
@@ -296,21 +339,32 @@ class JobQueue:
             )
             return cur.rowcount == 1
 
-    def recover(self, max_attempts: int, error: dict) -> tuple[int, int]:
-        """After a restart: re-queue the jobs that were running, fail those out of attempts.
+    def recover(self, max_attempts: int, error: dict,
+                expired_only: bool = False) -> tuple[int, int]:
+        """Re-queue the jobs that were running, fail those out of attempts.
+
+        After a restart of the one service process (SQLite) every running job is
+        interrupted. With several replicas (``expired_only``) only the attempts whose lease
+        ran out are: the replica holding them stopped renewing.
 
         Returns
         -------
         requeued, failed : int
         """
+        now = time.time()
+        where = "status = 'running'"
+        args: tuple = ()
+        if expired_only:
+            where += " AND (lease_until IS NULL OR lease_until < ?)"
+            args = (now,)
         with self.db.transaction() as tx:
             failed = tx.execute(
                 "UPDATE jobs SET status = 'failed', finished_at = ?, error = ? "
-                "WHERE status = 'running' AND attempts >= ?",
-                (time.time(), json.dumps(error), max_attempts),
+                f"WHERE {where} AND attempts >= ?",
+                (now, json.dumps(error), *args, max_attempts),
             ).rowcount
             requeued = tx.execute(
-                "UPDATE jobs SET status = 'queued', progress = NULL WHERE status = 'running'"
+                f"UPDATE jobs SET status = 'queued', progress = NULL WHERE {where}", args
             ).rowcount
         return requeued, failed
 

@@ -41,7 +41,7 @@ def test_schema_1_is_migrated_to_the_anonymous_tenant(tmp_path):
     try:
         version = db.connect().execute(
             "SELECT value FROM meta WHERE key = 'schema_version'").fetchone()[0]
-        assert int(version) == SCHEMA_VERSION == 2
+        assert int(version) == SCHEMA_VERSION
         token = owner_var.set("")  # as a request of a service without keys
         try:
             mesh = MeshStore(db, tmp_path / "blobs").get("ab")

@@ -83,6 +83,14 @@ class Settings(BaseSettings):
         How long a database write waits for another writer before answering ``503``.
     housekeeping_s : float
         How often the retention purge and the temporary-file sweep run.
+    database_url : str
+        Empty (the default): SQLite in ``data_dir``. ``postgresql://user:pw@host:5432/db``:
+        the job store in PostgreSQL, shared by every API replica that has the same URL (the
+        data-directory lock is then not taken: replicas share ``data_dir`` on purpose).
+    executor : str
+        Where solves run: ``local`` (the default: ``workers`` processes of this machine) or
+        a Dask scheduler address (``tcp://host:8786``). With Dask, ``data_dir`` must be one
+        volume shared by every API replica and every Dask worker (blobs in, results out).
     """
 
     model_config = SettingsConfigDict(
@@ -116,6 +124,8 @@ class Settings(BaseSettings):
     worker_memory_bytes: int = Field(default=0, ge=0)
     db_busy_timeout_s: float = Field(default=10.0, gt=0)
     housekeeping_s: float = Field(default=60.0, gt=0)
+    database_url: str = Field(default="", repr=False)
+    executor: str = "local"
 
     @field_validator("cors_origins", "api_keys", mode="before")
     @classmethod
@@ -129,6 +139,26 @@ class Settings(BaseSettings):
                 return json.loads(text)
             return [part.strip() for part in text.split(",") if part.strip()]
         return value
+
+    @field_validator("executor")
+    @classmethod
+    def _check_executor(cls, value: str) -> str:
+        if value != "local" and "://" not in value:
+            raise ValueError(f"executor must be 'local' or a Dask scheduler address "
+                             f"(tcp://host:8786), not {value!r}")
+        return value
+
+    @field_validator("database_url")
+    @classmethod
+    def _check_database_url(cls, value: str) -> str:
+        if value and not value.startswith(("postgresql://", "postgres://")):
+            raise ValueError("database_url must be empty (SQLite in data_dir) or "
+                             "postgresql://...")
+        return value
+
+    @property
+    def uses_postgres(self) -> bool:
+        return bool(self.database_url)
 
     @model_validator(mode="after")
     def _check_times(self):
