@@ -24,10 +24,10 @@ import numpy as np
 
 from .errors import SolveCancelled
 from .quality import hull_quality, simplex, unit_hyperplane
-from .search import far_enough
+from .search import far_enough, pairwise_ok
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
-__all__ = ["Optimized", "optimize_exact", "optimize_paper", "optimize_hull", "METHODS"]
+__all__ = ["Optimized", "optimize_exact", "optimize_paper", "optimize_hull", "iterated_local_search", "METHODS"]
 
 METHODS = ("exact", "paper")
 
@@ -373,3 +373,68 @@ def optimize_hull(
     return Optimized(np.asarray(contacts, np.int64), q, tuple(history), evaluated)
 
 
+
+
+def iterated_local_search(
+    optimizer,
+    W: np.ndarray,
+    best: Optimized,
+    movable: np.ndarray,
+    pool: np.ndarray,
+    points: np.ndarray,
+    rng: np.random.Generator,
+    rounds: int,
+    min_distance: float = 0.0,
+    kick: int = 2,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+    progress=None,
+) -> tuple[Optimized, int]:
+    """Kicks from a local optimum: replace ``kick`` random movable contacts, optimise again.
+
+    A local optimum of single swaps is left by changing two contacts at once (no single swap
+    can), then Algorithm 2 climbs again; the result is kept only if it is better, so quality
+    still never decreases. On the shared meshes this finds better fixtures per second than
+    independent starts (BENCHMARKS.md), because it restarts from a good fixture.
+
+    Parameters
+    ----------
+    optimizer : callable
+        :func:`optimize_exact` or :func:`optimize_paper`.
+    best : Optimized
+        The local optimum to start from (rows of ``W``).
+    movable : (7,) bool
+    pool : (P,) int64
+    rng : numpy.random.Generator
+    rounds : int
+
+    Returns
+    -------
+    best : Optimized
+    improved : int
+        Rounds that raised the quality.
+    """
+    movable = np.asarray(movable, bool)
+    free = np.flatnonzero(movable)
+    improved = 0
+    if not len(free):
+        return best, 0
+    k = min(kick, len(free))
+    for _ in range(rounds):
+        for _attempt in range(50):
+            trial = best.contacts.copy()
+            trial[rng.choice(free, k, replace=False)] = rng.choice(pool, k)
+            if (len(np.unique(trial)) == len(trial) and pairwise_ok(points, trial, min_distance)
+                    and simplex(W[trial], tolerances).form_closure):
+                break
+        else:
+            continue
+        o = optimizer(W, trial, movable, pool, points, min_distance, tolerances=tolerances,
+                      progress=progress)
+        if o.quality > best.quality * (1 + tolerances.improve):
+            best = Optimized(o.contacts, o.quality, best.history + (o.quality,),
+                             best.evaluated + o.evaluated)
+            improved += 1
+        else:
+            best = Optimized(best.contacts, best.quality, best.history,
+                             best.evaluated + o.evaluated)
+    return best, improved

@@ -17,7 +17,7 @@ from .errors import NoFormClosureError, SolveCancelled
 from .quality import simplex
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
-__all__ = ["InitialFixture", "initial_fixture", "far_enough"]
+__all__ = ["InitialFixture", "initial_fixture", "far_enough", "pairwise_ok"]
 
 
 @dataclass(frozen=True)
@@ -114,7 +114,7 @@ def initial_fixture(
         for _ in range(50):
             pick = rng.choice(avail, free, replace=False)
             S = np.r_[fixed, pool[pick]]
-            if _pairwise_ok(points, S, min_distance):
+            if pairwise_ok(points, S, min_distance):
                 return S
         return np.r_[fixed, pool[rng.choice(avail, free, replace=False)]]
 
@@ -163,7 +163,7 @@ def initial_fixture(
                 for i in order:
                     T = S.copy()
                     T[i] = pool[j]
-                    if _pairwise_ok(points, T, min_distance):
+                    if pairwise_ok(points, T, min_distance):
                         S, replaced = T, True
                         break
                 if replaced:
@@ -178,7 +178,8 @@ def initial_fixture(
     )
 
 
-def _pairwise_ok(points: np.ndarray, idx: np.ndarray, min_distance: float) -> bool:
+def pairwise_ok(points: np.ndarray, idx: np.ndarray, min_distance: float) -> bool:
+    """True when the points ``points[idx]`` are pairwise at least ``min_distance`` apart."""
     if min_distance <= 0:
         return True
     p = points[idx]

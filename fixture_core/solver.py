@@ -15,7 +15,13 @@ from .constraints import allowed_candidates, resolve_fixed
 from .contacts import build_contact_set
 from .errors import InvalidParameterError, NoFormClosureError, SolveCancelled
 from .feasibility import infeasibility_certificate, weakest_twist
-from .optimize import METHODS, optimize_exact, optimize_hull, optimize_paper
+from .optimize import (
+    METHODS,
+    iterated_local_search,
+    optimize_exact,
+    optimize_hull,
+    optimize_paper,
+)
 from .part import load_part
 from .quality import quality as exact_quality
 from .regions import ZONES, contact_regions
@@ -55,7 +61,7 @@ def _float(name, value, lo=-math.inf, hi=math.inf, open_lo=False, open_hi=False,
 
 
 def validate_params(
-    contacts=7, alpha=0.75, restarts=5, alternatives=0, seed=0, method="exact",
+    contacts=7, alpha=0.75, restarts=5, kicks=20, alternatives=0, seed=0, method="exact",
     min_distance=0.0, torque_scale=None, target_candidates=20_000, max_edge=None,
     min_quality=0.05, zones="proven", fixed=(), **_ignored,
 ) -> dict:
@@ -70,6 +76,7 @@ def validate_params(
         "contacts": _int("contacts", contacts, 7, MAX_CONTACTS),
         "alpha": _float("alpha", alpha, 0.0, 1.0, open_lo=True, open_hi=True),
         "restarts": _int("restarts", restarts, 1, 1000),
+        "kicks": _int("kicks", kicks, 0, 10_000),
         "alternatives": _int("alternatives", alternatives, 0, 100),
         "seed": _int("seed", seed, 0, 2**63 - 1),
         "min_distance": _float("min_distance", min_distance, 0.0),
@@ -121,6 +128,7 @@ def solve(
     min_distance: float = 0.0,
     alpha: float = 0.75,
     restarts: int = 5,
+    kicks: int = 20,
     alternatives: int = 0,
     seed: int = 0,
     method: str = "exact",
@@ -151,6 +159,9 @@ def solve(
         ICR quality ratio, in (0, 1).
     restarts : int
         Independent seeded starts of Algorithms 1-2.
+    kicks : int
+        Rounds of iterated local search on the best start: two contacts replaced at random,
+        Algorithm 2 again, kept if better (0: the paper's plain multi-start).
     alternatives : int
         Distinct runners-up to return.
     seed : int
@@ -176,7 +187,8 @@ def solve(
     FixtureResult
     """
     params = validate_params(
-        contacts=contacts, alpha=alpha, restarts=restarts, alternatives=alternatives, seed=seed,
+        contacts=contacts, alpha=alpha, restarts=restarts, kicks=kicks, alternatives=alternatives,
+        seed=seed,
         method=method, min_distance=min_distance, torque_scale=torque_scale,
         target_candidates=target_candidates, max_edge=max_edge, min_quality=min_quality,
         zones=zones, fixed=fixed or (),
@@ -273,11 +285,6 @@ def solve(
                 step = type(step)(step.contacts, step.quality, opt.history + step.history[1:],
                                   opt.evaluated + step.evaluated)
             opt = step
-        if n > 7:
-            opt = optimize_hull(
-                W, opt.contacts, movable, pool, P, n, params["min_distance"],
-                tolerances=tolerances, progress=lambda ph, it, q: report(ph, it, q),
-            )
         report("optimize", opt.iterations, opt.quality)
         clock.lap("optimize")
         runs.append((init, opt))
@@ -286,6 +293,38 @@ def solve(
         iters["search_alternatives"].append(init.alternatives)
         iters["optimize"].append(opt.iterations)
 
+    order = sorted(range(len(runs)), key=lambda i: -runs[i][1].quality)
+    if params["kicks"]:
+        # Iterated local search on the best start, on the coarsest sample for large sets and
+        # then once more over every candidate.
+        rng = np.random.default_rng([params["seed"], params["restarts"], 1])
+        levels = _levels(pool, rng)
+        b_init, b_opt = runs[order[0]]
+        movable = b_init.contacts < N
+        kicked, improved = iterated_local_search(
+            optimizer, W, b_opt, movable, levels[0], P, rng, params["kicks"],
+            params["min_distance"], tolerances=tolerances,
+            progress=lambda ph, it, q: report(ph, it, q),
+        )
+        if len(levels) > 1 and improved:
+            fine = optimizer(W, kicked.contacts, movable, pool, P, params["min_distance"],
+                             tolerances=tolerances, progress=lambda ph, it, q: report(ph, it, q))
+            kicked = type(fine)(fine.contacts, fine.quality, kicked.history + fine.history[1:],
+                                kicked.evaluated + fine.evaluated)
+        runs[order[0]] = (b_init, kicked)
+        iters["kicks"] = params["kicks"]
+        iters["kicks_improved"] = improved
+        clock.lap("optimize")
+    if n > 7:
+        grown = []
+        for init, opt in runs:
+            opt = optimize_hull(
+                W, opt.contacts, init.contacts < N, pool, P, n, params["min_distance"],
+                tolerances=tolerances, progress=lambda ph, it, q: report(ph, it, q),
+            )
+            grown.append((init, opt))
+        runs = grown
+        clock.lap("optimize")
     order = sorted(range(len(runs)), key=lambda i: -runs[i][1].quality)
     best_init, best = runs[order[0]]
 
@@ -362,6 +401,7 @@ def solve(
         "seconds": clock.total(),
         "method": params["method"],
         "restarts": params["restarts"],
+        "kicks": params["kicks"],
         "seed": params["seed"],
         "candidates_allowed": int(len(pool)),
         "fixed_snap_distance": _list(fx.snap_distance),
