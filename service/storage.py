@@ -188,15 +188,19 @@ class MeshStore:
             )
             try:
                 with self.db.transaction() as tx:
+                    # DO NOTHING: another API replica (shared PostgreSQL store) may have
+                    # stored the same bytes a moment ago; its blob is this blob.
                     tx.execute(
                         "INSERT INTO meshes (id, bytes, triangles, format, summary, units,"
-                        " filename, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                        " filename, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?) "
+                        "ON CONFLICT (id) DO NOTHING",
                         (record.id, record.bytes, record.triangles, record.format,
                          json.dumps(summary), units, record.filename, record.created_at),
                     )
                     tx.execute(
                         "INSERT INTO mesh_owners (mesh_id, owner, units, filename, created_at)"
-                        " VALUES (?, ?, ?, ?, ?)", (mesh_id, owner, units, upload.filename, now))
+                        " VALUES (?, ?, ?, ?, ?) ON CONFLICT (mesh_id, owner) DO NOTHING",
+                        (mesh_id, owner, units, upload.filename, now))
             except BaseException:
                 # No row, so no blob either: a blob without a row would never be served,
                 # and never cleaned up.

@@ -17,9 +17,9 @@ import anyio
 from fastapi import Depends, Request
 
 from ..core.config import Settings
-from ..core.db import Database
+from ..core.db import Database, PostgresDatabase, open_database
 from ..core.metrics import ServiceMetrics
-from ..dispatcher import Dispatcher
+from ..executors import Executor, make_executor
 from ..jobs import JobQueue, JobStatus
 from ..storage import MeshStore
 
@@ -35,13 +35,13 @@ class Services:
     """Everything a request handler may need, for one data directory."""
 
     settings: Settings
-    db: Database
+    db: Database | PostgresDatabase
     store: MeshStore
     queue: JobQueue
-    dispatcher: Dispatcher
+    dispatcher: Executor  # the executor (the local pool or Dask): see service.executors
     metrics: ServiceMetrics
     parse_limiter: anyio.CapacityLimiter
-    lock_fd: int
+    lock_fd: int | None
 
     @classmethod
     def open(cls, settings: Settings) -> Services:
@@ -50,30 +50,35 @@ class Services:
         Raises
         ------
         RuntimeError
-            When another service process already uses this data directory: two dispatchers
-            on one queue would run jobs twice.
+            When another service process already uses this SQLite data directory: two
+            dispatchers on one SQLite queue would run jobs twice. With PostgreSQL the
+            directory is not locked: replicas share it on purpose and claim jobs with row
+            locks.
         """
         for path in (settings.data_dir, settings.blob_dir, settings.jobs_dir, settings.tmp_dir):
             path.mkdir(parents=True, exist_ok=True)
-        lock_fd = os.open(settings.data_dir / "service.lock", os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(lock_fd)
-            raise RuntimeError(
-                f"another fixture service is running on data directory {settings.data_dir}"
-            ) from None
-        db = Database(settings.db_path, busy_timeout_s=settings.db_busy_timeout_s)
+        lock_fd = None
+        if not settings.uses_postgres:
+            lock_fd = os.open(settings.data_dir / "service.lock", os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(lock_fd)
+                raise RuntimeError(
+                    f"another fixture service is running on data directory {settings.data_dir}"
+                ) from None
+        db = open_database(settings)
         db.migrate()
         metrics = ServiceMetrics()
         store = MeshStore(db, settings.blob_dir)
         queue = JobQueue(db, settings.queue_limit)
-        dispatcher = Dispatcher(settings, queue, store, metrics)
+        dispatcher = make_executor(settings, queue, store, metrics)
         services = cls(settings, db, store, queue, dispatcher, metrics,
                        anyio.CapacityLimiter(max(1, settings.workers)), lock_fd)
         services._register_gauges()
         dispatcher.start()
-        log.info("data directory %s, %d workers (%s)", settings.data_dir.resolve(),
+        log.info("data directory %s, %s store, executor %s, %d workers (%s)",
+                 settings.data_dir.resolve(), db.dialect.name, settings.executor,
                  settings.workers, settings.start_method)
         return services
 
@@ -96,7 +101,8 @@ class Services:
     def close(self) -> None:
         self.dispatcher.stop()
         self.db.close()
-        os.close(self.lock_fd)  # releases the data-directory lock
+        if self.lock_fd is not None:
+            os.close(self.lock_fd)  # releases the data-directory lock
 
 
 def get_services(request: Request) -> Services:
@@ -115,7 +121,7 @@ def get_queue(request: Request) -> JobQueue:
     return request.app.state.services.queue
 
 
-def get_dispatcher(request: Request) -> Dispatcher:
+def get_dispatcher(request: Request) -> Executor:
     return request.app.state.services.dispatcher
 
 
@@ -123,4 +129,4 @@ ServicesDep = Annotated[Services, Depends(get_services)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 MeshStoreDep = Annotated[MeshStore, Depends(get_store)]
 QueueDep = Annotated[JobQueue, Depends(get_queue)]
-DispatcherDep = Annotated[Dispatcher, Depends(get_dispatcher)]
+DispatcherDep = Annotated[Executor, Depends(get_dispatcher)]

@@ -64,6 +64,17 @@ def storage_problem(exc: BaseException) -> ProblemError | None:
             return ProblemError("storage-unavailable", f"the database cannot be written: {exc}",
                                 headers={"Retry-After": "30"})
         return None
+    if type(exc).__module__.startswith("psycopg"):
+        # PostgreSQL (database_url): a lock wait past lock_timeout, or the server unreachable.
+        name = type(exc).__name__
+        if name in ("LockNotAvailable", "QueryCanceled", "DeadlockDetected",
+                    "SerializationFailure"):
+            return ProblemError("database-busy", "the database is locked by other writers",
+                                headers={"Retry-After": "2"})
+        if name in ("OperationalError", "InterfaceError", "AdminShutdown"):
+            return ProblemError("storage-unavailable", f"the database cannot be reached: {name}",
+                                headers={"Retry-After": "30"})
+        return None
     if isinstance(exc, OSError) and not isinstance(exc, ConnectionError):
         if exc.errno in (errno.ENOSPC, errno.EDQUOT):
             return ProblemError("insufficient-storage", "the data directory's disk is full")

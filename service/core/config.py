@@ -45,7 +45,8 @@ class Settings(BaseSettings):
         ``time_limit_s`` a job may ask for. The worker process is killed when it runs over.
     max_attempts : int
         How many times a job is started before it is given up. A job is restarted only when
-        the service itself stopped while it ran; a crashed worker fails its job at once.
+        the service itself stopped while it ran; a crashed worker fails its job at once
+        (with the Dask executor a lost Dask worker also costs an attempt).
     result_retention_s : float
         Finished jobs (with their results and contact meshes) older than this are deleted.
         ``0`` keeps them forever.

@@ -1,0 +1,135 @@
+"""The executor interface: what the service needs from whatever runs its solves.
+
+An executor takes job attempts out of the job store and runs them somewhere: the API talks
+to it only through :class:`Executor` (``start``, ``wake`` after a submit, ``cancel``,
+``stop``, and ``alive``/``busy`` for health and metrics). Each implementation runs one loop
+thread that
+
+1. claims queued jobs while it has room (:meth:`JobQueue.claim_next`, one attempt each),
+2. submits each attempt to its compute (a local process, a Dask task),
+3. receives progress and the outcome and writes them with the attempt-checked
+   :class:`JobQueue` updates (a late result of a cancelled or re-claimed attempt matches no
+   row and is dropped),
+4. stops an attempt on cancel, time limit or shutdown (re-queued at shutdown),
+5. renews its attempts' leases and runs the housekeeping below.
+
+Two implementations: :class:`service.executors.local.LocalExecutor` (the default, a process
+per attempt on this machine) and :class:`service.executors.dask_executor.DaskExecutor`.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import socket
+import time
+import uuid
+from pathlib import Path
+
+from ..core.config import Settings
+from ..core.metrics import ServiceMetrics
+from ..core.problems import problem_body
+from ..jobs import LEASE_S, JobQueue
+from ..storage import MeshStore
+
+__all__ = ["Executor", "RENEW_S"]
+
+log = logging.getLogger("service.dispatcher")
+
+#: How often an executor renews the leases of the attempts it runs.
+RENEW_S = LEASE_S / 3
+
+
+class Executor:
+    """Base of the executors: the interface, and what every implementation shares.
+
+    Parameters
+    ----------
+    settings : Settings
+    queue : JobQueue
+    store : MeshStore
+        Where the attempts find the STL blobs.
+    metrics : ServiceMetrics
+    """
+
+    #: Shown in logs and /readyz.
+    kind = "executor"
+
+    def __init__(self, settings: Settings, queue: JobQueue, store: MeshStore,
+                 metrics: ServiceMetrics):
+        self.settings = settings
+        self.queue = queue
+        self.store = store
+        self.metrics = metrics
+        #: Names this executor's claims in the job store (``jobs.runner``).
+        self.runner = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+        self._next_housekeeping = 0.0
+
+    # -- the interface ----------------------------------------------------------------------
+    def start(self) -> None:
+        """Recover what a previous run left running, then start the loop."""
+        raise NotImplementedError
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Stop the loop; running attempts are stopped and their jobs re-queued."""
+        raise NotImplementedError
+
+    def wake(self) -> None:
+        """Look at the queue now (after a submit)."""
+        raise NotImplementedError
+
+    def cancel(self, job_id: str) -> None:
+        """Stop the attempt of ``job_id`` if it runs; the job store already says cancelled."""
+        raise NotImplementedError
+
+    @property
+    def alive(self) -> bool:
+        raise NotImplementedError
+
+    @property
+    def busy(self) -> int:
+        """Attempts this executor runs now."""
+        raise NotImplementedError
+
+    # -- shared -----------------------------------------------------------------------------
+    def _recover(self) -> None:
+        """Re-queue (or fail) interrupted attempts.
+
+        One process per SQLite data directory (it is locked): everything still running was
+        interrupted. With a shared PostgreSQL store only attempts whose lease expired are:
+        another replica may be running the rest. That check runs again at each
+        housekeeping, so a replica that died is taken over by the others.
+        """
+        requeued, failed = self.queue.recover(
+            self.settings.max_attempts,
+            problem_body("attempts-exhausted",
+                         f"the service stopped while this job ran, "
+                         f"{self.settings.max_attempts} times"),
+            expired_only=self.settings.uses_postgres,
+        )
+        if requeued or failed:
+            log.info("recovered interrupted jobs: %d re-queued, %d failed", requeued, failed)
+
+    def _housekeeping(self) -> None:
+        if self.settings.uses_postgres:
+            self._recover()
+        retention = self.settings.result_retention_s
+        if retention > 0:
+            cutoff = time.time() - retention
+            jobs = self.queue.purge_finished(cutoff)
+            for job_id in jobs:
+                shutil.rmtree(self.settings.jobs_dir / job_id, ignore_errors=True)
+            meshes = self.store.purge_unreferenced(cutoff)
+            if jobs or meshes:
+                log.info("retention: purged %d finished jobs and %d unreferenced meshes",
+                         len(jobs), len(meshes),
+                         extra={"purged_jobs": len(jobs), "purged_meshes": len(meshes)})
+        # Upload temporaries older than an hour were left by a crash mid-upload.
+        cutoff = time.time() - 3600
+        for path in Path(self.settings.tmp_dir).glob("upload-*"):
+            try:
+                if path.stat().st_mtime < cutoff:
+                    path.unlink()
+            except OSError:
+                pass  # gone meanwhile, or a read-only disk: the next sweep tries again
