@@ -21,6 +21,10 @@ test: $(STAMP)
 	-@command -v chromium >/dev/null || ! command -v apt-get >/dev/null || [ "$$(id -u)" != 0 ] \
 		|| (apt-get update -qq && apt-get install -y -qq chromium) \
 		|| echo "chromium could not be installed: the browser tests will skip"
+	@# The scale-out tests start a real PostgreSQL from Debian's package; same policy.
+	-@ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || ! command -v apt-get >/dev/null \
+		|| [ "$$(id -u)" != 0 ] || (apt-get update -qq && apt-get install -y -qq postgresql) \
+		|| echo "postgresql could not be installed: the scale-out tests will skip"
 	$(BIN)/ruff check fixture_core service tests bench
 	$(BIN)/python -m pytest
 
@@ -33,6 +37,7 @@ openapi: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/bench_core.py
 	$(BIN)/python bench/bench_service.py
+	$(BIN)/python bench/bench_scale.py
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info

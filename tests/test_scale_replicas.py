@@ -1,0 +1,198 @@
+"""Scale-out with real parts: two API replicas, one PostgreSQL store, one Dask cluster.
+
+A real PostgreSQL server (Debian's package, a fresh cluster on a free loopback port), a real
+``dask scheduler`` with two single-threaded ``dask worker`` processes, and two
+``python -m service`` processes with the same ``database_url``, the same data directory (the
+shared volume of a deployment) and ``executor`` set to the scheduler. Jobs are submitted to
+one replica and polled on the other; cancel crosses replicas; a worker killed with SIGKILL
+mid-job costs an attempt and the job finishes on the other worker; every job ends exactly
+once (each run to completion is one line in the workers' logs).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import threading
+from collections import Counter
+
+import pytest
+
+from fixture_core.shapes import paper_box
+from tests.service_support.api import TERMINAL, get_job, submit, upload_id, wait_job, wait_until
+from tests.service_support.cluster import DaskCluster, PostgresServer, postgres_unavailable
+from tests.service_support.server import ServiceProcess
+from tests.service_support.stl import binary_stl
+
+pytestmark = pytest.mark.e2e
+
+SMALL = {"target_candidates": 1000, "restarts": 1, "upper_bound": False}
+#: Runs for minutes unless stopped: for cancel.
+LONG = {"target_candidates": 100_000, "restarts": 100, "upper_bound": False}
+#: A few seconds of work: long enough to kill its worker midway, short enough to rerun.
+MEDIUM = {"target_candidates": 60_000, "restarts": 4, "upper_bound": False}
+
+
+@pytest.fixture(scope="session")
+def postgres():
+    reason = postgres_unavailable()
+    if reason:
+        pytest.skip(reason)
+    server = PostgresServer().start()
+    yield server
+    server.stop()
+
+
+@pytest.fixture(scope="session")
+def dask_cluster(tmp_path_factory):
+    pytest.importorskip("distributed", reason="dask distributed is not installed")
+    cluster = DaskCluster(tmp_path_factory.mktemp("dask"), n_workers=2).start()
+    yield cluster
+    cluster.stop()
+
+
+@pytest.fixture(scope="module")
+def replicas(postgres, dask_cluster, tmp_path_factory):
+    url = postgres.create_database("replicas")
+    shared = tmp_path_factory.mktemp("shared") / "data"
+    procs = []
+    for name in ("a", "b"):
+        proc = ServiceProcess(shared, database_url=url, executor=dask_cluster.address,
+                              workers=1, log_format="text")
+        proc.log_path = shared.parent / f"replica-{name}.log"
+        procs.append(proc.start())
+    yield procs
+    for proc in procs:
+        proc.stop()
+
+
+@pytest.fixture(scope="module")
+def mesh_id(replicas):
+    with replicas[0].client() as a:
+        return upload_id(a, binary_stl(paper_box(1000)))
+
+
+def completions(cluster: DaskCluster) -> Counter:
+    """Runs to completion per job id, from the workers' logs."""
+    return Counter(re.findall(r"fixture-task completed job=(\S+)", cluster.all_worker_logs()))
+
+
+def test_claims_on_postgres_take_each_job_once(postgres):
+    """Four threads claiming from one PostgreSQL queue: every job is claimed exactly once."""
+    from service.core.db import PostgresDatabase
+    from service.core.security import owner_var
+    from service.jobs import JobQueue
+
+    db = PostgresDatabase(postgres.create_database("claims"))
+    db.migrate()
+    db.migrate()  # idempotent
+    token = owner_var.set("")
+    try:
+        with db.transaction() as tx:
+            tx.execute("INSERT INTO meshes (id, bytes, triangles, format, summary, created_at)"
+                       " VALUES ('m', 1, 1, 'binary', '{}', 0)")
+            tx.execute("INSERT INTO mesh_owners (mesh_id, owner, created_at) VALUES "
+                       "('m', '', 0)")
+        queue = JobQueue(db, 1000)
+        ids = {queue.submit("m", {}, 10.0)[0].id for _ in range(60)}
+    finally:
+        owner_var.reset(token)
+    claimed: list[str] = []
+    lock = threading.Lock()
+
+    def claimer():
+        mine = JobQueue(db, 1000)
+        while (job := mine.claim_next("t")) is not None:
+            with lock:
+                claimed.append(job.id)
+
+    threads = [threading.Thread(target=claimer) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    db.close()
+    assert sorted(claimed) == sorted(ids)
+
+
+def test_jobs_submitted_to_one_replica_are_polled_on_the_other(replicas, mesh_id):
+    a, b = replicas
+    with a.client() as ca, b.client() as cb:
+        assert cb.get(f"/v1/meshes/{mesh_id}").status_code == 200  # one store
+        jobs = [submit(ca, mesh_id, **SMALL)["id"] for _ in range(4)]
+        jobs += [submit(cb, mesh_id, **SMALL)["id"] for _ in range(2)]
+        for job_id in jobs:
+            job = wait_job(cb if job_id in jobs[:4] else ca, job_id)
+            assert job["status"] == "succeeded", job
+            assert job["attempts"] == 1
+            assert job["result"]["fixture"]
+            # The contact mesh was written by a Dask worker into the shared data directory.
+            assert ca.get(f"/v1/jobs/{job_id}/contact-mesh.stl").status_code == 200
+        listed = {j["id"] for j in cb.get("/v1/jobs", params={"limit": 100}).json()["items"]}
+        assert set(jobs) <= listed
+
+
+def test_idempotency_keys_are_shared(replicas, mesh_id):
+    a, b = replicas
+    with a.client() as ca, b.client() as cb:
+        headers = {"Idempotency-Key": "scale-1"}
+        first = ca.post("/v1/jobs", json={"mesh_id": mesh_id, **SMALL}, headers=headers)
+        again = cb.post("/v1/jobs", json={"mesh_id": mesh_id, **SMALL}, headers=headers)
+        assert first.status_code == 202 and again.status_code == 202
+        assert again.json()["id"] == first.json()["id"]
+        assert wait_job(cb, first.json()["id"])["status"] == "succeeded"
+
+
+def test_cancel_on_the_other_replica_stops_the_task(replicas, mesh_id, dask_cluster):
+    a, b = replicas
+    with a.client() as ca, b.client() as cb:
+        job_id = submit(ca, mesh_id, **LONG)["id"]
+        wait_until(lambda: get_job(cb, job_id),
+                   lambda j: j["status"] == "running"
+                   and (j["progress"] or {}).get("phase") in ("search", "optimize"), 60)
+        response = cb.post(f"/v1/jobs/{job_id}:cancel")
+        assert response.status_code == 200 and response.json()["status"] == "cancelled"
+        # The solver stops at its next iteration: the worker says so, and is free again.
+        wait_until(dask_cluster.all_worker_logs,
+                   lambda text: f"fixture-task cancelled job={job_id}" in text, 30)
+        assert get_job(ca, job_id)["status"] == "cancelled"
+        follow = [submit(ca, mesh_id, **SMALL)["id"] for _ in range(2)]
+        for f in follow:
+            assert wait_job(cb, f, timeout=60)["status"] == "succeeded"
+        assert completions(dask_cluster)[job_id] == 0
+
+
+def test_a_killed_worker_costs_an_attempt_and_the_job_finishes_elsewhere(
+        replicas, mesh_id, dask_cluster):
+    a, b = replicas
+    with a.client() as ca, b.client() as cb:
+        job_id = submit(cb, mesh_id, **MEDIUM)["id"]
+        running = wait_until(lambda: get_job(ca, job_id),
+                             lambda j: j["status"] == "running"
+                             and (j["progress"] or {}).get("phase") in ("search", "optimize"),
+                             60)
+        pid = running["progress"]["worker_pid"]
+        victim = next(p for p in dask_cluster.workers if p.pid == pid)
+        os.kill(pid, signal.SIGKILL)
+        victim.wait(10)
+        job = wait_job(ca, job_id, timeout=120)
+        assert job["status"] == "succeeded", job
+        assert job["attempts"] == 2
+        assert job["progress"]["worker_pid"] != pid
+        assert completions(dask_cluster)[job_id] == 1
+    dask_cluster.add_worker("worker-2")  # back to two for what follows
+    dask_cluster.wait_workers(2)
+
+
+def test_every_job_ended_exactly_once(replicas, dask_cluster):
+    a, b = replicas
+    with a.client() as ca:
+        jobs = ca.get("/v1/jobs", params={"limit": 100}).json()["items"]
+    assert jobs
+    done = completions(dask_cluster)
+    for job in jobs:
+        assert job["status"] in TERMINAL, job
+        expected = 1 if job["status"] == "succeeded" else 0
+        assert done[job["id"]] == expected, (job, done[job["id"]])
+    assert sum(done.values()) == sum(1 for j in jobs if j["status"] == "succeeded")
