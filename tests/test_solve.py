@@ -184,3 +184,12 @@ def test_paper_method_runs_and_is_monotone(bracket_part):
     r = fc.solve(bracket_part, method="paper", restarts=2, target_candidates=3000, upper_bound=False)
     h = r.stats["quality_history"]
     assert np.all(np.diff(h) > 0) and r.to_dict()["fixture"]["form_closure"]
+
+
+def test_kicks_never_lower_the_quality(bracket_part):
+    plain = fc.solve(bracket_part, kicks=0, restarts=2, target_candidates=3000, upper_bound=False)
+    kicked = fc.solve(bracket_part, kicks=10, restarts=2, target_candidates=3000, upper_bound=False)
+    assert kicked.quality >= plain.quality
+    assert kicked.initial_fixture == plain.initial_fixture
+    assert np.all(np.diff(kicked.stats["quality_history"]) > 0)
+    assert kicked.stats["iterations"]["kicks"] == 10
