@@ -163,6 +163,17 @@ def test_cancel_on_the_other_replica_stops_the_task(replicas, mesh_id, dask_clus
         assert completions(dask_cluster)[job_id] == 0
 
 
+def test_a_time_limit_stops_the_task_cooperatively(replicas, mesh_id, dask_cluster):
+    a, b = replicas
+    with a.client() as ca, b.client() as cb:
+        job_id = submit(ca, mesh_id, time_limit_s=2, **LONG)["id"]
+        job = wait_job(cb, job_id, timeout=60)
+        assert job["status"] == "failed", job
+        assert job["error"]["type"].endswith("/time-limit-exceeded")
+        wait_until(dask_cluster.all_worker_logs,
+                   lambda text: f"fixture-task cancelled job={job_id}" in text, 30)
+
+
 def test_a_killed_worker_costs_an_attempt_and_the_job_finishes_elsewhere(
         replicas, mesh_id, dask_cluster):
     a, b = replicas

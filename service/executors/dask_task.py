@@ -5,23 +5,25 @@ process), solves, writes the contact meshes next to the other replicas' job outp
 returns ``("result", json_text)``, ``("error", problem)`` or ``("cancelled", None)``.
 
 Progress goes to a Dask ``Variable`` named for the attempt, which the API replica that holds
-the attempt reads. Cancel is cooperative: the solver calls the progress callback every
-iteration, the callback looks at a Dask ``Event`` named for the job (set by whichever replica
-received the ``DELETE``) and returns True, and the solver stops with ``SolveCancelled``.
+the attempt reads. Cancel is cooperative: a helper thread of the task long-polls a Dask
+``Event`` named for the job (set by whichever replica received the cancel); the solver calls
+the progress callback every iteration, the callback sees the flag and returns True, and the
+solver stops with ``SolveCancelled``.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+import threading
 import time
 import traceback
 
-__all__ = ["CANCEL_CHECK_S", "cancel_event_name", "progress_variable_name", "run_attempt"]
+__all__ = ["PROGRESS_INTERVAL_S", "cancel_event_name", "progress_variable_name", "run_attempt"]
 
-#: Least time between two progress publications and between two looks at the cancel event.
+#: Least time between two progress publications; also the longest wait of one long poll of
+#: the cancel event (a set event ends the wait at once).
 PROGRESS_INTERVAL_S = 0.2
-CANCEL_CHECK_S = 0.1
 
 
 def cancel_event_name(job_id: str) -> str:
@@ -51,33 +53,56 @@ def run_attempt(job_id: str, attempt: int, blob_path: str, params: dict, out_dir
     cancel = Event(cancel_event_name(job_id))
     channel = Variable(progress_variable_name(job_id, attempt))
     pid = os.getpid()
-    last = {"phase": None, "time": 0.0, "checked": time.monotonic()}
+    # The solver thread never waits on the scheduler: a helper thread publishes the latest
+    # progress and long-polls the cancel event (each Dask call from the solver thread would
+    # wait for the worker's event loop, which needs the GIL the solver holds).
+    stop = threading.Event()
+    done = threading.Event()
+    latest: dict = {"value": None, "sent": None, "phase": None, "time": 0.0}
 
-    def publish(phase, iteration, best_quality) -> None:
-        channel.set({"phase": phase, "iteration": int(iteration),
-                     "best_quality": None if best_quality is None else float(best_quality),
-                     "worker_pid": pid, "worker": worker})
+    def record(phase, iteration, best_quality) -> None:
+        latest["value"] = {"phase": phase, "iteration": int(iteration),
+                           "best_quality": None if best_quality is None else float(best_quality),
+                           "worker_pid": pid, "worker": worker}
+
+    def publish() -> None:
+        value = latest["value"]
+        if value is not None and value is not latest["sent"]:
+            channel.set(value)
+            latest["sent"] = value
+
+    def helper() -> None:
+        while not done.is_set():
+            try:
+                publish()
+                if cancel.wait(timeout=PROGRESS_INTERVAL_S):
+                    stop.set()
+                    return
+            except Exception:  # the scheduler is unreachable for a moment: try again
+                time.sleep(PROGRESS_INTERVAL_S)
 
     def progress(phase: str, iteration: int, best_quality):
+        if stop.is_set():
+            return True  # the solver raises SolveCancelled
         now = time.monotonic()
-        if now - last["checked"] >= CANCEL_CHECK_S:
-            last["checked"] = now
-            if cancel.is_set():
-                return True  # the solver raises SolveCancelled
-        if phase == last["phase"] and now - last["time"] < PROGRESS_INTERVAL_S:
-            return None
-        last.update(phase=phase, time=now)
-        publish(phase, iteration, best_quality)
+        if phase != latest["phase"] or now - latest["time"] >= PROGRESS_INTERVAL_S:
+            latest.update(phase=phase, time=now)
+            record(phase, iteration, best_quality)
         return None
 
+    watcher = threading.Thread(target=helper, name=f"fixture-{job_id}", daemon=True)
     try:
         if cancel.is_set():
             return "cancelled", None
-        publish("load", 0, None)
+        record("load", 0, None)
+        publish()
+        watcher.start()
         part = fc.load_part(blob_path, max_triangles=max_triangles)
         result = fc.solve(part, progress=progress, **solver_kwargs(params))
         text = _to_json(result.to_dict())
         _write_contact_mesh(result.contact_set.to_trimesh(), out_dir)
+        done.set()
+        publish()
         # One line per attempt that ran to completion (the scale-out tests count them).
         print(f"fixture-task completed job={job_id} attempt={attempt} worker={worker}",
               file=sys.stderr, flush=True)
@@ -95,3 +120,7 @@ def run_attempt(job_id: str, attempt: int, blob_path: str, params: dict, out_dir
         traceback.print_exc(file=sys.stderr)
         return "error", problem_body(
             "solver-error", f"unexpected {type(exc).__name__} in the solver for job {job_id}")
+    finally:
+        done.set()
+        if watcher.is_alive():
+            watcher.join(2 * PROGRESS_INTERVAL_S + 1)
