@@ -1,6 +1,9 @@
 # fixture-service: the HTTP API (python -m service) with its solver worker processes.
 #   docker build -t fixture-service .
 #   docker run -p 8000:8000 -v fixture-data:/data fixture-service
+# The same image is a Dask scheduler or worker for the scale-out set-up (deploy/compose.yaml):
+#   docker run ... fixture-service dask scheduler
+#   docker run -v fixture-data:/data ... fixture-service dask worker tcp://scheduler:8786
 FROM python:3.11-slim
 
 # FIXTURE_HOST: all interfaces inside the container (the embedded default is loopback only).
