@@ -52,7 +52,7 @@ def med(xs):
     return statistics.median(xs)
 
 def section_meshes(runs):
-    print("\n## Per mesh: default solve (restarts=5, target_candidates=20000, upper bound on)\n")
+    print("\n## Per mesh: default solve (restarts=5, kicks=20, target_candidates=20000, upper bound on)\n")
     print(f"Median of {runs} runs (seeds 0..{runs - 1}); seconds per phase.\n")
     head = ["mesh", "cand.", *PHASES, "Q init", "Q final", "Q/Q_up", "fixtures a=0.75", "fixtures a=0.5"]
     print("| " + " | ".join(head) + " |")
@@ -76,7 +76,7 @@ def section_pipeline(runs):
     part = fc.load_part(paper_box(3422))
     rows = []
     for s in range(max(runs, 5) * 4):
-        r = fc.solve(part, seed=s, restarts=1, target_candidates=1000, upper_bound=False)
+        r = fc.solve(part, seed=s, restarts=1, kicks=0, target_candidates=1000, upper_bound=False)
         sec = r.stats["seconds"]
         rows.append((sec["search"] + sec["optimize"] + sec["regions"], sec["total"], r.quality,
                      r.stats["iterations"]["optimize"][0]))
@@ -98,7 +98,7 @@ def _scaling_child(n, native):
         part = fc.load_part(paper_box(3422))
         target = n
     load = time.perf_counter() - t
-    runs = [fc.solve(part, target_candidates=target, restarts=1, upper_bound=False, seed=s)
+    runs = [fc.solve(part, target_candidates=target, restarts=1, kicks=0, upper_bound=False, seed=s)
             for s in range(3)]
     _, peak = tracemalloc.get_traced_memory()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -111,7 +111,7 @@ def _scaling_child(n, native):
 
 
 def section_scaling():
-    print("\n## Scaling: time and memory against the number of candidates (one start, no upper bound)\n")
+    print("\n## Scaling: time and memory against the number of candidates (one start, no kicks, no upper bound)\n")
     print("Each size in its own process. *Native*: a box meshed with exactly N triangles, used as "
           "they are (the candidates are the input). *Refined*: the 3,422-triangle box refined to "
           "about N candidates (conforming midpoint splits, so the count moves in steps). Peak = "
@@ -156,7 +156,7 @@ def random_baseline(part, seconds, seed=0, batch=4096, target_candidates=20_000)
 
 def section_baseline(summary=None):
     print("\n## Random-sampling baseline at equal wall time\n")
-    print("Ours: default solve (5 starts, upper bound included in its time). Baseline: uniform random "
+    print("Ours: default solve (5 starts, 20 kicks, upper bound included in its time). Baseline: uniform random "
           "7-subsets of the same candidates, closed-form quality, batches of 4096, for the same seconds.\n")
     print("| mesh | seconds | ours Q | baseline Q | subsets tried | ours / baseline |")
     print("|---|---|---|---|---|---|")
@@ -171,7 +171,7 @@ def section_baseline(summary=None):
         print(f"| {name} | {secs:.2f} | {ours:.4f} | {base:.4f} | {tried} | {ratio:.2f} |", flush=True)
 
 def section_methods(budget=2.0):
-    print(f"\n## Algorithm 2 variants: best quality in an equal budget of {budget:.0f} s (repeated starts)\n")
+    print(f"\n## Algorithm 2 variants: best quality in an equal budget of {budget:.0f} s (repeated single starts, no kicks)\n")
     print("| mesh | exact: starts | exact: best Q | exact: mean s / start | paper: starts | paper: best Q | paper: mean s / start |")
     print("|---|---|---|---|---|---|---|")
     for name, part in parts():
@@ -179,7 +179,7 @@ def section_methods(budget=2.0):
         for method in ("exact", "paper"):
             t0, best, n, per = time.perf_counter(), 0.0, 0, []
             while time.perf_counter() - t0 < budget:
-                r = fc.solve(part, method=method, seed=n, restarts=1, upper_bound=False)
+                r = fc.solve(part, method=method, seed=n, restarts=1, kicks=0, upper_bound=False)
                 best = max(best, r.quality)
                 per.append(r.stats["seconds"]["search"] + r.stats["seconds"]["optimize"])
                 n += 1
