@@ -139,16 +139,20 @@ class DaskExecutor(Executor):
             self._apply_remote_cancels()
         self._apply_cancels()
         self._fill()
+        completed = False
         for attempt in list(self._running.values()):
             if attempt.future.done():
                 self._poll_progress(attempt)
                 self._complete(attempt)
+                completed = True
             elif now >= attempt.deadline:
                 self._time_out(attempt)
             elif now - attempt.polled_at >= PROGRESS_FLUSH_S:
                 attempt.polled_at = now
                 self._poll_progress(attempt)
                 self._flush_progress(attempt, now)
+        if completed:
+            self._fill()  # the freed worker gets its next job now, not at the next step
         self._drain()
         if now >= self._next_renew:
             self._next_renew = now + RENEW_S

@@ -75,6 +75,8 @@ def run_attempt(job_id: str, attempt: int, blob_path: str, params: dict, out_dir
         while not done.is_set():
             try:
                 publish()
+                if done.is_set():
+                    return
                 if cancel.wait(timeout=PROGRESS_INTERVAL_S):
                     stop.set()
                     return
@@ -121,6 +123,5 @@ def run_attempt(job_id: str, attempt: int, blob_path: str, params: dict, out_dir
         return "error", problem_body(
             "solver-error", f"unexpected {type(exc).__name__} in the solver for job {job_id}")
     finally:
+        # Not joined: it may be in a long poll of the cancel event, and ends after it.
         done.set()
-        if watcher.is_alive():
-            watcher.join(2 * PROGRESS_INTERVAL_S + 1)
