@@ -292,6 +292,11 @@ class JobQueue:
                 [(time.time() + lease_s, job_id, attempt) for job_id, attempt in attempts],
             )
 
+    def running_count(self) -> int:
+        """Running jobs in the whole store (every replica's), from the status index."""
+        return self.db.connect().execute(
+            "SELECT COUNT(*) FROM jobs WHERE status = 'running'").fetchone()[0]
+
     def statuses(self, job_ids: list[str]) -> dict[str, JobStatus]:
         """The status of each job (for an executor to notice cancels made elsewhere)."""
         if not job_ids:

@@ -164,7 +164,7 @@ class DaskExecutor(Executor):
     def _fill(self) -> None:
         while not self._stopping.is_set() and len(self._running) < self._nthreads:
             # The whole store's running jobs: other replicas fill the same cluster.
-            if self.queue.counts()[JobStatus.running] >= self._nthreads:
+            if self.queue.running_count() >= self._nthreads:
                 return
             job = self.queue.claim_next(self.runner)
             if job is None:
