@@ -207,3 +207,50 @@ def test_every_job_ended_exactly_once(replicas, dask_cluster):
         expected = 1 if job["status"] == "succeeded" else 0
         assert done[job["id"]] == expected, (job, done[job["id"]])
     assert sum(done.values()) == sum(1 for j in jobs if j["status"] == "succeeded")
+
+
+@pytest.fixture(scope="module")
+def local_replicas(postgres, tmp_path_factory):
+    """Two replicas on one PostgreSQL store, each with its own local process pool."""
+    url = postgres.create_database("local_replicas")
+    shared = tmp_path_factory.mktemp("shared-local") / "data"
+    procs = []
+    for name in ("a", "b"):
+        proc = ServiceProcess(shared, database_url=url, workers=1, log_format="text")
+        proc.log_path = shared.parent / f"replica-{name}.log"
+        procs.append(proc.start())
+    yield procs
+    for proc in procs:
+        proc.stop()
+
+
+def test_local_pools_share_one_postgres_store(local_replicas):
+    """The local executor on PostgreSQL: each job runs once, and a cancel crosses replicas."""
+    a, b = local_replicas
+    with a.client() as ca, b.client() as cb:
+        mesh = upload_id(ca, binary_stl(paper_box(1000)))
+        long_id = submit(ca, mesh, **LONG)["id"]
+        running = wait_until(lambda: get_job(cb, long_id),
+                             lambda j: j["status"] == "running"
+                             and (j["progress"] or {}).get("phase") in ("search", "optimize"),
+                             60)
+        pid = running["progress"]["worker_pid"]
+        # Cancel on the replica that does not run it (their logs say which one does).
+        holder = wait_until(
+            lambda: [p for p in (a, b) if f"job {long_id} attempt 1 started" in p.log_text()],
+            bool, 30)[0]
+        other = cb if holder is a else ca
+        assert other.post(f"/v1/jobs/{long_id}:cancel").json()["status"] == "cancelled"
+
+        def gone() -> bool:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                return True
+            return False
+
+        wait_until(gone, bool, timeout=30)  # the holder saw the cancel and killed its worker
+        jobs = [submit(c, mesh, **SMALL)["id"] for c in (ca, cb, ca, cb)]
+        for job_id in jobs:
+            job = wait_job(cb, job_id, timeout=60)
+            assert job["status"] == "succeeded" and job["attempts"] == 1, job

@@ -100,6 +100,7 @@ class LocalExecutor(Executor):
         self._thread: threading.Thread | None = None
         self._start_backoff_until = 0.0
         self._next_renew = 0.0
+        self._next_status_check = 0.0
 
     # -- control, from the API threads ------------------------------------------------------
     def start(self) -> None:
@@ -153,6 +154,14 @@ class LocalExecutor(Executor):
         self._shutdown()
 
     def _step(self) -> None:
+        if self.settings.uses_postgres and time.monotonic() >= self._next_status_check:
+            # Replicas share the store: a cancel may have reached another replica.
+            self._next_status_check = time.monotonic() + 1.0
+            cancelled = [job_id for job_id, status in
+                         self.queue.statuses(list(self._running)).items()
+                         if status is JobStatus.cancelled]
+            with self._lock:
+                self._cancels.update(cancelled)
         self._apply_cancels()
         self._fill()
         waitables: list = [self._wake_r]
