@@ -297,6 +297,15 @@ class JobQueue:
         return self.db.connect().execute(
             "SELECT COUNT(*) FROM jobs WHERE status = 'running'").fetchone()[0]
 
+    def attempts_of(self, job_ids: list[str]) -> dict[str, int]:
+        """The attempt number of each job (a cancelled job keeps the one that ran)."""
+        if not job_ids:
+            return {}
+        rows = self.db.connect().execute(
+            f"SELECT id, attempts FROM jobs WHERE id IN ({','.join('?' * len(job_ids))})",
+            tuple(job_ids))
+        return {r["id"]: r["attempts"] for r in rows}
+
     def statuses(self, job_ids: list[str]) -> dict[str, JobStatus]:
         """The status of each job (for an executor to notice cancels made elsewhere)."""
         if not job_ids:

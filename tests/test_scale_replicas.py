@@ -196,6 +196,29 @@ def test_a_killed_worker_costs_an_attempt_and_the_job_finishes_elsewhere(
     dask_cluster.wait_workers(2)
 
 
+def test_a_stopped_replica_hands_its_running_job_to_the_other(replicas, mesh_id,
+                                                              dask_cluster):
+    """SIGTERM to the replica holding a running job: it is re-queued and the other runs it."""
+    a, b = replicas
+    with a.client() as ca:
+        job_id = submit(ca, mesh_id, **MEDIUM)["id"]
+        wait_until(lambda: get_job(ca, job_id),
+                   lambda j: j["status"] == "running"
+                   and (j["progress"] or {}).get("phase") in ("search", "optimize"), 60)
+    holder = next(p for p in (a, b) if f"job {job_id} attempt 1 submitted" in p.log_text())
+    other = b if holder is a else a
+    holder.stop()
+    try:
+        with other.client() as co:
+            job = wait_job(co, job_id, timeout=120)
+        assert job["status"] == "succeeded", job
+        assert job["attempts"] == 2
+        assert f"job {job_id} attempt 2 submitted" in other.log_text()
+        assert completions(dask_cluster)[job_id] == 1
+    finally:
+        holder.start()
+
+
 def test_every_job_ended_exactly_once(replicas, dask_cluster):
     a, b = replicas
     with a.client() as ca:

@@ -217,6 +217,9 @@ class DaskExecutor(Executor):
                 self._end(attempt, JobStatus.failed, "failed", error=payload)
             else:
                 self._end(attempt, JobStatus.cancelled, "cancelled")
+                # Stopped, but not by a cancel of the job (which would have ended the
+                # attempt already): back to the queue. No row matches if it was cancelled.
+                self.queue.release(job.id, job.attempt)
             return
         exc = None
         if future.status == "error":
@@ -260,7 +263,8 @@ class DaskExecutor(Executor):
         try:
             self._distributed.Variable(progress_variable_name(job.id, job.attempt),
                                        client=self.client).delete()
-            self._distributed.Event(cancel_event_name(job.id), client=self.client).clear()
+            self._distributed.Event(cancel_event_name(job.id, job.attempt),
+                                    client=self.client).clear()
         except Exception:
             log.debug("cleaning up job %s on the scheduler failed", job.id, exc_info=True)
         future.release()
@@ -274,12 +278,12 @@ class DaskExecutor(Executor):
                 keep.append((job_id, future, attempt))
         self._draining = keep
 
-    def _stop_task(self, job_id: str) -> None:
-        """Ask the task of ``job_id`` to stop at the solver's next iteration."""
-        self._distributed.Event(cancel_event_name(job_id), client=self.client).set()
+    def _stop_task(self, job_id: str, attempt: int) -> None:
+        """Ask the task of that attempt to stop at the solver's next iteration."""
+        self._distributed.Event(cancel_event_name(job_id, attempt), client=self.client).set()
 
     def _time_out(self, attempt: _DaskAttempt) -> None:
-        self._stop_task(attempt.job.id)
+        self._stop_task(attempt.job.id, attempt.job.attempt)
         limit = attempt.job.time_limit_s
         self._end(attempt, JobStatus.failed, "timed_out", error=problem_body(
             "time-limit-exceeded", f"the job ran longer than its time limit of {limit} s "
@@ -288,23 +292,29 @@ class DaskExecutor(Executor):
     def _apply_cancels(self) -> None:
         with self._lock:
             cancels, self._cancels = self._cancels, set()
+        if not cancels:
+            return
+        # Whichever replica holds the attempt: the event is on the shared scheduler. The
+        # cancelled row keeps the number of the attempt that was running.
+        attempts = self.queue.attempts_of(sorted(cancels))
         for job_id in cancels:
-            # Whichever replica holds the attempt: the event is on the shared scheduler.
-            self._stop_task(job_id)
             attempt = self._running.get(job_id)
             if attempt is not None:
+                self._stop_task(job_id, attempt.job.attempt)
                 self._end(attempt, JobStatus.cancelled, "cancelled")
+            elif job_id in attempts:
+                self._stop_task(job_id, attempts[job_id])
 
     def _apply_remote_cancels(self) -> None:
         statuses = self.queue.statuses(list(self._running))
         for job_id, status in statuses.items():
             if status is JobStatus.cancelled and job_id in self._running:
-                self._stop_task(job_id)
+                self._stop_task(job_id, self._running[job_id].job.attempt)
                 self._end(self._running[job_id], JobStatus.cancelled, "cancelled")
 
     def _shutdown(self) -> None:
         for attempt in list(self._running.values()):
-            self._stop_task(attempt.job.id)
+            self._stop_task(attempt.job.id, attempt.job.attempt)
             self.queue.release(attempt.job.id, attempt.job.attempt)
             log.info("job %s re-queued at shutdown", attempt.job.id)
         self._running.clear()

@@ -6,7 +6,7 @@ returns ``("result", json_text)``, ``("error", problem)`` or ``("cancelled", Non
 
 Progress goes to a Dask ``Variable`` named for the attempt, which the API replica that holds
 the attempt reads. Cancel is cooperative: a helper thread of the task long-polls a Dask
-``Event`` named for the job (set by whichever replica received the cancel); the solver calls
+``Event`` named for the attempt (set by whichever replica received the cancel); the solver calls
 the progress callback every iteration, the callback sees the flag and returns True, and the
 solver stops with ``SolveCancelled``.
 """
@@ -26,8 +26,9 @@ __all__ = ["PROGRESS_INTERVAL_S", "cancel_event_name", "progress_variable_name",
 PROGRESS_INTERVAL_S = 0.2
 
 
-def cancel_event_name(job_id: str) -> str:
-    return f"fixture-cancel-{job_id}"
+def cancel_event_name(job_id: str, attempt: int) -> str:
+    # Per attempt: stopping an attempt (cancel, time limit, shutdown) never stops the next.
+    return f"fixture-cancel-{job_id}-{attempt}"
 
 
 def progress_variable_name(job_id: str, attempt: int) -> str:
@@ -50,7 +51,7 @@ def run_attempt(job_id: str, attempt: int, blob_path: str, params: dict, out_dir
         worker = get_worker().address
     except ValueError:
         worker = None
-    cancel = Event(cancel_event_name(job_id))
+    cancel = Event(cancel_event_name(job_id, attempt))
     channel = Variable(progress_variable_name(job_id, attempt))
     pid = os.getpid()
     # The solver thread never waits on the scheduler: a helper thread publishes the latest
