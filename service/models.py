@@ -140,6 +140,8 @@ class JobSettings(_Strict):
     min_distance: Annotated[FiniteFloat, Field(ge=0)] = 0.0
     alpha: Annotated[FiniteFloat, Field(gt=0, lt=1, description="ICR quality ratio")] = 0.75
     restarts: Annotated[StrictInt, Field(ge=1, le=100)] = 5
+    kicks: Annotated[StrictInt, Field(
+        ge=0, le=200, description="Iterated-local-search rounds on the best start (0: none)")] = 20
     alternatives: Annotated[StrictInt, Field(ge=0, le=50)] = 0
     seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = 0
     method: Literal["exact", "paper"] = "exact"
