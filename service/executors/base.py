@@ -23,6 +23,7 @@ import logging
 import os
 import shutil
 import socket
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -65,6 +66,14 @@ class Executor:
         #: Names this executor's claims in the job store (``jobs.runner``).
         self.runner = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self._next_housekeeping = 0.0
+        self._next_renew = 0.0
+        #: Attempts running now, by job id (the implementation's attempt records).
+        self._running: dict = {}
+        #: Jobs cancelled through the API, handled by the loop at its next step.
+        self._cancels: set[str] = set()
+        self._lock = threading.Lock()
+        self._stopping = threading.Event()
+        self._thread: threading.Thread | None = None
 
     # -- the interface ----------------------------------------------------------------------
     def start(self) -> None:
@@ -81,15 +90,40 @@ class Executor:
 
     def cancel(self, job_id: str) -> None:
         """Stop the attempt of ``job_id`` if it runs; the job store already says cancelled."""
-        raise NotImplementedError
+        with self._lock:
+            self._cancels.add(job_id)
+        self.wake()
 
     @property
     def alive(self) -> bool:
-        raise NotImplementedError
+        return self._thread is not None and self._thread.is_alive()
 
     @property
     def busy(self) -> int:
         """Attempts this executor runs now."""
+        return len(self._running)
+
+    # -- the loop thread, shared ------------------------------------------------------------
+    def _start_loop(self, name: str) -> None:
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        while not self._stopping.is_set():
+            try:
+                self._step()
+            except Exception:
+                # The loop must outlive any single failure (a locked database, a failed fork).
+                log.exception("%s step failed", self.kind)
+                time.sleep(0.5)
+        self._shutdown()
+
+    def _step(self) -> None:
+        """One round: end, cancel and start attempts. Implementations define it."""
+        raise NotImplementedError
+
+    def _shutdown(self) -> None:
+        """Stop every running attempt and re-queue its job. Implementations define it."""
         raise NotImplementedError
 
     # -- shared -----------------------------------------------------------------------------

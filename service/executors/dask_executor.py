@@ -73,14 +73,9 @@ class DaskExecutor(Executor):
         self._running: dict[str, _DaskAttempt] = {}
         #: Attempts already ended in the store whose tasks have not returned yet.
         self._draining: list[tuple[str, object]] = []
-        self._cancels: set[str] = set()
-        self._lock = threading.Lock()
         self._wake = threading.Event()
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
         self._nthreads = 0
         self._next_info = 0.0
-        self._next_renew = 0.0
 
     # -- control, from the API threads ------------------------------------------------------
     def start(self) -> None:
@@ -88,8 +83,7 @@ class DaskExecutor(Executor):
             self.settings.executor, timeout=30, set_as_default=False,
             name=f"fixture-api-{self.runner}")
         self._recover()
-        self._thread = threading.Thread(target=self._loop, name="dask-executor", daemon=True)
-        self._thread.start()
+        self._start_loop("dask-executor")
         log.info("Dask executor on %s", self.settings.executor)
 
     def stop(self, timeout: float = 10.0) -> None:
@@ -105,29 +99,6 @@ class DaskExecutor(Executor):
 
     def wake(self) -> None:
         self._wake.set()
-
-    def cancel(self, job_id: str) -> None:
-        with self._lock:
-            self._cancels.add(job_id)
-        self._wake.set()
-
-    @property
-    def alive(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
-
-    @property
-    def busy(self) -> int:
-        return len(self._running)
-
-    # -- the loop ---------------------------------------------------------------------------
-    def _loop(self) -> None:
-        while not self._stopping.is_set():
-            try:
-                self._step()
-            except Exception:
-                log.exception("Dask executor step failed")
-                time.sleep(0.5)
-        self._shutdown()
 
     def _step(self) -> None:
         self._wake.wait(STEP_S)

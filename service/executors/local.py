@@ -20,7 +20,6 @@ import logging
 import multiprocessing
 import os
 import signal
-import threading
 import time
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
@@ -84,6 +83,8 @@ class LocalExecutor(Executor):
     metrics : ServiceMetrics
     """
 
+    kind = "dispatcher"
+
     def __init__(self, settings: Settings, queue: JobQueue, store: MeshStore,
                  metrics: ServiceMetrics):
         super().__init__(settings, queue, store, metrics)
@@ -92,22 +93,16 @@ class LocalExecutor(Executor):
         if settings.start_method == "forkserver":
             self._ctx.set_forkserver_preload(["service.worker"])
         self._running: dict[str, _Attempt] = {}
-        self._cancels: set[str] = set()
-        self._lock = threading.Lock()
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_w, False)
-        self._stopping = threading.Event()
-        self._thread: threading.Thread | None = None
         self._start_backoff_until = 0.0
-        self._next_renew = 0.0
         self._next_status_check = 0.0
 
     # -- control, from the API threads ------------------------------------------------------
     def start(self) -> None:
         """Recover jobs the last run left running, then start the loop thread."""
         self._recover()
-        self._thread = threading.Thread(target=self._loop, name="dispatcher", daemon=True)
-        self._thread.start()
+        self._start_loop("dispatcher")
 
     def stop(self, timeout: float = 10.0) -> None:
         """Stop the loop; running attempts are killed and their jobs re-queued."""
@@ -127,31 +122,6 @@ class LocalExecutor(Executor):
             os.write(self._wake_w, b"x")
         except (BlockingIOError, OSError):
             pass  # the pipe is full or closed: the loop is awake or gone anyway
-
-    def cancel(self, job_id: str) -> None:
-        """Kill the worker of ``job_id`` if it runs; the database already says cancelled."""
-        with self._lock:
-            self._cancels.add(job_id)
-        self.wake()
-
-    @property
-    def alive(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
-
-    @property
-    def busy(self) -> int:
-        return len(self._running)
-
-    # -- the loop thread --------------------------------------------------------------------
-    def _loop(self) -> None:
-        while not self._stopping.is_set():
-            try:
-                self._step()
-            except Exception:
-                # The loop must outlive any single failure (a locked database, a failed fork).
-                log.exception("dispatcher step failed")
-                time.sleep(0.5)
-        self._shutdown()
 
     def _step(self) -> None:
         if self.settings.uses_postgres and time.monotonic() >= self._next_status_check:
