@@ -7,6 +7,7 @@ drift test do exactly that.
 
 from __future__ import annotations
 
+import gc
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
@@ -40,6 +41,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         services = Services.open(settings)
+        # Everything loaded at start-up (numpy, trimesh, the app) is long-lived: moving it
+        # out of the collector's generations keeps full collections short, so they do not
+        # show up as latency spikes on polls.
+        gc.collect()
+        gc.freeze()
         app.state.services = services
         try:
             yield
