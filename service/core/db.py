@@ -136,6 +136,23 @@ class _Migrating:
     def _version(self, tx) -> int:
         raise NotImplementedError
 
+    def migrate(self) -> None:
+        """Create the tables when missing and bring the schema to :data:`SCHEMA_VERSION`
+        (on PostgreSQL, replicas starting together take turns inside the transaction)."""
+        with self.transaction() as tx:
+            self._apply_migrations(tx)
+
+    def close(self) -> None:
+        """Close every thread's connection."""
+        with self._lock:
+            self._closed = True
+            conns, self._all = self._all, []
+        for conn in conns:
+            try:
+                conn.close()
+            except Exception:  # closing is best effort, whatever the driver raises
+                pass
+
     def _apply_migrations(self, tx) -> None:
         version = self._version(tx)
         if version > SCHEMA_VERSION:
@@ -239,21 +256,6 @@ class Database(_Migrating):
         row = tx.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         return 0 if row is None else int(row["value"])
 
-    def migrate(self) -> None:
-        """Create the tables when missing and bring the schema to :data:`SCHEMA_VERSION`."""
-        with self.transaction() as tx:
-            self._apply_migrations(tx)
-
-    def close(self) -> None:
-        """Close every thread's connection."""
-        with self._lock:
-            self._closed = True
-            conns, self._all = self._all, []
-        for conn in conns:
-            try:
-                conn.close()
-            except sqlite3.Error:
-                pass
 
 
 class _Row(tuple):
@@ -360,17 +362,3 @@ class PostgresDatabase(_Migrating):
         row = tx.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         return 0 if row is None else int(row["value"])
 
-    def migrate(self) -> None:
-        """Bring the schema to :data:`SCHEMA_VERSION`; replicas starting together take turns."""
-        with self.transaction() as tx:
-            self._apply_migrations(tx)
-
-    def close(self) -> None:
-        with self._lock:
-            self._closed = True
-            conns, self._all = self._all, []
-        for conn in conns:
-            try:
-                conn.close()
-            except Exception:
-                pass

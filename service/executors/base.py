@@ -103,6 +103,15 @@ class Executor:
         """Attempts this executor runs now."""
         return len(self._running)
 
+    def _periodic(self, now: float) -> None:
+        """Lease renewal and housekeeping, when they are due (called from each step)."""
+        if now >= self._next_renew:
+            self._next_renew = now + RENEW_S
+            self.queue.renew([(a.job.id, a.job.attempt) for a in self._running.values()])
+        if now >= self._next_housekeeping:
+            self._next_housekeeping = now + self.settings.housekeeping_s
+            self._housekeeping()
+
     # -- the loop thread, shared ------------------------------------------------------------
     def _start_loop(self, name: str) -> None:
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 from ..core.problems import problem_body
 from ..jobs import ClaimedJob, JobStatus
-from .base import RENEW_S, Executor
+from .base import Executor
 from .dask_task import cancel_event_name, progress_variable_name, run_attempt
 
 __all__ = ["DaskExecutor"]
@@ -125,12 +125,7 @@ class DaskExecutor(Executor):
         if completed:
             self._fill()  # the freed worker gets its next job now, not at the next step
         self._drain()
-        if now >= self._next_renew:
-            self._next_renew = now + RENEW_S
-            self.queue.renew([(a.job.id, a.job.attempt) for a in self._running.values()])
-        if now >= self._next_housekeeping:
-            self._next_housekeeping = now + self.settings.housekeeping_s
-            self._housekeeping()
+        self._periodic(now)
 
     def _fill(self) -> None:
         while not self._stopping.is_set() and len(self._running) < self._nthreads:

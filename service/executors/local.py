@@ -30,7 +30,7 @@ from ..core.problems import problem_body
 from ..jobs import ClaimedJob, JobQueue, JobStatus
 from ..storage import MeshStore
 from ..worker import run_job
-from .base import RENEW_S, Executor
+from .base import Executor
 
 __all__ = ["Dispatcher", "LocalExecutor"]
 
@@ -155,12 +155,7 @@ class LocalExecutor(Executor):
             elif now >= attempt.deadline:
                 self._time_out(attempt)
         self._flush_progress(now)
-        if now >= self._next_renew:
-            self._next_renew = now + RENEW_S
-            self.queue.renew([(a.job.id, a.job.attempt) for a in self._running.values()])
-        if now >= self._next_housekeeping:
-            self._next_housekeeping = now + self.settings.housekeeping_s
-            self._housekeeping()
+        self._periodic(now)
 
     def _timeout(self) -> float:
         now = time.monotonic()
