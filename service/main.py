@@ -57,6 +57,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         description=DESCRIPTION,
         lifespan=lifespan,
+        # FastAPI's native OpenTelemetry hooks look up the global providers on every request;
+        # the service exports its own Prometheus /metrics and logs, so they stay off.
+        telemetry={"tracing": False, "metrics": False, "logs": False},
     )
     install_problem_handler(app)
     # Added before CORS, so that CORS is the outer layer: preflights need no key, and 401 and

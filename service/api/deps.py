@@ -105,23 +105,26 @@ class Services:
             os.close(self.lock_fd)  # releases the data-directory lock
 
 
-def get_services(request: Request) -> Services:
+# The getters are ``async`` on purpose: FastAPI runs a plain ``def`` dependency in its thread
+# pool, so every request (the polling hot path included) paid a thread hop and a GIL
+# hand-off for an attribute lookup.
+async def get_services(request: Request) -> Services:
     return request.app.state.services
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     return request.app.state.services.settings
 
 
-def get_store(request: Request) -> MeshStore:
+async def get_store(request: Request) -> MeshStore:
     return request.app.state.services.store
 
 
-def get_queue(request: Request) -> JobQueue:
+async def get_queue(request: Request) -> JobQueue:
     return request.app.state.services.queue
 
 
-def get_dispatcher(request: Request) -> Executor:
+async def get_dispatcher(request: Request) -> Executor:
     return request.app.state.services.dispatcher
 
 

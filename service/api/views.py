@@ -21,7 +21,7 @@ from ..storage import MeshRecord
 
 __all__ = [
     "JSONBytes", "decode_cursor", "encode_cursor", "iso", "job_body", "job_headers",
-    "job_response", "mesh_body",
+    "job_response", "job_url", "mesh_body",
 ]
 
 
@@ -95,9 +95,18 @@ def job_body(job: JobRecord) -> bytes:
     return (head[:-1] + ',"result":' + (job.result_json or "null") + "}").encode()
 
 
+def job_url(request: Request, job_id: str) -> str:
+    """The absolute URL of ``getJob`` for this job.
+
+    Spelled out rather than ``request.url_for("getJob", ...)``: that walks every route to find
+    the name and was a tenth of the cost of a poll. A test checks both give the same URL.
+    """
+    return f"{request.base_url}v1/jobs/{job_id}"
+
+
 def job_headers(request: Request, job: JobRecord) -> dict:
     """``Location`` always; ``Retry-After`` while the job is not finished."""
-    headers = {"Location": str(request.url_for("getJob", job_id=job.id))}
+    headers = {"Location": job_url(request, job.id)}
     if not job.finished:
         # Queued jobs wait for a whole job to end; running ones report progress often.
         headers["Retry-After"] = "2" if job.status is JobStatus.queued else "1"

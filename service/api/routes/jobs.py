@@ -103,12 +103,14 @@ def list_jobs(
                                                  "description": "While not finished"}}},
                **problem_responses("job-not-found")},
 )
-async def get_job(job_id: str, request: Request, queue: QueueDep):
+async def get_job(job_id: str, request: Request):
     """Status, progress, timestamps, and ``result`` (succeeded) or ``error`` (failed)."""
     # The polling hot path runs on the event loop, not in the thread pool: a WAL read never
     # waits for a writer and a primary-key lookup takes microseconds, while the thread hop
     # was about half the cost of a request under 50 concurrent pollers (bench_service.py).
-    return job_response(request, queue.require(job_id))
+    # The queue is taken from the app state rather than through QueueDep, because resolving
+    # a dependency was a fifth of the remaining cost of a poll.
+    return job_response(request, request.app.state.services.queue.require(job_id))
 
 
 @router.post(
