@@ -1,6 +1,8 @@
 # fixture-service: the HTTP API (python -m service) with its solver worker processes.
 #   docker build -t fixture-service .
-#   docker run -p 8000:8000 -v fixture-data:/data fixture-service
+#   docker run -p 8000:8000 -v fixture-data:/data -e FIXTURE_API_KEYS=change-me fixture-service
+# (it listens on all interfaces, so it refuses to start without API keys unless
+# FIXTURE_ALLOW_REMOTE_WITHOUT_KEYS=true says otherwise)
 # The same image is a Dask scheduler or worker for the scale-out set-up (deploy/compose.yaml):
 #   docker run ... fixture-service dask scheduler
 #   docker run -v fixture-data:/data ... fixture-service dask worker tcp://scheduler:8786
