@@ -20,7 +20,8 @@ from .core.security import current_owner
 
 __all__ = ["ACTIVE", "LEASE_S", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
 
-#: How long a claimed attempt stays its executor's without a renewal (see JobQueue.renew).
+#: How long a claimed attempt stays its executor's without a renewal (see JobQueue.renew);
+#: the default of the ``lease_s`` setting, which the executors pass in.
 LEASE_S = 30.0
 
 

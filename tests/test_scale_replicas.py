@@ -15,6 +15,7 @@ import os
 import re
 import signal
 import threading
+import time
 from collections import Counter
 
 import pytest
@@ -277,3 +278,102 @@ def test_local_pools_share_one_postgres_store(local_replicas):
         for job_id in jobs:
             job = wait_job(cb, job_id, timeout=60)
             assert job["status"] == "succeeded" and job["attempts"] == 1, job
+
+
+@pytest.fixture(scope="module")
+def short_lease_replicas(postgres, tmp_path_factory):
+    """Two local-pool replicas on one PostgreSQL store, with a 3 s lease checked every second."""
+    url = postgres.create_database("short_lease")
+    shared = tmp_path_factory.mktemp("shared-lease") / "data"
+    procs = []
+    for name in ("a", "b"):
+        proc = ServiceProcess(shared, database_url=url, workers=1, log_format="text",
+                              lease_s=3, housekeeping_s=1)
+        proc.log_path = shared.parent / f"replica-{name}.log"
+        procs.append(proc.start())
+    yield procs
+    for proc in procs:
+        proc.stop()
+
+
+def test_a_replica_killed_outright_loses_its_job_to_the_other(short_lease_replicas):
+    """SIGKILL of the replica running a job: no shutdown code runs, nothing is released.
+
+    Its worker process goes too (it watches its parent), the lease runs out, and the other
+    replica's housekeeping re-queues the job and runs it: one more attempt, one success.
+    """
+    a, b = short_lease_replicas
+    with a.client() as ca:
+        mesh = upload_id(ca, binary_stl(paper_box(1000)))
+        job_id = submit(ca, mesh, **MEDIUM)["id"]
+        running = wait_until(lambda: get_job(ca, job_id),
+                             lambda j: j["status"] == "running"
+                             and (j["progress"] or {}).get("phase") in ("search", "optimize"),
+                             60)
+    worker_pid = running["progress"]["worker_pid"]
+    holder = wait_until(
+        lambda: [p for p in (a, b) if f"job {job_id} attempt 1 started" in p.log_text()],
+        bool, 30)[0]
+    other = b if holder is a else a
+    holder.kill9()
+    try:
+        def worker_gone() -> bool:
+            try:
+                os.kill(worker_pid, 0)
+            except ProcessLookupError:
+                return True
+            return False
+
+        wait_until(worker_gone, bool, timeout=30)
+        with other.client() as co:
+            job = wait_job(co, job_id, timeout=120)
+            assert job["status"] == "succeeded", job
+            assert job["attempts"] == 2, job
+            assert job["result"]["fixture"]["form_closure"] is True
+            assert f"job {job_id} attempt 2 started" in other.log_text()
+            # The killed replica's attempt left nothing behind: the job is listed once.
+            listed = co.get("/v1/jobs", params={"mesh_id": mesh}).json()["items"]
+            assert [j["id"] for j in listed] == [job_id]
+    finally:
+        holder.start()
+
+
+def test_postgres_going_away_is_a_503_and_the_service_recovers(short_lease_replicas,
+                                                               postgres):
+    """The store crashes while a job runs: clear 503s meanwhile, then everything continues.
+
+    Requests that need the store answer ``503 storage-unavailable`` with ``Retry-After``
+    (``/healthz`` stays up, ``/readyz`` says not ready); once PostgreSQL is back, both
+    replicas reconnect by themselves, the job that was running ends succeeded (re-run if its
+    result could not be written meanwhile), and new jobs run.
+    """
+    a, b = short_lease_replicas
+    with a.client() as ca, b.client() as cb:
+        mesh = upload_id(ca, binary_stl(paper_box(1000)))
+        job_id = submit(ca, mesh, **MEDIUM)["id"]
+        wait_until(lambda: get_job(ca, job_id), lambda j: j["status"] == "running", 60)
+        postgres.pause()
+        try:
+            for c in (ca, cb):
+                response = c.get(f"/v1/jobs/{job_id}")
+                assert response.status_code == 503, response.text
+                assert response.headers["content-type"].startswith("application/problem+json")
+                assert response.json()["type"].endswith("/storage-unavailable")
+                assert "cannot be reached" in response.json()["detail"]
+                assert int(response.headers["retry-after"]) > 0
+                assert c.get("/healthz").status_code == 200
+                assert c.get("/readyz").status_code == 503
+            time.sleep(2)  # the executors' loops meet the outage too
+        finally:
+            postgres.resume()
+        for c in (ca, cb):
+            wait_until(lambda: c.get(f"/v1/jobs/{job_id}").status_code,  # noqa: B023
+                       lambda status: status == 200, 30)
+            wait_until(lambda: c.get("/readyz").status_code,  # noqa: B023
+                       lambda status: status == 200, 30)
+        job = wait_job(cb, job_id, timeout=120)
+        assert job["status"] == "succeeded", job
+        assert job["result"]["fixture"]["form_closure"] is True
+        after = [submit(c, mesh, **SMALL)["id"] for c in (ca, cb)]
+        for new_id in after:
+            assert wait_job(ca, new_id, timeout=60)["status"] == "succeeded"

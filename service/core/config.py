@@ -83,7 +83,12 @@ class Settings(BaseSettings):
     db_busy_timeout_s : float
         How long a database write waits for another writer before answering ``503``.
     housekeeping_s : float
-        How often the retention purge and the temporary-file sweep run.
+        How often the retention purge and the temporary-file sweep run, and (PostgreSQL)
+        how often a replica looks for attempts whose lease ran out.
+    lease_s : float
+        How long a claimed attempt stays its replica's without a renewal (renewed every
+        third of it). When a replica dies without stopping, the others re-queue its running
+        jobs once their leases run out, at their next housekeeping.
     database_url : str
         Empty (the default): SQLite in ``data_dir``. ``postgresql://user:pw@host:5432/db``:
         the job store in PostgreSQL, shared by every API replica that has the same URL (the
@@ -125,6 +130,7 @@ class Settings(BaseSettings):
     worker_memory_bytes: int = Field(default=0, ge=0)
     db_busy_timeout_s: float = Field(default=10.0, gt=0)
     housekeeping_s: float = Field(default=60.0, gt=0)
+    lease_s: float = Field(default=30.0, ge=1.0)
     database_url: str = Field(default="", repr=False)
     executor: str = "local"
 

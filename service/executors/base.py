@@ -31,15 +31,29 @@ from pathlib import Path
 from ..core.config import Settings
 from ..core.metrics import ServiceMetrics
 from ..core.problems import problem_body
-from ..jobs import LEASE_S, JobQueue
+from ..jobs import JobQueue
 from ..storage import MeshStore
 
-__all__ = ["Executor", "RENEW_S"]
+__all__ = ["Executor", "RENEW_FRACTION"]
 
 log = logging.getLogger("service.dispatcher")
 
-#: How often an executor renews the leases of the attempts it runs.
-RENEW_S = LEASE_S / 3
+#: How often an executor renews the leases of the attempts it runs, as a part of the lease
+#: (``settings.lease_s``, by default :data:`service.jobs.LEASE_S`).
+RENEW_FRACTION = 1 / 3
+
+
+#: Least time between two log lines about one job-store outage.
+OUTAGE_LOG_S = 10.0
+
+
+def _store_outage(exc: BaseException) -> bool:
+    """Whether ``exc`` says the job store cannot be used now, as opposed to a bug."""
+    import sqlite3
+
+    return (type(exc).__module__.startswith("psycopg")
+            or isinstance(exc, sqlite3.OperationalError)
+            or (isinstance(exc, OSError) and not isinstance(exc, ConnectionError)))
 
 
 class Executor:
@@ -106,8 +120,9 @@ class Executor:
     def _periodic(self, now: float) -> None:
         """Lease renewal and housekeeping, when they are due (called from each step)."""
         if now >= self._next_renew:
-            self._next_renew = now + RENEW_S
-            self.queue.renew([(a.job.id, a.job.attempt) for a in self._running.values()])
+            self._next_renew = now + self.settings.lease_s * RENEW_FRACTION
+            self.queue.renew([(a.job.id, a.job.attempt) for a in self._running.values()],
+                             self.settings.lease_s)
         if now >= self._next_housekeeping:
             self._next_housekeeping = now + self.settings.housekeeping_s
             self._housekeeping()
@@ -118,13 +133,31 @@ class Executor:
         self._thread.start()
 
     def _loop(self) -> None:
+        outage_since = None
+        next_outage_log = 0.0
         while not self._stopping.is_set():
             try:
                 self._step()
-            except Exception:
+            except Exception as exc:
                 # The loop must outlive any single failure (a locked database, a failed fork).
-                log.exception("%s step failed", self.kind)
+                if _store_outage(exc):
+                    # One line now and then, not a traceback twice a second, while the job
+                    # store is down (PostgreSQL restarting, a locked or read-only file).
+                    now = time.monotonic()
+                    outage_since = outage_since if outage_since is not None else now
+                    if now >= next_outage_log:
+                        next_outage_log = now + OUTAGE_LOG_S
+                        log.error("%s step failed for %.0f s, the job store is unavailable "
+                                  "(retrying): %s: %s", self.kind, now - outage_since,
+                                  type(exc).__name__, str(exc).strip().splitlines()[0])
+                else:
+                    log.exception("%s step failed", self.kind)
                 time.sleep(0.5)
+            else:
+                if outage_since is not None:
+                    log.info("%s: the job store is reachable again after %.1f s", self.kind,
+                             time.monotonic() - outage_since)
+                    outage_since, next_outage_log = None, 0.0
         self._shutdown()
 
     def _step(self) -> None:

@@ -132,7 +132,7 @@ class DaskExecutor(Executor):
             # The whole store's running jobs: other replicas fill the same cluster.
             if self.queue.running_count() >= self._nthreads:
                 return
-            job = self.queue.claim_next(self.runner)
+            job = self.queue.claim_next(self.runner, self.settings.lease_s)
             if job is None:
                 return
             try:

@@ -170,7 +170,7 @@ class LocalExecutor(Executor):
         if time.monotonic() < self._start_backoff_until:
             return
         while len(self._running) < self.capacity and not self._stopping.is_set():
-            job = self.queue.claim_next(self.runner)
+            job = self.queue.claim_next(self.runner, self.settings.lease_s)
             if job is None:
                 return
             try:

@@ -71,14 +71,29 @@ class PostgresServer:
                   "-A", "trust", "-E", "UTF8", "--no-sync")
         for _ in range(3):
             self.port = free_port()
-            opts = (f"-p {self.port} -c listen_addresses=127.0.0.1 -k {self.root} "
-                    f"-c fsync=off -c synchronous_commit=off -c full_page_writes=off "
-                    f"-c max_connections=200")
-            done = self._run(str(self.bin / "pg_ctl"), "-D", str(self.data), "-l",
-                             str(self.log), "-o", opts, "-w", "-t", "60", "start", check=False)
-            if done.returncode == 0:
+            if self._pg_ctl_start():
                 return self
         raise RuntimeError(f"postgres did not start:\n{self.log.read_text(errors='replace')}")
+
+    def _pg_ctl_start(self) -> bool:
+        # fsync off (a throw-away cluster need not survive the machine crashing), but
+        # synchronous_commit stays on: a committed transaction is in the WAL the server wrote,
+        # so a crash of the server alone (pause) loses nothing, as in production.
+        opts = (f"-p {self.port} -c listen_addresses=127.0.0.1 -k {self.root} "
+                f"-c fsync=off -c full_page_writes=off -c max_connections=200")
+        done = self._run(str(self.bin / "pg_ctl"), "-D", str(self.data), "-l",
+                         str(self.log), "-o", opts, "-w", "-t", "60", "start", check=False)
+        return done.returncode == 0
+
+    def pause(self) -> None:
+        """Stop the server as a crash would (``-m immediate``), keeping its data and port."""
+        self._run(str(self.bin / "pg_ctl"), "-D", str(self.data), "-m", "immediate", "-w",
+                  "stop")
+
+    def resume(self) -> None:
+        """Start the paused server again on the same port."""
+        if not self._pg_ctl_start():
+            raise RuntimeError(f"postgres did not restart:\n{self.log.read_text(errors='replace')}")
 
     def url(self, dbname: str = "postgres") -> str:
         return f"postgresql://fixture@127.0.0.1:{self.port}/{dbname}"
