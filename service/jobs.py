@@ -341,14 +341,19 @@ class JobQueue:
         result_json: str | None = None,
         error: dict | None = None,
         progress: dict | None = None,
+        finished_at: float | None = None,
     ) -> bool:
-        """Record the end of an attempt; ``False`` when the job was cancelled meanwhile."""
+        """Record the end of an attempt; ``False`` when the job was cancelled meanwhile.
+
+        ``finished_at`` defaults to now; an outcome written late passes when it ended.
+        """
         with self.db.transaction() as tx:
             cur = tx.execute(
                 "UPDATE jobs SET status = ?, finished_at = ?, result = ?, error = ?, "
                 "progress = COALESCE(?, progress) "
                 "WHERE id = ? AND attempts = ? AND status = 'running'",
-                (status.value, time.time(), result_json,
+                (status.value, time.time() if finished_at is None else finished_at,
+                 result_json,
                  None if error is None else json.dumps(error),
                  None if progress is None else json.dumps(progress), job_id, attempt),
             )

@@ -17,6 +17,7 @@ import signal
 import threading
 import time
 from collections import Counter
+from datetime import datetime
 
 import pytest
 
@@ -367,13 +368,67 @@ def test_postgres_going_away_is_a_503_and_the_service_recovers(short_lease_repli
         finally:
             postgres.resume()
         for c in (ca, cb):
-            wait_until(lambda: c.get(f"/v1/jobs/{job_id}").status_code,  # noqa: B023
-                       lambda status: status == 200, 30)
-            wait_until(lambda: c.get("/readyz").status_code,  # noqa: B023
-                       lambda status: status == 200, 30)
+            # At once: a connection the server closed is noticed before it is used.
+            assert c.get(f"/v1/jobs/{job_id}").status_code == 200
+            assert c.get("/readyz").status_code == 200
         job = wait_job(cb, job_id, timeout=120)
         assert job["status"] == "succeeded", job
         assert job["result"]["fixture"]["form_closure"] is True
         after = [submit(c, mesh, **SMALL)["id"] for c in (ca, cb)]
         for new_id in after:
             assert wait_job(ca, new_id, timeout=60)["status"] == "succeeded"
+
+
+@pytest.fixture(scope="module")
+def outage_replicas(postgres, tmp_path_factory):
+    """Two local-pool replicas on one PostgreSQL store, with the default 30 s lease."""
+    url = postgres.create_database("outage")
+    shared = tmp_path_factory.mktemp("shared-outage") / "data"
+    procs = []
+    for name in ("a", "b"):
+        proc = ServiceProcess(shared, database_url=url, workers=1, log_format="text",
+                              housekeeping_s=1)
+        proc.log_path = shared.parent / f"replica-{name}.log"
+        procs.append(proc.start())
+    yield procs
+    for proc in procs:
+        proc.stop()
+
+
+def test_a_result_that_arrives_while_postgres_is_down_is_written_when_it_is_back(
+        outage_replicas, postgres):
+    """The job's worker finishes during the outage: its result is kept, not re-solved."""
+    a, b = outage_replicas
+    with a.client() as ca, b.client() as cb:
+        mesh = upload_id(ca, binary_stl(paper_box(1000)))
+        job_id = submit(ca, mesh, **MEDIUM)["id"]
+        running = wait_until(lambda: get_job(ca, job_id),
+                             lambda j: j["status"] == "running"
+                             and (j["progress"] or {}).get("phase") in ("search", "optimize"),
+                             60)
+        worker_pid = running["progress"]["worker_pid"]
+        holder = next(p for p in (a, b) if f"job {job_id} attempt 1 started" in p.log_text())
+        postgres.pause()
+        try:
+            def worker_done() -> bool:
+                try:
+                    os.kill(worker_pid, 0)
+                except ProcessLookupError:
+                    return True
+                return False
+
+            wait_until(worker_done, bool, timeout=120)  # it solved and sent its result
+            wait_until(holder.log_text,
+                       lambda text: f"job {job_id} attempt 1 ended succeeded, but the job "
+                                    f"store is unavailable" in text, 30)
+        finally:
+            resumed_at = time.time()
+            postgres.resume()
+        job = wait_job(cb, job_id, timeout=60)
+        assert job["status"] == "succeeded" and job["attempts"] == 1, job
+        assert job["result"]["fixture"]["form_closure"] is True
+        assert f"job {job_id} attempt 1: outcome succeeded written after the outage" \
+            in holder.log_text()
+        # finished_at is when the worker ended, not when the store came back.
+        finished = datetime.fromisoformat(job["finished_at"].replace("Z", "+00:00"))
+        assert finished.timestamp() < resumed_at

@@ -22,6 +22,7 @@ are closed by :meth:`close`.
 
 from __future__ import annotations
 
+import select
 import sqlite3
 import threading
 from collections.abc import Iterator
@@ -283,6 +284,24 @@ def _pg_sql(sql: str) -> str:
     return sql.replace("%", "%%").replace("?", "%s")
 
 
+def _peer_gone(raw) -> bool:
+    """Whether an idle psycopg connection's server has hung up, without a round trip.
+
+    An idle connection (no query in flight, no transaction open) has nothing to read, and the
+    service does not LISTEN: when its socket is readable, the server sent its goodbye or
+    closed the socket.
+    """
+    from psycopg import pq
+
+    if raw.info.transaction_status != pq.TransactionStatus.IDLE:
+        return False
+    try:
+        readable, _, _ = select.select([raw.fileno()], [], [], 0)
+    except (OSError, ValueError):
+        return True
+    return bool(readable)
+
+
 class _PgConnection:
     """The slice of ``sqlite3.Connection`` the service uses, over a psycopg connection."""
 
@@ -329,8 +348,14 @@ class PostgresDatabase(_Migrating):
 
     def connect(self) -> _PgConnection:
         conn = getattr(self._local, "conn", None)
-        if conn is not None and conn.raw.closed:
-            conn = None  # the server closed it (restart, idle timeout): open another
+        if conn is not None and (conn.raw.closed or _peer_gone(conn.raw)):
+            # The server closed it (a restart, an idle timeout): open another, so that the
+            # first request after PostgreSQL comes back does not fail on the dead one.
+            try:
+                conn.raw.close()
+            except Exception:
+                pass
+            conn = None
         if conn is None:
             if self._closed:
                 raise RuntimeError("the database is closed")

@@ -88,6 +88,9 @@ class Executor:
         self._lock = threading.Lock()
         self._stopping = threading.Event()
         self._thread: threading.Thread | None = None
+        #: Ended attempts whose outcome could not be written (the job store was down),
+        #: oldest first: ``(job, status, progress, fields)``, written again at each step.
+        self._unwritten: list[tuple] = []
 
     # -- the interface ----------------------------------------------------------------------
     def start(self) -> None:
@@ -137,6 +140,7 @@ class Executor:
         next_outage_log = 0.0
         while not self._stopping.is_set():
             try:
+                self._write_unwritten()
                 self._step()
             except Exception as exc:
                 # The loop must outlive any single failure (a locked database, a failed fork).
@@ -169,6 +173,35 @@ class Executor:
         raise NotImplementedError
 
     # -- shared -----------------------------------------------------------------------------
+    def _write_end(self, job, status, progress: dict | None, **fields) -> bool | None:
+        """Write an attempt's outcome (:meth:`JobQueue.finish`); ``None``: kept for later.
+
+        A result that arrives while the job store is down is not thrown away: it is kept
+        in memory and written when the store is back (the conditional update still drops it
+        if the attempt was superseded meanwhile, e.g. re-queued after its lease ran out).
+        """
+        fields["finished_at"] = time.time()
+        try:
+            return self.queue.finish(job.id, job.attempt, status, progress=progress, **fields)
+        except Exception as exc:
+            if not _store_outage(exc):
+                raise
+            self._unwritten.append((job, status, progress, fields))
+            log.warning("job %s attempt %d ended %s, but the job store is unavailable "
+                        "(%s): the outcome is kept and written when the store is back",
+                        job.id, job.attempt, status.value, type(exc).__name__)
+            return None
+
+    def _write_unwritten(self) -> None:
+        while self._unwritten:
+            job, status, progress, fields = self._unwritten[0]
+            written = self.queue.finish(job.id, job.attempt, status, progress=progress,
+                                        **fields)  # raises again while the store is down
+            self._unwritten.pop(0)
+            log.info("job %s attempt %d: outcome %s written after the outage%s", job.id,
+                     job.attempt, status.value,
+                     "" if written else " (the attempt was superseded meanwhile: dropped)")
+
     def _recover(self) -> None:
         """Re-queue (or fail) interrupted attempts.
 

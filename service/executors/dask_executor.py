@@ -215,8 +215,7 @@ class DaskExecutor(Executor):
         elapsed = time.monotonic() - attempt.started
         self.metrics.solve_seconds.observe(elapsed, outcome=label)
         if status is not JobStatus.cancelled:
-            if not self.queue.finish(job.id, job.attempt, status, progress=attempt.progress,
-                                     **kwargs):
+            if self._write_end(job, status, attempt.progress, **kwargs) is False:
                 label = "cancelled"
         log.info("job %s attempt %d %s after %.2f s", job.id, job.attempt, label, elapsed)
         if attempt.future.done():

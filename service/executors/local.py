@@ -231,9 +231,8 @@ class LocalExecutor(Executor):
         elapsed = time.monotonic() - attempt.started
         self.metrics.solve_seconds.observe(elapsed, outcome=outcome_label)
         if status is not JobStatus.cancelled:
-            written = self.queue.finish(attempt.job.id, attempt.job.attempt, status,
-                                        progress=attempt.progress, **kwargs)
-            if not written:
+            written = self._write_end(attempt.job, status, attempt.progress, **kwargs)
+            if written is False:
                 outcome_label = "cancelled"  # cancelled while its result was on the way
         log.info("job %s attempt %d %s after %.2f s", attempt.job.id, attempt.job.attempt,
                  outcome_label, elapsed)
