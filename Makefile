@@ -36,6 +36,7 @@ openapi: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_core.py
+	$(BIN)/python bench/icr_anywhere.py
 	$(BIN)/python bench/bench_service.py
 	$(BIN)/python bench/bench_poll_cost.py
 	$(BIN)/python bench/bench_scale.py

@@ -12,6 +12,13 @@ for the new contact, the support function of the new hull is at least ``alpha Q`
 and the ball of that radius lies inside it. The argument needs no simplex, so it covers
 ``n > 7`` contacts (Qhull facets), and fixed contacts are simply vertices that do not move.
 
+The zone is convex and a contact's wrench is affine in its position on a planar triangle, so
+a candidate triangle whose three corners are in the zone is in it everywhere: with the
+corners given (``triangles``, as :func:`fixture_core.solve` does), a region holds only such
+triangles, and a locator may go anywhere on them, not just at their centroids. The contact's
+own triangle always starts its region (the contact point itself is in the zone); whether the
+rest of that triangle is too is reported per region (``seed_whole``).
+
 Section 3.4 of the paper enlarges the zones when contacts are fixed, with hyperplanes through
 the fixed wrenches; that construction is available as ``zones="paper"`` but carries no proof
 (see :func:`paper_fixed_normals`), so the default is the proven one.
@@ -28,6 +35,7 @@ from scipy.spatial import ConvexHull, cKDTree
 from .errors import InvalidParameterError
 from .quality import simplex, unit_hyperplane
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
+from .wrench import TriangleWrenches
 
 __all__ = ["Regions", "contact_regions", "grow", "hull_facets", "ZONES"]
 
@@ -46,11 +54,15 @@ class Regions:
     members : tuple of (k_i,) int64 arrays
         Candidate indices of each movable contact's region (seed first); ``None`` for a fixed
         contact.
+    seed_whole : tuple of bool or None
+        Per contact: whether the seed's whole triangle is in the zone (``None`` for a fixed
+        contact, or when no corners were given). Every other member always is.
     """
 
     alpha: float
     min_quality: float
     members: tuple
+    seed_whole: tuple = ()
 
     @property
     def fixture_count(self) -> int:
@@ -173,6 +185,7 @@ def contact_regions(
     min_distance: float = 0.0,
     zones: str = "proven",
     tolerances: Tolerances = DEFAULT_TOLERANCES,
+    triangles: TriangleWrenches | None = None,
 ) -> Regions:
     """Independent contact regions of a form-closure fixture.
 
@@ -197,6 +210,11 @@ def contact_regions(
         Any two contacts drawn from different regions stay at least this far apart: regions
         are trimmed where they come closer (the seeds are kept).
     zones : {"proven", "paper"}
+    triangles : TriangleWrenches, optional
+        The candidates' triangles. When given, a candidate joins a region only if its three
+        corners are in the zone, so that every point of its triangle is, and ``min_distance``
+        holds between any points of the triangles (not only their centroids). Without it the
+        guarantee is on the wrenches ``W`` alone (centroids).
 
     Returns
     -------
@@ -214,32 +232,59 @@ def contact_regions(
     ok = (W @ normals.T) >= q_r  # (N, F): beyond the zone hyperplane of each facet
     members = []
     masks = []
+    seed_whole = []
     for j in range(len(contacts)):
         if not movable[j]:
             members.append(None)
             masks.append(None)
+            seed_whole.append(None)
             continue
         facets = np.flatnonzero(inc[j])
         mask = allowed & np.all(ok[:, facets], axis=1)
         seed = int(candidate_of[j])
+        if triangles is not None:
+            # The centroid passing is necessary (it is a mean of the corners), so only those
+            # candidates need their corners checked.
+            idx = np.flatnonzero(mask | (np.arange(len(mask)) == seed))
+            corner_ok = np.all(triangles.corners(idx) @ normals[facets].T >= q_r, axis=(1, 2))
+            mask[idx] = mask[idx] & corner_ok
+            seed_whole.append(bool(corner_ok[np.searchsorted(idx, seed)]))
+        else:
+            seed_whole.append(None)
         mask[seed] = True  # the contact itself: e_l . w_j = d_l >= Q > alpha Q
         masks.append(mask)
         members.append(grow(adjacency, mask, seed))
     if min_distance > 0 and points is not None:
-        members = _separate(members, masks, adjacency, points, candidate_of, min_distance)
-    return Regions(float(alpha), q_r, tuple(members))
+        radii = None if triangles is None else triangles.radii(np.arange(len(points)))
+        members = _separate(members, masks, adjacency, points, candidate_of, min_distance,
+                            radii)
+    return Regions(float(alpha), q_r, tuple(members), tuple(seed_whole))
 
 
-def _separate(members, masks, adjacency, points, seeds, min_distance):
-    """Trim regions until no two candidates of different regions are closer than ``min_distance``."""
+def _separate(members, masks, adjacency, points, seeds, min_distance, radii=None):
+    """Trim regions until no two candidates of different regions are closer than ``min_distance``.
+
+    With ``radii`` ((N,) centroid-to-corner distances) two triangles count as closer when
+    their centroids are nearer than ``min_distance`` plus both radii: any two points of them
+    are then at least ``min_distance`` apart otherwise.
+    """
     members = list(members)
+    r_max = 0.0 if radii is None else float(radii.max(initial=0.0))
     for _ in range(64):
         live = [j for j, m in enumerate(members) if m is not None]
         conflict = False
         for a_pos, a in enumerate(live):
             for b in live[a_pos + 1:]:
                 ta = cKDTree(points[members[a]])
-                pairs = ta.query_ball_point(points[members[b]], min_distance - 1e-12)
+                pairs = ta.query_ball_point(points[members[b]], min_distance + 2 * r_max - 1e-12)
+                if radii is not None:
+                    pa, pb = points[members[a]], points[members[b]]
+                    ra, rb = radii[members[a]], radii[members[b]]
+                    pairs = [
+                        [i for i in p if np.linalg.norm(pa[i] - pb[k]) - ra[i] - rb[k]
+                         < min_distance - 1e-12]
+                        for k, p in enumerate(pairs)
+                    ]
                 hit_b = np.array([len(p) > 0 for p in pairs])
                 if not hit_b.any():
                     continue

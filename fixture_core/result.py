@@ -58,16 +58,19 @@ class Fixture:
 class Region:
     """ICR of one movable contact.
 
-    ``candidates`` index the contact mesh; ``faces`` are the input faces they lie in (sorted,
-    unique). The guarantee is stated on candidates: a face listed here may be only partly
-    covered when the contact mesh refined it; ``whole_faces`` lists the faces all of whose
-    candidates are in the region.
+    ``candidates`` index the contact mesh, the contact's own triangle first; ``faces`` are the
+    input faces they lie in (sorted, unique). The guarantee covers every point of every
+    candidate triangle listed, except the first when ``seed_whole`` is false: of that one
+    only the contact point itself (its centroid) is guaranteed. A face listed in ``faces`` may
+    be only partly covered when the contact mesh refined it; ``whole_faces`` lists the faces
+    that are covered entirely, so a locator may go anywhere on them.
     """
 
     contact: int
     candidates: np.ndarray
     faces: np.ndarray
     whole_faces: np.ndarray
+    seed_whole: bool = True
 
     def to_dict(self) -> dict:
         return {
@@ -75,6 +78,7 @@ class Region:
             "candidates": [int(x) for x in self.candidates],
             "faces": [int(x) for x in self.faces],
             "whole_faces": [int(x) for x in self.whole_faces],
+            "seed_whole": bool(self.seed_whole),
             "size": int(len(self.candidates)),
         }
 

@@ -29,7 +29,7 @@ from .result import ICR, Contact, Fixture, FixtureResult, Frame, Region
 from .search import initial_fixture
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 from .upper import upper_quality_bound
-from .wrench import default_torque_scale, twist_of_singular_vector, wrenches
+from .wrench import TriangleWrenches, default_torque_scale, twist_of_singular_vector, wrenches
 
 __all__ = ["solve", "validate_params", "MAX_CONTACTS"]
 
@@ -358,16 +358,21 @@ def solve(
     regions = contact_regions(
         Wc, W[best.contacts], movable, np.where(movable, best.contacts, -1), allowed,
         cs.adjacency, params["alpha"], cs.points, params["min_distance"], params["zones"],
-        tolerances,
+        tolerances, TriangleWrenches(cs.vertices, cs.faces, cs.normals, center, L),
     )
     region_items = []
     for j, members in enumerate(regions.members):
         if members is None:
             continue
+        members = np.asarray(members)
+        seed_whole = bool(regions.seed_whole[j])
         faces = np.unique(cs.source_face[members])
+        # A face is whole when every candidate of it is a member whose whole triangle is in
+        # the zone: a locator may then go anywhere on it.
+        whole = members if seed_whole else members[1:]
         total = np.bincount(cs.source_face, minlength=part.file_triangles)[faces]
-        inside = np.bincount(cs.source_face[members], minlength=part.file_triangles)[faces]
-        region_items.append(Region(j, np.asarray(members), faces, faces[inside == total]))
+        inside = np.bincount(cs.source_face[whole], minlength=part.file_triangles)[faces]
+        region_items.append(Region(j, members, faces, faces[inside == total], seed_whole))
     icr = ICR(regions.alpha, regions.min_quality, tuple(region_items), regions.fixture_count,
               params["zones"])
     clock.lap("regions")
@@ -392,6 +397,15 @@ def solve(
             f"{params['min_quality']:.4g}; the part resists a {twist['kind']} worst "
             f"(strength {strength:.3g}), so this fixture holds it only through small "
             f"deviations of the surface (e.g. tessellation facets)"
+        )
+    partial = [r.contact for r in region_items if not r.seed_whole]
+    if partial:
+        warnings.append(
+            f"regions of contacts {partial}: the contact's own triangle is larger than its "
+            f"zone, so on that triangle only the contact point itself is guaranteed (the other "
+            f"listed triangles are guaranteed everywhere); a finer contact mesh "
+            f"(target_candidates above {params['target_candidates']}, or max_edge) or a "
+            f"smaller alpha gives regions a locator can be placed in"
         )
     for j, d in enumerate(fx.snap_distance):
         if d > 0:

@@ -7,9 +7,11 @@ the part. ``L = 1`` gives the paper's raw convention.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-__all__ = ["wrenches", "default_torque_scale", "twist_of_singular_vector"]
+__all__ = ["TriangleWrenches", "wrenches", "default_torque_scale", "twist_of_singular_vector"]
 
 
 def wrenches(points: np.ndarray, normals: np.ndarray, center: np.ndarray, torque_scale: float) -> np.ndarray:
@@ -33,6 +35,46 @@ def wrenches(points: np.ndarray, normals: np.ndarray, center: np.ndarray, torque
     normals = np.asarray(normals, np.float64)
     torque = np.cross(points - np.asarray(center, np.float64), normals) / float(torque_scale)
     return np.hstack([normals, torque])
+
+
+@dataclass(frozen=True)
+class TriangleWrenches:
+    """The wrenches of every point of the candidate triangles, through their corners.
+
+    On a planar triangle the normal is constant and the torque ``(p - c) x n / L`` is affine
+    in ``p``, so the wrench of any point of the triangle is the same convex combination of
+    the three corner wrenches as the point is of the corners. A convex set of wrenches (an
+    ICR search zone) that holds the three corners therefore holds the whole triangle.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64
+    faces : (N, 3) int64
+        Triangle ``k`` is candidate ``k``.
+    normals : (N, 3) float64
+        Unit, pointing into the part.
+    center : (3,) float64
+    torque_scale : float
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+    center: np.ndarray
+    torque_scale: float
+
+    def corners(self, idx: np.ndarray) -> np.ndarray:
+        """Corner wrenches of candidates ``idx`` ((k,) int64): (k, 3, 6) float64."""
+        idx = np.asarray(idx, np.int64)
+        p = self.vertices[self.faces[idx]].reshape(-1, 3)
+        n = np.repeat(self.normals[idx], 3, axis=0)
+        return wrenches(p, n, self.center, self.torque_scale).reshape(len(idx), 3, 6)
+
+    def radii(self, idx: np.ndarray) -> np.ndarray:
+        """Distance from each centroid to its farthest corner, for candidates ``idx``: (k,)."""
+        tri = self.vertices[self.faces[np.asarray(idx, np.int64)]]
+        centroid = tri.mean(axis=1, keepdims=True)
+        return np.sqrt(((tri - centroid) ** 2).sum(axis=2)).max(axis=1)
 
 
 def default_torque_scale(points: np.ndarray, center: np.ndarray) -> float:

@@ -225,9 +225,16 @@ class Fixture(BaseModel):
 
 class Region(BaseModel):
     contact: int
-    candidates: list[int]
-    faces: list[int]
-    whole_faces: list[int]
+    candidates: list[int] = Field(
+        description="Contact-mesh triangles of the region, the contact's own first; a locator "
+                    "anywhere on any of them keeps the guarantee (on the first only at the "
+                    "contact point when seed_whole is false)")
+    faces: list[int] = Field(description="Input faces (file order) the region touches")
+    whole_faces: list[int] = Field(
+        description="Input faces covered entirely: a locator may go anywhere on them")
+    seed_whole: bool = Field(
+        description="Whether the contact's own triangle is guaranteed everywhere; false on a "
+                    "contact mesh too coarse for the zone (a warning says so)")
     size: int
 
 

@@ -32,7 +32,9 @@ def solved(service):
     data = binary_stl(box_triangles((3.0, 2.0, 1.0), 1))
     with service.client() as c:
         mesh_id = upload_id(c, data)
-        job = wait_job(c, submit(c, mesh_id, **FAST, alpha=0.5)["id"])
+        # Fine enough that regions reach across the two triangles of a side.
+        job = wait_job(c, submit(c, mesh_id, **{**FAST, "target_candidates": 10_000},
+                                 alpha=0.5)["id"])
         assert job["status"] == "succeeded", job["error"]
         stl = c.get(f"/v1/jobs/{job['id']}/contact-mesh.stl").content
     return job, fc.parse_stl(data), fc.parse_stl(stl)

@@ -25,16 +25,61 @@ def assert_guarantee(result, samples=SAMPLES):
 
 @pytest.mark.parametrize("alpha", [0.5, 0.75, 0.9])
 def test_guarantee_on_the_box(box_part, alpha):
-    r = fc.solve(box_part, alpha=alpha, restarts=2, target_candidates=1000, upper_bound=False)
+    r = fc.solve(box_part, alpha=alpha, restarts=2, target_candidates=20_000, upper_bound=False)
     q = assert_guarantee(r)
     if alpha <= 0.75:
         assert r.icr.fixture_count > 1 and q.max() > q.min()
 
 
 def test_guarantee_on_refined_bracket(bracket_part):
-    r = fc.solve(bracket_part, restarts=2, target_candidates=6000, upper_bound=False)
+    r = fc.solve(bracket_part, restarts=2, target_candidates=20_000, upper_bound=False)
     assert_guarantee(r)
     assert r.icr.fixture_count > 1000
+
+
+def test_regions_hold_anywhere_on_their_triangles_not_only_at_centroids(bracket_part):
+    """Member triangles are wholly in their zones: every corner of every one is checked."""
+    from fixture_core.regions import hull_facets
+    from fixture_core.wrench import wrenches
+
+    from .helpers import result_wrenches
+
+    r = fc.solve(bracket_part, restarts=2, target_candidates=20_000, upper_bound=False)
+    d = r.to_dict()
+    cs = r.contact_set
+    c, L = np.asarray(d["frame"]["center_of_mass"]), d["frame"]["torque_scale"]
+    _, Wf = result_wrenches(r)
+    normals, _, inc = hull_facets(Wf)
+    floor = d["icr"]["min_quality"]
+    checked = 0
+    for region in d["icr"]["regions"]:
+        j, members = region["contact"], np.asarray(region["candidates"])
+        if not region["seed_whole"]:
+            members = members[1:]
+        corners = cs.vertices[cs.faces[members]].reshape(-1, 3)
+        w = wrenches(corners, np.repeat(cs.normals[members], 3, axis=0), c, L)
+        assert (w @ normals[inc[j]].T >= floor * (1 - 1e-12)).all()
+        checked += len(members)
+    assert checked > 7
+    # Whole faces are covered by such triangles only.
+    for region in d["icr"]["regions"]:
+        whole = set(region["whole_faces"])
+        members = region["candidates"] if region["seed_whole"] else region["candidates"][1:]
+        for face in whole:
+            of_face = np.flatnonzero(cs.source_face == face)
+            assert set(of_face.tolist()) <= set(members)
+
+
+def test_a_coarse_contact_mesh_says_when_only_the_contact_point_is_guaranteed(box_part):
+    r = fc.solve(box_part, alpha=0.9, restarts=1, target_candidates=1000, upper_bound=False)
+    d = r.to_dict()
+    partial = [x for x in d["icr"]["regions"] if not x["seed_whole"]]
+    assert partial, "at 1,000 candidates and alpha 0.9 some contact triangle is too large"
+    assert any("only the contact point itself is guaranteed" in w for w in d["warnings"])
+    for region in partial:
+        seed_face = int(r.contact_set.source_face[region["candidates"][0]])
+        assert seed_face not in region["whole_faces"]
+    assert_guarantee(r)  # sampled anywhere on the other triangles, at the contact on its own
 
 
 def test_smaller_alpha_gives_larger_regions(bracket_part):
