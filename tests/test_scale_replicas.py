@@ -432,3 +432,54 @@ def test_a_result_that_arrives_while_postgres_is_down_is_written_when_it_is_back
         # finished_at is when the worker ended, not when the store came back.
         finished = datetime.fromisoformat(job["finished_at"].replace("Z", "+00:00"))
         assert finished.timestamp() < resumed_at
+
+
+@pytest.fixture(scope="module")
+def dask_short_lease_replicas(postgres, dask_cluster, tmp_path_factory):
+    """Two Dask-executor replicas on one PostgreSQL store, with a 3 s lease."""
+    url = postgres.create_database("dask_short_lease")
+    shared = tmp_path_factory.mktemp("shared-dask-lease") / "data"
+    procs = []
+    for name in ("a", "b"):
+        proc = ServiceProcess(shared, database_url=url, executor=dask_cluster.address,
+                              workers=1, log_format="text", lease_s=3, housekeeping_s=1)
+        proc.log_path = shared.parent / f"replica-{name}.log"
+        procs.append(proc.start())
+    yield procs
+    for proc in procs:
+        proc.stop()
+
+
+def test_a_replica_killed_while_its_dask_task_runs_loses_the_job_to_the_other(
+        dask_short_lease_replicas, dask_cluster):
+    """kill -9 of the replica whose Dask client holds a running task.
+
+    The orphaned task may still run to its end on its worker (a worker thread cannot be
+    killed), but nobody writes its result; the other replica re-queues the job once the lease
+    runs out, runs attempt 2, and that is the one recorded.
+    """
+    a, b = dask_short_lease_replicas
+    with a.client() as ca:
+        mesh = upload_id(ca, binary_stl(paper_box(1000)))
+        job_id = submit(ca, mesh, **MEDIUM)["id"]
+        wait_until(lambda: get_job(ca, job_id),
+                   lambda j: j["status"] == "running"
+                   and (j["progress"] or {}).get("phase") in ("search", "optimize"), 60)
+    holder = next(p for p in (a, b) if f"job {job_id} attempt 1 submitted" in p.log_text())
+    other = b if holder is a else a
+    holder.kill9()
+    try:
+        with other.client() as co:
+            job = wait_job(co, job_id, timeout=120)
+            assert job["status"] == "succeeded", job
+            assert job["attempts"] == 2, job
+            assert job["result"]["fixture"]["form_closure"] is True
+            assert f"job {job_id} attempt 2 submitted" in other.log_text()
+            mesh_stl = co.get(f"/v1/jobs/{job_id}/contact-mesh.stl")
+            assert mesh_stl.status_code == 200
+            assert len(mesh_stl.content) == 84 + 50 * job["result"]["frame"]["candidate_count"]
+        runs = re.findall(rf"fixture-task completed job={job_id} attempt=(\d+)",
+                          dask_cluster.all_worker_logs())
+        assert runs.count("2") == 1, runs
+    finally:
+        holder.start()
