@@ -18,7 +18,7 @@ import trimesh
 from .part import Part
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
-__all__ = ["ContactSet", "build_contact_set", "refine"]
+__all__ = ["ContactSet", "build_contact_set", "refine", "refine_around"]
 
 _MAX_ROUNDS = 64
 _NEXT = np.array([1, 2, 0])
@@ -66,6 +66,54 @@ class ContactSet:
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
 
 
+def _split(V: np.ndarray, F: np.ndarray, s: np.ndarray):
+    """One conforming round: split the face-edges marked in ``s`` at their midpoints.
+
+    ``s`` ((F, 3) bool, edge ``k`` joins corners ``k`` and ``k + 1``) must be the same on
+    both faces of an edge. Returns the new vertices, faces, and for each new face the index
+    of the face it lies in. A face with all three edges split becomes four, the last of them
+    the medial triangle, whose centroid is the old face's.
+    """
+    a_, b_ = F, F[:, _NEXT]
+    lo, hi = np.minimum(a_[s], b_[s]), np.maximum(a_[s], b_[s])
+    key = lo * np.int64(len(V)) + hi
+    uniq, inv = np.unique(key, return_inverse=True)
+    ulo, uhi = uniq // len(V), uniq % len(V)
+    m = np.full(F.shape, -1, np.int64)
+    m[s] = len(V) + inv
+    V = np.vstack([V, 0.5 * (V[ulo] + V[uhi])])
+    count = s.sum(1)
+    origin = np.arange(len(F), dtype=np.int64)
+    new_faces, new_origin = [F[count == 0]], [origin[count == 0]]
+    roll = np.arange(3)
+    for n_split in (1, 2):
+        rows = np.flatnonzero(count == n_split)
+        if not len(rows):
+            continue
+        # Rotate each face so its odd edge (the split one, or the unsplit one) is edge 0.
+        odd = np.argmax(s[rows] if n_split == 1 else ~s[rows], axis=1)
+        idx = (odd[:, None] + roll[None, :]) % 3
+        f = np.take_along_axis(F[rows], idx, 1)
+        mm = np.take_along_axis(m[rows], idx, 1)
+        a, b, c = f.T
+        if n_split == 1:
+            mab = mm[:, 0]
+            new_faces += [np.c_[a, mab, c], np.c_[mab, b, c]]
+            new_origin += [rows] * 2
+        else:
+            mbc, mca = mm[:, 1], mm[:, 2]
+            new_faces += [np.c_[a, b, mbc], np.c_[a, mbc, mca], np.c_[mbc, c, mca]]
+            new_origin += [rows] * 3
+    rows = np.flatnonzero(count == 3)
+    if len(rows):
+        a, b, c = F[rows].T
+        mab, mbc, mca = m[rows].T
+        new_faces += [np.c_[a, mab, mca], np.c_[mab, b, mbc], np.c_[mca, mbc, c],
+                      np.c_[mab, mbc, mca]]
+        new_origin += [rows] * 4
+    return V, np.vstack(new_faces), np.concatenate(new_origin)
+
+
 def refine(vertices: np.ndarray, faces: np.ndarray, h: float):
     """Split every edge longer than ``h`` until none is, keeping the mesh conforming.
 
@@ -86,50 +134,49 @@ def refine(vertices: np.ndarray, faces: np.ndarray, h: float):
     F = np.asarray(faces, np.int64)
     parent = np.arange(len(F), dtype=np.int64)
     for _ in range(_MAX_ROUNDS):
-        a_, b_ = F, F[:, _NEXT]  # edge k joins corners k and k+1
-        d = V[a_] - V[b_]
+        d = V[F] - V[F[:, _NEXT]]
         # (F, 3); the same for both faces of an edge: same endpoints, same length.
         s = np.einsum("ijk,ijk->ij", d, d) > h * h
         if not s.any():
             break
-        lo, hi = np.minimum(a_[s], b_[s]), np.maximum(a_[s], b_[s])
-        key = lo * np.int64(len(V)) + hi
-        uniq, inv = np.unique(key, return_inverse=True)
-        ulo, uhi = uniq // len(V), uniq % len(V)
-        m = np.full(F.shape, -1, np.int64)
-        m[s] = len(V) + inv
-        V = np.vstack([V, 0.5 * (V[ulo] + V[uhi])])
-        count = s.sum(1)
-        new_faces, new_parent = [F[count == 0]], [parent[count == 0]]
-        roll = np.arange(3)
-        for n_split in (1, 2):
-            rows = np.flatnonzero(count == n_split)
-            if not len(rows):
-                continue
-            # Rotate each face so its odd edge (the split one, or the unsplit one) is edge 0.
-            odd = np.argmax(s[rows] if n_split == 1 else ~s[rows], axis=1)
-            idx = (odd[:, None] + roll[None, :]) % 3
-            f = np.take_along_axis(F[rows], idx, 1)
-            mm = np.take_along_axis(m[rows], idx, 1)
-            a, b, c = f.T
-            if n_split == 1:
-                mab = mm[:, 0]
-                new_faces += [np.c_[a, mab, c], np.c_[mab, b, c]]
-                new_parent += [parent[rows]] * 2
-            else:
-                mbc, mca = mm[:, 1], mm[:, 2]
-                new_faces += [np.c_[a, b, mbc], np.c_[a, mbc, mca], np.c_[mbc, c, mca]]
-                new_parent += [parent[rows]] * 3
-        rows = np.flatnonzero(count == 3)
-        if len(rows):
-            a, b, c = F[rows].T
-            mab, mbc, mca = m[rows].T
-            new_faces += [np.c_[a, mab, mca], np.c_[mab, b, mbc], np.c_[mca, mbc, c],
-                          np.c_[mab, mbc, mca]]
-            new_parent += [parent[rows]] * 4
-        F = np.vstack(new_faces)
-        parent = np.concatenate(new_parent)
+        V, F, origin = _split(V, F, s)
+        parent = parent[origin]
     return V, F, parent
+
+
+def refine_around(cs: ContactSet, faces: np.ndarray, rounds: int = 1):
+    """The contact set with candidates ``faces`` split 1 -> 4, ``rounds`` times.
+
+    Used to make contact triangles smaller than their ICR zones where they are not. An edge
+    is split when both its ends are corners of the marked triangles, so the mesh stays
+    conforming (neighbours are split into two or three along the shared edges) and every
+    marked triangle keeps its centroid as the centroid of its medial child.
+
+    Parameters
+    ----------
+    cs : ContactSet
+    faces : (k,) int64
+        Candidates to split.
+    rounds : int
+
+    Returns
+    -------
+    ContactSet
+    origin : (N',) int64
+        The candidate of ``cs`` each new candidate lies in.
+    """
+    V, F = cs.vertices, cs.faces
+    marked = np.zeros(len(F), bool)
+    marked[np.asarray(faces, np.int64)] = True
+    origin = np.arange(len(F), dtype=np.int64)
+    for _ in range(rounds):
+        corner = np.zeros(len(V), bool)
+        corner[F[marked].ravel()] = True
+        s = corner[F] & corner[F[:, _NEXT]]
+        V, F, step = _split(V, F, s)
+        marked = (marked & s.all(1))[step]
+        origin = origin[step]
+    return _assemble(V, F, cs.source_face[origin], cs.offerable[origin], cs.max_edge), origin
 
 
 def edge_adjacency(faces: np.ndarray) -> sp.csr_array:
@@ -231,28 +278,28 @@ def build_contact_set(
     else:
         V, F = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
         parent = np.arange(len(F), dtype=np.int64)
-    tri = V[F]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(cross, axis=1)
-    areas = 0.5 * norm
-    safe = np.where(norm > 0, norm, 1.0)
-    normals = -cross / safe[:, None]  # outward winding: inward normal is the negated cross
-
     # Slivers: judged on the input triangle, since refinement keeps a sliver a sliver.
     in_tri = mesh.triangles
     in_edges = np.linalg.norm(in_tri[:, [1, 2, 0]] - in_tri, axis=2)
     in_area = mesh.area_faces
     height = 2 * in_area / np.maximum(in_edges.max(1), np.finfo(float).tiny)
     good_input = part.offerable & (height > tolerances.sliver_rel * part.size)
-    offerable = good_input[parent] & (norm > 0)
+    return _assemble(V, F, part.face_map[parent], good_input[parent], h)
+
+
+def _assemble(V, F, source_face, offerable, max_edge) -> ContactSet:
+    tri = V[F]
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(cross, axis=1)
+    safe = np.where(norm > 0, norm, 1.0)
     return ContactSet(
         vertices=V,
         faces=F,
         points=tri.mean(1),
-        normals=normals,
-        areas=areas,
-        source_face=part.face_map[parent],
-        offerable=offerable,
+        normals=-cross / safe[:, None],  # outward winding: inward normal is the negated cross
+        areas=0.5 * norm,
+        source_face=source_face,
+        offerable=offerable & (norm > 0),
         adjacency=edge_adjacency(F),
-        max_edge=h,
+        max_edge=max_edge,
     )

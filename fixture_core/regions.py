@@ -17,7 +17,9 @@ a candidate triangle whose three corners are in the zone is in it everywhere: wi
 corners given (``triangles``, as :func:`fixture_core.solve` does), a region holds only such
 triangles, and a locator may go anywhere on them, not just at their centroids. The contact's
 own triangle always starts its region (the contact point itself is in the zone); whether the
-rest of that triangle is too is reported per region (``seed_whole``).
+rest of that triangle is too is reported per region (``seed_whole``), and where it is not,
+``Regions.to_refine`` names the triangles :func:`fixture_core.solve` splits
+(:func:`fixture_core.contacts.refine_around`) before judging the regions again.
 
 Section 3.4 of the paper enlarges the zones when contacts are fixed, with hyperplanes through
 the fixed wrenches; that construction is available as ``zones="paper"`` but carries no proof
@@ -26,7 +28,7 @@ the fixed wrenches; that construction is available as ``zones="paper"`` but carr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -57,12 +59,17 @@ class Regions:
     seed_whole : tuple of bool or None
         Per contact: whether the seed's whole triangle is in the zone (``None`` for a fixed
         contact, or when no corners were given). Every other member always is.
+    to_refine : (m,) int64
+        Where a finer contact mesh would help: for each contact whose seed is not whole, the
+        candidates whose centroids are in its zone, connected to the seed (what the region
+        would be if membership were judged at centroids).
     """
 
     alpha: float
     min_quality: float
     members: tuple
     seed_whole: tuple = ()
+    to_refine: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     @property
     def fixture_count(self) -> int:
@@ -233,6 +240,7 @@ def contact_regions(
     members = []
     masks = []
     seed_whole = []
+    refine = []
     for j in range(len(contacts)):
         if not movable[j]:
             members.append(None)
@@ -247,8 +255,13 @@ def contact_regions(
             # candidates need their corners checked.
             idx = np.flatnonzero(mask | (np.arange(len(mask)) == seed))
             corner_ok = np.all(triangles.corners(idx) @ normals[facets].T >= q_r, axis=(1, 2))
+            whole = bool(corner_ok[np.searchsorted(idx, seed)])
+            if not whole:
+                near = mask.copy()
+                near[seed] = True
+                refine.append(grow(adjacency, near, seed))
             mask[idx] = mask[idx] & corner_ok
-            seed_whole.append(bool(corner_ok[np.searchsorted(idx, seed)]))
+            seed_whole.append(whole)
         else:
             seed_whole.append(None)
         mask[seed] = True  # the contact itself: e_l . w_j = d_l >= Q > alpha Q
@@ -258,7 +271,8 @@ def contact_regions(
         radii = None if triangles is None else triangles.radii(np.arange(len(points)))
         members = _separate(members, masks, adjacency, points, candidate_of, min_distance,
                             radii)
-    return Regions(float(alpha), q_r, tuple(members), tuple(seed_whole))
+    to_refine = np.unique(np.concatenate(refine)) if refine else np.zeros(0, np.int64)
+    return Regions(float(alpha), q_r, tuple(members), tuple(seed_whole), to_refine)
 
 
 def _separate(members, masks, adjacency, points, seeds, min_distance, radii=None):

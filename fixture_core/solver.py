@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from .constraints import allowed_candidates, resolve_fixed
-from .contacts import build_contact_set
+from .contacts import build_contact_set, refine_around
 from .errors import InvalidParameterError, NoFormClosureError, SolveCancelled
 from .feasibility import infeasibility_certificate, weakest_twist
 from .optimize import (
@@ -34,6 +34,8 @@ from .wrench import TriangleWrenches, default_torque_scale, twist_of_singular_ve
 __all__ = ["solve", "validate_params", "MAX_CONTACTS"]
 
 MAX_CONTACTS = 64
+#: Most rounds of splitting the triangles around contacts whose own triangle exceeds its zone.
+REGION_REFINE_ROUNDS = 3
 #: Above twice this many allowed candidates, each start first works on a random sample.
 COARSE_CANDIDATES = 50_000
 _OPTIMIZERS = {"exact": optimize_exact, "paper": optimize_paper}
@@ -342,24 +344,60 @@ def solve(
         q, ok = exact_quality(W[idx], tolerances)
         return Fixture(tuple(items), float(q), bool(ok))
 
-    fixture = fixture_of(best.contacts)
-    initial = fixture_of(best_init.contacts)
-    seen = {tuple(sorted(best.contacts.tolist()))}
-    alts = []
+    best_idx, init_idx = best.contacts.copy(), best_init.contacts.copy()
+    seen = {tuple(sorted(best_idx.tolist()))}
+    alt_idx = []
     for i in order[1:]:
         key = tuple(sorted(runs[i][1].contacts.tolist()))
-        if key in seen or len(alts) >= params["alternatives"]:
+        if key in seen or len(alt_idx) >= params["alternatives"]:
             continue
         seen.add(key)
-        alts.append(fixture_of(runs[i][1].contacts))
+        alt_idx.append(runs[i][1].contacts.copy())
 
-    report("regions", 0, fixture.quality)
-    movable = best.contacts < N
-    regions = contact_regions(
-        Wc, W[best.contacts], movable, np.where(movable, best.contacts, -1), allowed,
-        cs.adjacency, params["alpha"], cs.points, params["min_distance"], params["zones"],
-        tolerances, TriangleWrenches(cs.vertices, cs.faces, cs.normals, center, L),
-    )
+    report("regions", 0, best.quality)
+
+    def regions_of(contacts):
+        movable = contacts < N
+        return contact_regions(
+            Wc, W[contacts], movable, np.where(movable, contacts, -1), allowed, cs.adjacency,
+            params["alpha"], cs.points, params["min_distance"], params["zones"], tolerances,
+            TriangleWrenches(cs.vertices, cs.faces, cs.normals, center, L),
+        )
+
+    regions = regions_of(best_idx)
+    refined_rounds = 0
+    # Only a contact mesh the solver refined is refined further: max_edge=inf asks for the
+    # input triangles themselves as the candidates.
+    while (len(regions.to_refine) and refined_rounds < REGION_REFINE_ROUNDS
+           and np.isfinite(cs.max_edge)):
+        # Contacts whose own triangle is larger than its zone: split the triangles around
+        # them (and every reported contact's, so that each stays a candidate: a split
+        # triangle's medial child has its centroid), then judge the regions again. The
+        # contacts, and so every quality, stay exactly as they were.
+        keep = np.concatenate([best_idx, init_idx, *alt_idx])
+        keep = np.unique(keep[keep < N])
+        new_cs, origin = refine_around(cs, np.union1d(regions.to_refine, keep))
+        child = _medial_children(cs, new_cs, origin, keep, part.size)
+        old_n, N = N, len(new_cs)
+
+        best_idx = _remap(best_idx, child, old_n, N)
+        init_idx = _remap(init_idx, child, old_n, N)
+        alt_idx = [_remap(a, child, old_n, N) for a in alt_idx]
+        cs = new_cs
+        Wc = wrenches(cs.points, cs.normals, center, L)
+        allowed = allowed_candidates(cs, part, forbidden)
+        fx = resolve_fixed(fixed or (), part, cs, tolerances)
+        W = np.vstack([Wc, wrenches(fx.points, fx.normals, center, L)]) if k else Wc
+        pool = np.flatnonzero(allowed)
+        fixed_rows = N + np.arange(k)
+        usable = np.r_[pool, fixed_rows]
+        regions = regions_of(best_idx)
+        refined_rounds += 1
+    iters["region_refinement_rounds"] = refined_rounds
+
+    fixture = fixture_of(best_idx)
+    initial = fixture_of(init_idx)
+    alts = [fixture_of(a) for a in alt_idx]
     region_items = []
     for j, members in enumerate(regions.members):
         if members is None:
@@ -381,7 +419,7 @@ def solve(
     if upper_bound and n == 7:
         report("upper_bound", 0, fixture.quality)
         torques = W[usable, 3:]
-        u = upper_quality_bound(torques.min(0), torques.max(0), start=W[best.contacts],
+        u = upper_quality_bound(torques.min(0), torques.max(0), start=W[best_idx],
                                 seed=params["seed"], tolerances=tolerances)
         ub = max(u.value, fixture.quality)
         ub_info = {"method": u.method, "starts": u.starts,
@@ -427,6 +465,31 @@ def solve(
                   "center_of_mass" if part.watertight else "surface_centroid")
     return FixtureResult(fixture, initial, tuple(alts), icr, ub, frame, tuple(warnings), stats,
                          twist, part, cs)
+
+
+def _medial_children(cs, new_cs, origin, keep, size) -> dict:
+    """For each candidate ``keep`` of ``cs`` that was split, its child with the same centroid."""
+    out = {}
+    order = np.argsort(origin, kind="stable")
+    starts = np.searchsorted(origin[order], keep)
+    ends = np.searchsorted(origin[order], keep, side="right")
+    for c, a, b in zip(keep.tolist(), starts, ends, strict=True):
+        kids = order[a:b]
+        d = np.linalg.norm(new_cs.points[kids] - cs.points[c], axis=1)
+        best = int(np.argmin(d))
+        if d[best] > 1e-9 * size:  # a marked triangle is always split 1 -> 4
+            raise AssertionError(f"candidate {c} lost its centroid in refinement ({d[best]:.3g})")
+        out[c] = int(kids[best])
+    return out
+
+
+def _remap(idx: np.ndarray, child: dict, old_n: int, new_n: int) -> np.ndarray:
+    """Contact rows after a refinement: candidates to their medial children, fixed rows shifted."""
+    idx = np.asarray(idx, np.int64)
+    out = idx - old_n + new_n
+    movable = idx < old_n
+    out[movable] = [child[int(i)] for i in idx[movable]]
+    return out
 
 
 def _levels(pool: np.ndarray, rng: np.random.Generator) -> list:

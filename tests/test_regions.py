@@ -70,7 +70,11 @@ def test_regions_hold_anywhere_on_their_triangles_not_only_at_centroids(bracket_
             assert set(of_face.tolist()) <= set(members)
 
 
-def test_a_coarse_contact_mesh_says_when_only_the_contact_point_is_guaranteed(box_part):
+def test_a_coarse_contact_mesh_says_when_only_the_contact_point_is_guaranteed(
+        box_part, monkeypatch):
+    import fixture_core.solver as solver
+
+    monkeypatch.setattr(solver, "REGION_REFINE_ROUNDS", 0)  # no local refinement
     r = fc.solve(box_part, alpha=0.9, restarts=1, target_candidates=1000, upper_bound=False)
     d = r.to_dict()
     partial = [x for x in d["icr"]["regions"] if not x["seed_whole"]]
@@ -82,10 +86,52 @@ def test_a_coarse_contact_mesh_says_when_only_the_contact_point_is_guaranteed(bo
     assert_guarantee(r)  # sampled anywhere on the other triangles, at the contact on its own
 
 
+def test_local_refinement_fits_contact_triangles_to_their_zones(monkeypatch):
+    """Triangles around contacts are split until the contact's own fits its zone.
+
+    The fixture does not move (same points, normals and quality as without refinement); the
+    contact mesh gains candidates around the contacts only, stays conforming, and the
+    regions hold anywhere on their triangles.
+    """
+    import trimesh
+
+    import fixture_core.solver as solver
+
+    # Twelve triangles, refined by the solver to about 1,000 candidates.
+    box_part = fc.load_part(trimesh.creation.box((3.0, 2.0, 1.0)))
+    kw = dict(alpha=0.9, restarts=1, target_candidates=1000, upper_bound=False)
+    fine = fc.solve(box_part, **kw)
+    monkeypatch.setattr(solver, "REGION_REFINE_ROUNDS", 0)
+    coarse = fc.solve(box_part, **kw)
+    d, c = fine.to_dict(), coarse.to_dict()
+    assert d["stats"]["iterations"]["region_refinement_rounds"] >= 1
+    assert all(x["seed_whole"] for x in d["icr"]["regions"])
+    assert not any("only the contact point" in w for w in d["warnings"])
+    assert d["frame"]["candidate_count"] > c["frame"]["candidate_count"]
+    for name in ("fixture", "initial_fixture"):
+        for a, b in zip(d[name]["contacts"], c[name]["contacts"], strict=True):
+            np.testing.assert_allclose(a["point"], b["point"], atol=1e-12)
+            np.testing.assert_allclose(a["normal"], b["normal"], atol=1e-12)
+            assert a["face"] == b["face"]
+        assert d[name]["quality"] == pytest.approx(c[name]["quality"], rel=1e-9)
+    cs = fine.contact_set
+    mesh = cs.to_trimesh()
+    mesh.merge_vertices()
+    assert mesh.is_watertight  # conforming: every edge shared by exactly two triangles
+    assert mesh.area == pytest.approx(box_part.mesh.area, rel=1e-9)
+    np.testing.assert_allclose(cs.points[[x["candidate"] for x in d["fixture"]["contacts"]]],
+                               [x["point"] for x in d["fixture"]["contacts"]], atol=0)
+    assert fine.icr.fixture_count > coarse.icr.fixture_count
+    assert_guarantee(fine)
+
+
 def test_smaller_alpha_gives_larger_regions(bracket_part):
     a = fc.solve(bracket_part, alpha=0.75, target_candidates=4000, upper_bound=False)
     b = fc.solve(bracket_part, alpha=0.5, target_candidates=4000, upper_bound=False)
-    assert a.fixture.contacts == b.fixture.contacts
+    # The same fixture; candidate numbers may differ, since the contact mesh is refined
+    # around the contacts as far as each alpha's zones need.
+    assert [(c.face, c.point, c.normal) for c in a.fixture.contacts] == \
+        [(c.face, c.point, c.normal) for c in b.fixture.contacts]
     assert b.icr.fixture_count > a.icr.fixture_count
 
 

@@ -294,13 +294,20 @@ def test_alpha_slider_recomputes_the_regions_for_the_same_fixture(page, client, 
     assert {k: v for k, v in job["params"].items() if k != "alpha"} == {
         k: v for k, v in finished_job["params"].items() if k != "alpha"}
     before, after = finished_job["result"], job["result"]
-    assert [c["candidate"] for c in after["fixture"]["contacts"]] == [
-        c["candidate"] for c in before["fixture"]["contacts"]], "the same seed, the same fixture"
-    # Lower alpha, larger (never smaller) regions.
-    size_before = {r["contact"]: r["size"] for r in before["icr"]["regions"]}
-    for r in after["icr"]["regions"]:
-        assert r["size"] >= size_before.get(r["contact"], 0)
-    assert sum(r["size"] for r in after["icr"]["regions"]) > sum(size_before.values())
+    # The same seed, the same fixture: the same points on the same faces. (Candidate numbers
+    # may differ: the contact mesh is refined around the contacts as far as alpha needs.)
+    assert [(c["face"], c["point"]) for c in after["fixture"]["contacts"]] == [
+        (c["face"], c["point"]) for c in before["fixture"]["contacts"]]
+    # Lower alpha, larger regions: compared by area, on each job's own contact mesh.
+    import fixture_core as fc
+
+    def region_area(job_id, result):
+        tris = fc.parse_stl(client.get(f"/v1/jobs/{job_id}/contact-mesh.stl").content)
+        areas = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]),
+                                     axis=1)
+        return sum(areas[r["candidates"]].sum() for r in result["icr"]["regions"])
+
+    assert region_area(job["id"], after) > region_area(finished_job["id"], before)
     assert_result_shown(state, job)
     assert page.page.locator("#alpha-out").inner_text() == "0.4"
     assert_drawn(page.canvas_pixels("web-alpha"))
