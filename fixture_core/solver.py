@@ -366,10 +366,9 @@ def solve(
 
     regions = regions_of(best_idx)
     refined_rounds = 0
-    # Only a contact mesh the solver refined is refined further: max_edge=inf asks for the
-    # input triangles themselves as the candidates.
-    while (len(regions.to_refine) and refined_rounds < REGION_REFINE_ROUNDS
-           and np.isfinite(cs.max_edge)):
+    # An explicit max_edge=inf asks for the input triangles themselves as the candidates.
+    keep_input = params["max_edge"] is not None and not np.isfinite(params["max_edge"])
+    while len(regions.to_refine) and refined_rounds < REGION_REFINE_ROUNDS and not keep_input:
         # Contacts whose own triangle is larger than its zone: split the triangles around
         # them (and every reported contact's, so that each stays a candidate: a split
         # triangle's medial child has its centroid), then judge the regions again. The

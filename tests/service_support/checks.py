@@ -62,9 +62,11 @@ def check_result(result: dict, file_tris: np.ndarray, contact_tris: np.ndarray,
         outward = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         outward /= np.linalg.norm(outward, axis=1)[:, None]
         # The STL stores float32 corners: on a small triangle far from the origin that alone
-        # tilts the normal computed from them by about eps32 * |coordinate| / edge.
-        edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).min(1)
-        slack = 1e-4 + 8 * np.finfo(np.float32).eps * np.abs(tri).max((1, 2)) / edges
+        # tilts the normal computed from them by about eps32 * |coordinate| / height.
+        longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(1)
+        height = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
+                                axis=1) / longest
+        slack = 1e-4 + 8 * np.finfo(np.float32).eps * np.abs(tri).max((1, 2)) / height
         assert (np.abs(normal[movable] + outward).max(1) <= slack).all(), (normal, -outward)
         assert _inside(tri.mean(1), file_tris[face[movable]], tol).all()
 
