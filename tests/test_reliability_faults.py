@@ -22,6 +22,7 @@ import pytest
 
 from tests.service_support.api import (
     FAST,
+    MEDIUM,
     get_job,
     submit,
     upload,
@@ -30,27 +31,15 @@ from tests.service_support.api import (
     wait_until,
     wait_working,
 )
+from tests.service_support.fixtures import server_factory_fixture
 from tests.service_support.hostile import BOX_STL, PROBLEM_JSON, half_upload_then_hang_up
-from tests.service_support.server import ServiceProcess
 from tests.service_support.stl import binary_stl, box_triangles
 
 pytestmark = pytest.mark.e2e
 
-MEDIUM = {"target_candidates": 20_000, "restarts": 30, "upper_bound": False}
 
 
-@pytest.fixture
-def server(tmp_path):
-    started: list[ServiceProcess] = []
-
-    def start(data_dir=None, **settings) -> ServiceProcess:
-        proc = ServiceProcess(data_dir or tmp_path / f"data{len(started)}", **settings).start()
-        started.append(proc)
-        return proc
-
-    yield start
-    for proc in started:
-        proc.stop()
+server = server_factory_fixture()
 
 
 def leftovers(data_dir: Path) -> list[str]:

@@ -24,7 +24,7 @@ import pytest
 from fixture_core.shapes import paper_box
 from tests.service_support.api import TERMINAL, get_job, submit, upload_id, wait_job, wait_until
 from tests.service_support.cluster import DaskCluster, PostgresServer, postgres_unavailable
-from tests.service_support.server import ServiceProcess
+from tests.service_support.server import ServiceProcess, pid_gone
 from tests.service_support.stl import binary_stl
 
 pytestmark = pytest.mark.e2e
@@ -34,6 +34,30 @@ SMALL = {"target_candidates": 1000, "restarts": 1, "upper_bound": False}
 LONG = {"target_candidates": 100_000, "restarts": 100, "upper_bound": False}
 #: A few seconds of work: long enough to kill its worker midway, short enough to rerun.
 MEDIUM = {"target_candidates": 60_000, "restarts": 4, "upper_bound": False}
+
+
+def replica_pair(url: str, shared, **settings):
+    """Two ``python -m service`` replicas on one store and one data directory (yields both).
+
+    ``settings`` go to both (e.g. ``executor``, ``lease_s``); logs are plain text, one file
+    per replica beside the data directory.
+    """
+    procs = []
+    for name in ("a", "b"):
+        proc = ServiceProcess(shared, database_url=url, workers=1, log_format="text",
+                              **settings)
+        proc.log_path = shared.parent / f"replica-{name}.log"
+        procs.append(proc.start())
+    yield procs
+    for proc in procs:
+        proc.stop()
+
+
+def wait_solving(client, job_id: str) -> dict:
+    """Wait until the job runs and its solver reports progress (past loading the mesh)."""
+    return wait_until(lambda: get_job(client, job_id),
+                      lambda j: j["status"] == "running"
+                      and (j["progress"] or {}).get("phase") in ("search", "optimize"), 60)
 
 
 @pytest.fixture(scope="session")
@@ -58,15 +82,7 @@ def dask_cluster(tmp_path_factory):
 def replicas(postgres, dask_cluster, tmp_path_factory):
     url = postgres.create_database("replicas")
     shared = tmp_path_factory.mktemp("shared") / "data"
-    procs = []
-    for name in ("a", "b"):
-        proc = ServiceProcess(shared, database_url=url, executor=dask_cluster.address,
-                              workers=1, log_format="text")
-        proc.log_path = shared.parent / f"replica-{name}.log"
-        procs.append(proc.start())
-    yield procs
-    for proc in procs:
-        proc.stop()
+    yield from replica_pair(url, shared, executor=dask_cluster.address)
 
 
 @pytest.fixture(scope="module")
@@ -150,9 +166,7 @@ def test_cancel_on_the_other_replica_stops_the_task(replicas, mesh_id, dask_clus
     a, b = replicas
     with a.client() as ca, b.client() as cb:
         job_id = submit(ca, mesh_id, **LONG)["id"]
-        wait_until(lambda: get_job(cb, job_id),
-                   lambda j: j["status"] == "running"
-                   and (j["progress"] or {}).get("phase") in ("search", "optimize"), 60)
+        wait_solving(cb, job_id)
         response = cb.post(f"/v1/jobs/{job_id}:cancel")
         assert response.status_code == 200 and response.json()["status"] == "cancelled"
         # The solver stops at its next iteration: the worker says so, and is free again.
@@ -181,10 +195,7 @@ def test_a_killed_worker_costs_an_attempt_and_the_job_finishes_elsewhere(
     a, b = replicas
     with a.client() as ca, b.client() as cb:
         job_id = submit(cb, mesh_id, **MEDIUM)["id"]
-        running = wait_until(lambda: get_job(ca, job_id),
-                             lambda j: j["status"] == "running"
-                             and (j["progress"] or {}).get("phase") in ("search", "optimize"),
-                             60)
+        running = wait_solving(ca, job_id)
         pid = running["progress"]["worker_pid"]
         victim = next(p for p in dask_cluster.workers if p.pid == pid)
         os.kill(pid, signal.SIGKILL)
@@ -204,9 +215,7 @@ def test_a_stopped_replica_hands_its_running_job_to_the_other(replicas, mesh_id,
     a, b = replicas
     with a.client() as ca:
         job_id = submit(ca, mesh_id, **MEDIUM)["id"]
-        wait_until(lambda: get_job(ca, job_id),
-                   lambda j: j["status"] == "running"
-                   and (j["progress"] or {}).get("phase") in ("search", "optimize"), 60)
+        wait_solving(ca, job_id)
     holder = next(p for p in (a, b) if f"job {job_id} attempt 1 submitted" in p.log_text())
     other = b if holder is a else a
     holder.stop()
@@ -239,14 +248,7 @@ def local_replicas(postgres, tmp_path_factory):
     """Two replicas on one PostgreSQL store, each with its own local process pool."""
     url = postgres.create_database("local_replicas")
     shared = tmp_path_factory.mktemp("shared-local") / "data"
-    procs = []
-    for name in ("a", "b"):
-        proc = ServiceProcess(shared, database_url=url, workers=1, log_format="text")
-        proc.log_path = shared.parent / f"replica-{name}.log"
-        procs.append(proc.start())
-    yield procs
-    for proc in procs:
-        proc.stop()
+    yield from replica_pair(url, shared)
 
 
 def test_local_pools_share_one_postgres_store(local_replicas):
@@ -255,10 +257,7 @@ def test_local_pools_share_one_postgres_store(local_replicas):
     with a.client() as ca, b.client() as cb:
         mesh = upload_id(ca, binary_stl(paper_box(1000)))
         long_id = submit(ca, mesh, **LONG)["id"]
-        running = wait_until(lambda: get_job(cb, long_id),
-                             lambda j: j["status"] == "running"
-                             and (j["progress"] or {}).get("phase") in ("search", "optimize"),
-                             60)
+        running = wait_solving(cb, long_id)
         pid = running["progress"]["worker_pid"]
         # Cancel on the replica that does not run it (their logs say which one does).
         holder = wait_until(
@@ -267,14 +266,8 @@ def test_local_pools_share_one_postgres_store(local_replicas):
         other = cb if holder is a else ca
         assert other.post(f"/v1/jobs/{long_id}:cancel").json()["status"] == "cancelled"
 
-        def gone() -> bool:
-            try:
-                os.kill(pid, 0)
-            except ProcessLookupError:
-                return True
-            return False
-
-        wait_until(gone, bool, timeout=30)  # the holder saw the cancel and killed its worker
+        # The holder saw the cancel and killed its worker.
+        wait_until(lambda: pid_gone(pid), bool, timeout=30)
         jobs = [submit(c, mesh, **SMALL)["id"] for c in (ca, cb, ca, cb)]
         for job_id in jobs:
             job = wait_job(cb, job_id, timeout=60)
@@ -286,15 +279,7 @@ def short_lease_replicas(postgres, tmp_path_factory):
     """Two local-pool replicas on one PostgreSQL store, with a 3 s lease checked every second."""
     url = postgres.create_database("short_lease")
     shared = tmp_path_factory.mktemp("shared-lease") / "data"
-    procs = []
-    for name in ("a", "b"):
-        proc = ServiceProcess(shared, database_url=url, workers=1, log_format="text",
-                              lease_s=3, housekeeping_s=1)
-        proc.log_path = shared.parent / f"replica-{name}.log"
-        procs.append(proc.start())
-    yield procs
-    for proc in procs:
-        proc.stop()
+    yield from replica_pair(url, shared, lease_s=3, housekeeping_s=1)
 
 
 def test_a_replica_killed_outright_loses_its_job_to_the_other(short_lease_replicas):
@@ -307,10 +292,7 @@ def test_a_replica_killed_outright_loses_its_job_to_the_other(short_lease_replic
     with a.client() as ca:
         mesh = upload_id(ca, binary_stl(paper_box(1000)))
         job_id = submit(ca, mesh, **MEDIUM)["id"]
-        running = wait_until(lambda: get_job(ca, job_id),
-                             lambda j: j["status"] == "running"
-                             and (j["progress"] or {}).get("phase") in ("search", "optimize"),
-                             60)
+        running = wait_solving(ca, job_id)
     worker_pid = running["progress"]["worker_pid"]
     holder = wait_until(
         lambda: [p for p in (a, b) if f"job {job_id} attempt 1 started" in p.log_text()],
@@ -318,14 +300,7 @@ def test_a_replica_killed_outright_loses_its_job_to_the_other(short_lease_replic
     other = b if holder is a else a
     holder.kill9()
     try:
-        def worker_gone() -> bool:
-            try:
-                os.kill(worker_pid, 0)
-            except ProcessLookupError:
-                return True
-            return False
-
-        wait_until(worker_gone, bool, timeout=30)
+        wait_until(lambda: pid_gone(worker_pid), bool, timeout=30)
         with other.client() as co:
             job = wait_job(co, job_id, timeout=120)
             assert job["status"] == "succeeded", job
@@ -384,15 +359,7 @@ def outage_replicas(postgres, tmp_path_factory):
     """Two local-pool replicas on one PostgreSQL store, with the default 30 s lease."""
     url = postgres.create_database("outage")
     shared = tmp_path_factory.mktemp("shared-outage") / "data"
-    procs = []
-    for name in ("a", "b"):
-        proc = ServiceProcess(shared, database_url=url, workers=1, log_format="text",
-                              housekeeping_s=1)
-        proc.log_path = shared.parent / f"replica-{name}.log"
-        procs.append(proc.start())
-    yield procs
-    for proc in procs:
-        proc.stop()
+    yield from replica_pair(url, shared, housekeeping_s=1)
 
 
 def test_a_result_that_arrives_while_postgres_is_down_is_written_when_it_is_back(
@@ -402,22 +369,13 @@ def test_a_result_that_arrives_while_postgres_is_down_is_written_when_it_is_back
     with a.client() as ca, b.client() as cb:
         mesh = upload_id(ca, binary_stl(paper_box(1000)))
         job_id = submit(ca, mesh, **MEDIUM)["id"]
-        running = wait_until(lambda: get_job(ca, job_id),
-                             lambda j: j["status"] == "running"
-                             and (j["progress"] or {}).get("phase") in ("search", "optimize"),
-                             60)
+        running = wait_solving(ca, job_id)
         worker_pid = running["progress"]["worker_pid"]
         holder = next(p for p in (a, b) if f"job {job_id} attempt 1 started" in p.log_text())
         postgres.pause()
         try:
-            def worker_done() -> bool:
-                try:
-                    os.kill(worker_pid, 0)
-                except ProcessLookupError:
-                    return True
-                return False
-
-            wait_until(worker_done, bool, timeout=120)  # it solved and sent its result
+            # It solved and sent its result.
+            wait_until(lambda: pid_gone(worker_pid), bool, timeout=120)
             wait_until(holder.log_text,
                        lambda text: f"job {job_id} attempt 1 ended succeeded, but the job "
                                     f"store is unavailable" in text, 30)
@@ -439,15 +397,8 @@ def dask_short_lease_replicas(postgres, dask_cluster, tmp_path_factory):
     """Two Dask-executor replicas on one PostgreSQL store, with a 3 s lease."""
     url = postgres.create_database("dask_short_lease")
     shared = tmp_path_factory.mktemp("shared-dask-lease") / "data"
-    procs = []
-    for name in ("a", "b"):
-        proc = ServiceProcess(shared, database_url=url, executor=dask_cluster.address,
-                              workers=1, log_format="text", lease_s=3, housekeeping_s=1)
-        proc.log_path = shared.parent / f"replica-{name}.log"
-        procs.append(proc.start())
-    yield procs
-    for proc in procs:
-        proc.stop()
+    yield from replica_pair(url, shared, executor=dask_cluster.address, lease_s=3,
+                            housekeeping_s=1)
 
 
 def test_a_replica_killed_while_its_dask_task_runs_loses_the_job_to_the_other(
@@ -462,9 +413,7 @@ def test_a_replica_killed_while_its_dask_task_runs_loses_the_job_to_the_other(
     with a.client() as ca:
         mesh = upload_id(ca, binary_stl(paper_box(1000)))
         job_id = submit(ca, mesh, **MEDIUM)["id"]
-        wait_until(lambda: get_job(ca, job_id),
-                   lambda j: j["status"] == "running"
-                   and (j["progress"] or {}).get("phase") in ("search", "optimize"), 60)
+        wait_solving(ca, job_id)
     holder = next(p for p in (a, b) if f"job {job_id} attempt 1 submitted" in p.log_text())
     other = b if holder is a else a
     holder.kill9()

@@ -17,6 +17,7 @@ import pytest
 from tests.service_support.api import (
     FAST,
     LONG,
+    MEDIUM,
     get_job,
     submit,
     upload,
@@ -25,37 +26,16 @@ from tests.service_support.api import (
     wait_until,
     wait_working,
 )
-from tests.service_support.server import ServiceProcess
+from tests.service_support.fixtures import server_factory_fixture
+from tests.service_support.server import pid_gone
 from tests.service_support.stl import binary_stl, box_triangles, paper_box_stl
 
 pytestmark = pytest.mark.e2e
 
-#: About a few seconds of solving: long enough to be caught running, short enough to rerun.
-MEDIUM = {"target_candidates": 20_000, "restarts": 30, "upper_bound": False}
 BOX = binary_stl(box_triangles((3.0, 2.0, 1.0), 1))
 
 
-@pytest.fixture
-def server(tmp_path):
-    """Factory: start a service with given settings; all are stopped at the end."""
-    started: list[ServiceProcess] = []
-
-    def start(data_dir=None, **settings) -> ServiceProcess:
-        proc = ServiceProcess(data_dir or tmp_path / f"data{len(started)}", **settings).start()
-        started.append(proc)
-        return proc
-
-    yield start
-    for proc in started:
-        proc.stop()
-
-
-def pid_gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    return False
+server = server_factory_fixture()
 
 
 def test_cancel_queued_and_running_jobs(server):

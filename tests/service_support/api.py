@@ -14,6 +14,8 @@ TERMINAL = ("succeeded", "failed", "cancelled")
 
 #: Small, quick jobs: most tests need a finished job, not a good fixture.
 FAST = {"target_candidates": 2000, "restarts": 1, "upper_bound": False}
+#: A few seconds of solving: long enough to be caught running, short enough to rerun.
+MEDIUM = {"target_candidates": 20_000, "restarts": 30, "upper_bound": False}
 #: A job that keeps a worker busy for minutes, for cancel/kill/time-limit tests.
 LONG = {"target_candidates": 100_000, "restarts": 100, "upper_bound": False}
 

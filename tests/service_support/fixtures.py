@@ -34,3 +34,27 @@ def client_fixture():
             yield c
 
     return client
+
+
+def server_factory_fixture():
+    """A function-scoped factory: ``server(data_dir=None, **settings)`` starts a service.
+
+    Each call gets its own data directory unless one is given (to restart on the same data);
+    every service started is stopped at the end of the test.
+    """
+
+    @pytest.fixture
+    def server(tmp_path):
+        started: list[ServiceProcess] = []
+
+        def start(data_dir=None, **settings) -> ServiceProcess:
+            proc = ServiceProcess(data_dir or tmp_path / f"data{len(started)}",
+                                  **settings).start()
+            started.append(proc)
+            return proc
+
+        yield start
+        for proc in started:
+            proc.stop()
+
+    return server

@@ -23,6 +23,15 @@ REPO = Path(__file__).resolve().parents[2]
 START_TIMEOUT_S = 90.0
 
 
+def pid_gone(pid: int) -> bool:
+    """Whether no process has this pid any more (a worker that was stopped, or exited)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
 def free_port() -> int:
     """A loopback port that was free a moment ago (the server binds it next)."""
     with socket.socket() as sock:
