@@ -26,10 +26,8 @@ import httpx  # noqa: E402
 
 from service.core.config import Settings  # noqa: E402
 from service.main import create_app  # noqa: E402
-from tests.service_support.api import LONG  # noqa: E402
+from tests.service_support.api import FAST, LONG  # noqa: E402
 from tests.service_support.stl import paper_box_stl  # noqa: E402
-
-SMALL = {"target_candidates": 2000, "restarts": 1, "upper_bound": False}
 
 
 async def _wait(client: httpx.AsyncClient, job_id: str, done) -> dict:
@@ -75,7 +73,7 @@ async def main_async(n: int, rounds: int) -> None:
             async with httpx.AsyncClient(transport=transport, base_url="http://bench") as c:
                 mesh = (await c.post("/v1/meshes", content=paper_box_stl(),
                                      headers={"Content-Type": "model/stl"})).json()
-                small = (await c.post("/v1/jobs", json={"mesh_id": mesh["id"], **SMALL})).json()
+                small = (await c.post("/v1/jobs", json={"mesh_id": mesh["id"], **FAST})).json()
                 finished = await _wait(c, small["id"], lambda j: j["status"] == "succeeded")
                 long = (await c.post("/v1/jobs", json={"mesh_id": mesh["id"], **LONG})).json()
                 await _wait(c, long["id"], lambda j: j["progress"] is not None)

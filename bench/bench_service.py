@@ -38,11 +38,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tests.service_support.api import LONG, wait_job, wait_until  # noqa: E402
+from tests.service_support.api import FAST, LONG, wait_job, wait_until  # noqa: E402
 from tests.service_support.server import ServiceProcess  # noqa: E402
 from tests.service_support.stl import paper_box_stl  # noqa: E402
 
-SMALL = {"target_candidates": 2000, "restarts": 1, "upper_bound": False}
 POLLERS = 50
 
 
@@ -62,7 +61,7 @@ def bench_latency(c: httpx.Client, mesh_id: str, n: int) -> dict:
     server, client, post = [], [], []
     for i in range(n):
         t0 = time.perf_counter()
-        response = c.post("/v1/jobs", json={"mesh_id": mesh_id, **SMALL, "seed": i})
+        response = c.post("/v1/jobs", json={"mesh_id": mesh_id, **FAST, "seed": i})
         post.append(time.perf_counter() - t0)
         job_id = response.json()["id"]
         job = wait_until(lambda: c.get(f"/v1/jobs/{job_id}").json(),  # noqa: B023
@@ -157,7 +156,7 @@ def main(argv=None) -> int:
                               headers={"Content-Type": "model/stl"}).json()
                 assert mesh["triangles"] == 3422, mesh
                 # Warm-up: the first job starts the forkserver (imports numpy, scipy, ...).
-                wait_job(c, c.post("/v1/jobs", json={"mesh_id": mesh["id"], **SMALL}).json()["id"])
+                wait_job(c, c.post("/v1/jobs", json={"mesh_id": mesh["id"], **FAST}).json()["id"])
                 lat = bench_latency(c, mesh["id"], args.latency_jobs)
                 finished = c.get("/v1/jobs", params={"status": "succeeded", "limit": 1}).json()
                 polls = bench_polling(svc, c, mesh["id"], finished["items"][0]["id"],

@@ -250,21 +250,20 @@ def contact_regions(
         facets = np.flatnonzero(inc[j])
         mask = allowed & np.all(ok[:, facets], axis=1)
         seed = int(candidate_of[j])
+        mask[seed] = True  # the contact itself: e_l . w_j = d_l >= Q > alpha Q
         if triangles is not None:
             # The centroid passing is necessary (it is a mean of the corners), so only those
             # candidates need their corners checked.
-            idx = np.flatnonzero(mask | (np.arange(len(mask)) == seed))
+            idx = np.flatnonzero(mask)
             corner_ok = np.all(triangles.corners(idx) @ normals[facets].T >= q_r, axis=(1, 2))
             whole = bool(corner_ok[np.searchsorted(idx, seed)])
             if not whole:
-                near = mask.copy()
-                near[seed] = True
-                refine.append(grow(adjacency, near, seed))
-            mask[idx] = mask[idx] & corner_ok
+                refine.append(grow(adjacency, mask, seed))  # judged at centroids
+            mask[idx] = corner_ok
+            mask[seed] = True
             seed_whole.append(whole)
         else:
             seed_whole.append(None)
-        mask[seed] = True  # the contact itself: e_l . w_j = d_l >= Q > alpha Q
         masks.append(mask)
         members.append(grow(adjacency, mask, seed))
     if min_distance > 0 and points is not None:

@@ -212,9 +212,7 @@ def solve(
     cs = build_contact_set(part, params["max_edge"], params["target_candidates"], tolerances)
     center = part.center_of_mass
     L = params["torque_scale"] or default_torque_scale(cs.points, center)
-    Wc = wrenches(cs.points, cs.normals, center, L)
-    allowed = allowed_candidates(cs, part, forbidden)
-    fx = resolve_fixed(fixed or (), part, cs, tolerances)
+    Wc, allowed, fx, W = _rows(cs, part, fixed, forbidden, center, L, tolerances)
     forbidden_faces = set((forbidden or {}).get("faces") or [])
     clash = sorted(int(f) for f in fx.faces if int(f) in forbidden_faces)
     if clash:
@@ -222,7 +220,6 @@ def solve(
             f"fixed contacts on forbidden faces {clash}", parameter="fixed", faces=clash
         )
     N, k, n = len(cs), len(fx), params["contacts"]
-    W = np.vstack([Wc, wrenches(fx.points, fx.normals, center, L)]) if k else Wc
     P = np.vstack([cs.points, fx.points]) if k else cs.points
     pool = np.flatnonzero(allowed)
     fixed_rows = N + np.arange(k)
@@ -383,10 +380,7 @@ def solve(
         init_idx = _remap(init_idx, child, old_n, N)
         alt_idx = [_remap(a, child, old_n, N) for a in alt_idx]
         cs = new_cs
-        Wc = wrenches(cs.points, cs.normals, center, L)
-        allowed = allowed_candidates(cs, part, forbidden)
-        fx = resolve_fixed(fixed or (), part, cs, tolerances)
-        W = np.vstack([Wc, wrenches(fx.points, fx.normals, center, L)]) if k else Wc
+        Wc, allowed, fx, W = _rows(cs, part, fixed, forbidden, center, L, tolerances)
         pool = np.flatnonzero(allowed)
         fixed_rows = N + np.arange(k)
         usable = np.r_[pool, fixed_rows]
@@ -464,6 +458,20 @@ def solve(
                   "center_of_mass" if part.watertight else "surface_centroid")
     return FixtureResult(fixture, initial, tuple(alts), icr, ub, frame, tuple(warnings), stats,
                          twist, part, cs)
+
+
+def _rows(cs, part, fixed, forbidden, center, L, tolerances):
+    """What the search works on, for one contact set.
+
+    Returns the candidates' wrenches ``Wc`` (N, 6), which candidates may be used (N,) bool,
+    the resolved fixed contacts, and ``W`` (N + k, 6): the candidates' rows, then the fixed
+    contacts' (row ``N + j`` is fixed contact ``j``).
+    """
+    Wc = wrenches(cs.points, cs.normals, center, L)
+    allowed = allowed_candidates(cs, part, forbidden)
+    fx = resolve_fixed(fixed or (), part, cs, tolerances)
+    W = np.vstack([Wc, wrenches(fx.points, fx.normals, center, L)]) if len(fx) else Wc
+    return Wc, allowed, fx, W
 
 
 def _medial_children(cs, new_cs, origin, keep, size) -> dict:

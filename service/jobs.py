@@ -300,21 +300,20 @@ class JobQueue:
 
     def attempts_of(self, job_ids: list[str]) -> dict[str, int]:
         """The attempt number of each job (a cancelled job keeps the one that ran)."""
-        if not job_ids:
-            return {}
-        rows = self.db.connect().execute(
-            f"SELECT id, attempts FROM jobs WHERE id IN ({','.join('?' * len(job_ids))})",
-            tuple(job_ids))
-        return {r["id"]: r["attempts"] for r in rows}
+        return self._column_of(job_ids, "attempts")
 
     def statuses(self, job_ids: list[str]) -> dict[str, JobStatus]:
         """The status of each job (for an executor to notice cancels made elsewhere)."""
+        return {k: JobStatus(v) for k, v in self._column_of(job_ids, "status").items()}
+
+    def _column_of(self, job_ids: list[str], column: str) -> dict:
+        """``{id: column}`` for those of ``job_ids`` that exist (any tenant's: executor use)."""
         if not job_ids:
             return {}
         rows = self.db.connect().execute(
-            f"SELECT id, status FROM jobs WHERE id IN ({','.join('?' * len(job_ids))})",
+            f"SELECT id, {column} FROM jobs WHERE id IN ({','.join('?' * len(job_ids))})",
             tuple(job_ids))
-        return {r["id"]: JobStatus(r["status"]) for r in rows}
+        return {r["id"]: r[column] for r in rows}
 
     def release(self, job_id: str, attempt: int) -> None:
         """Put a claimed job back in the queue (its worker never started, or is being stopped)."""

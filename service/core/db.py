@@ -284,16 +284,14 @@ def _pg_sql(sql: str) -> str:
     return sql.replace("%", "%%").replace("?", "%s")
 
 
-def _peer_gone(raw) -> bool:
+def _peer_gone(raw, idle) -> bool:
     """Whether an idle psycopg connection's server has hung up, without a round trip.
 
-    An idle connection (no query in flight, no transaction open) has nothing to read, and the
-    service does not LISTEN: when its socket is readable, the server sent its goodbye or
-    closed the socket.
+    An idle connection (no query in flight, no transaction open; ``idle`` is psycopg's
+    ``TransactionStatus.IDLE``) has nothing to read, and the service does not LISTEN: when
+    its socket is readable, the server sent its goodbye or closed the socket.
     """
-    from psycopg import pq
-
-    if raw.info.transaction_status != pq.TransactionStatus.IDLE:
+    if raw.info.transaction_status != idle:
         return False
     try:
         readable, _, _ = select.select([raw.fileno()], [], [], 0)
@@ -336,6 +334,7 @@ class PostgresDatabase(_Migrating):
         import psycopg  # only when PostgreSQL is configured
 
         self._psycopg = psycopg
+        self._idle = psycopg.pq.TransactionStatus.IDLE
         self.url = url
         self.busy_timeout_s = busy_timeout_s
         self._local = threading.local()
@@ -348,7 +347,7 @@ class PostgresDatabase(_Migrating):
 
     def connect(self) -> _PgConnection:
         conn = getattr(self._local, "conn", None)
-        if conn is not None and (conn.raw.closed or _peer_gone(conn.raw)):
+        if conn is not None and (conn.raw.closed or _peer_gone(conn.raw, self._idle)):
             # The server closed it (a restart, an idle timeout): open another, so that the
             # first request after PostgreSQL comes back does not fail on the dead one.
             try:

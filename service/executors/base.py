@@ -23,6 +23,7 @@ import logging
 import os
 import shutil
 import socket
+import sqlite3
 import threading
 import time
 import uuid
@@ -49,8 +50,6 @@ OUTAGE_LOG_S = 10.0
 
 def _store_outage(exc: BaseException) -> bool:
     """Whether ``exc`` says the job store cannot be used now, as opposed to a bug."""
-    import sqlite3
-
     return (type(exc).__module__.startswith("psycopg")
             or isinstance(exc, sqlite3.OperationalError)
             or (isinstance(exc, OSError) and not isinstance(exc, ConnectionError)))
