@@ -42,6 +42,8 @@ RAW_STL_TYPES = frozenset(
 #: Room for the non-file multipart fields (``params``, ``units``) and the part headers.
 _FORM_OVERHEAD = 1024 * 1024
 _COPY_CHUNK = 1024 * 1024
+#: Longest multipart boundary accepted: RFC 2046's 70, with room for clients that exceed it.
+MAX_BOUNDARY = 200
 
 
 @dataclass
@@ -162,6 +164,11 @@ async def receive_upload(
         boundary = options.get(b"boundary")
         if not boundary:
             raise ProblemError("bad-request", "multipart/form-data without a boundary")
+        if len(boundary) > MAX_BOUNDARY:
+            # RFC 2046 allows 1 to 70 characters; the parser itself refuses more than 256.
+            raise ProblemError("bad-request",
+                               f"the multipart boundary is {len(boundary)} characters long; "
+                               f"at most {MAX_BOUNDARY} are allowed (RFC 2046: 70)")
         return await _receive_multipart(request, boundary, tmp_dir, max_bytes, form_fields,
                                         max_parts)
     if media_type in RAW_STL_TYPES or not media_type:

@@ -22,15 +22,14 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import json  # noqa: E402
 import math  # noqa: E402
-import sys  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
-import traceback  # noqa: E402
 
 import numpy  # noqa: E402, F401  (imported here so the forkserver preloads it once)
 
 import fixture_core as fc  # noqa: E402
 
+from .core.logs import log_worker_exception  # noqa: E402
 from .core.problems import problem_body, problem_from_fixture_error  # noqa: E402
 
 __all__ = ["PROGRESS_INTERVAL_S", "run_job", "solver_kwargs"]
@@ -131,7 +130,7 @@ def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
         conn.send(("error", _out_of_memory(memory_limit)))
     except Exception as exc:
         # The traceback goes to the server log (stderr is inherited), never to the client.
-        traceback.print_exc(file=sys.stderr)
+        log_worker_exception(f"unexpected {type(exc).__name__} in the solver", job_id=job_id)
         conn.send(("error", problem_body(
             "solver-error", f"unexpected {type(exc).__name__} in the solver for job {job_id}")))
     finally:

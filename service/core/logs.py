@@ -15,7 +15,7 @@ import time
 
 from .security import current_request_id
 
-__all__ = ["JsonFormatter", "configure_logging"]
+__all__ = ["JsonFormatter", "configure_logging", "log_worker_exception"]
 
 _RESERVED = set(vars(logging.LogRecord("", 0, "", 0, "", None, None))) | {"message", "asctime",
                                                                           "color_message"}
@@ -65,3 +65,20 @@ def configure_logging(level: str, fmt: str) -> dict:
             "uvicorn.access": {"level": "WARNING", "handlers": [], "propagate": False},
         },
     }
+
+
+def log_worker_exception(message: str, **fields) -> None:
+    """Write the exception being handled as one JSON line on stderr, from a worker process.
+
+    Worker processes (local or Dask) do not run :func:`configure_logging`; their stderr is
+    the server's (or the Dask worker's) log, so a plain traceback there would be the one
+    multi-line record among JSON lines. Call it inside an ``except`` block.
+    """
+    import sys
+
+    record = logging.LogRecord("service.worker", logging.ERROR, __file__, 0, message, None,
+                               sys.exc_info())
+    for key, value in fields.items():
+        setattr(record, key, value)
+    sys.stderr.write(JsonFormatter().format(record) + "\n")
+    sys.stderr.flush()

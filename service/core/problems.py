@@ -47,6 +47,8 @@ PROBLEM_TYPES: dict[str, ProblemType] = {
     for p in [
         ProblemType("bad-request", 400, "Bad request",
                     "The request could not be read (for example malformed multipart data)."),
+        ProblemType("bad-range", 400, "Bad Range header",
+                    "The Range header could not be read: use 'bytes=start-end' (RFC 9110)."),
         ProblemType("unauthorized", 401, "Unauthorized",
                     "This service needs an API key: 'Authorization: Bearer <key>' or "
                     "'X-API-Key: <key>'."),
@@ -56,6 +58,9 @@ PROBLEM_TYPES: dict[str, ProblemType] = {
                     "No job has this id (finished jobs are deleted after the retention time)."),
         ProblemType("method-not-allowed", 405, "Method not allowed",
                     "The resource exists but does not support this HTTP method."),
+        ProblemType("range-not-satisfiable", 416, "Range not satisfiable",
+                    "The Range header asks for bytes beyond the end of the file; "
+                    "'size' gives its length."),
         ProblemType("mesh-in-use", 409, "Mesh in use",
                     "The mesh cannot be deleted while a job on it is queued or running."),
         ProblemType("mesh-units-conflict", 409, "Units conflict",

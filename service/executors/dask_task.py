@@ -17,7 +17,6 @@ import os
 import sys
 import threading
 import time
-import traceback
 
 __all__ = ["PROGRESS_INTERVAL_S", "cancel_event_name", "progress_variable_name", "run_attempt"]
 
@@ -44,6 +43,7 @@ def run_attempt(job_id: str, attempt: int, blob_path: str, params: dict, out_dir
 
     import fixture_core as fc
 
+    from ..core.logs import log_worker_exception
     from ..core.problems import problem_body, problem_from_fixture_error
     from ..worker import _to_json, _write_contact_mesh, solver_kwargs
 
@@ -120,7 +120,7 @@ def run_attempt(job_id: str, attempt: int, blob_path: str, params: dict, out_dir
         return "error", problem_body("out-of-memory",
                                      "the solver needed more memory than this worker has")
     except Exception as exc:
-        traceback.print_exc(file=sys.stderr)
+        log_worker_exception(f"unexpected {type(exc).__name__} in the solver", job_id=job_id)
         return "error", problem_body(
             "solver-error", f"unexpected {type(exc).__name__} in the solver for job {job_id}")
     finally:

@@ -45,12 +45,16 @@ class ServiceProcess:
     Parameters
     ----------
     data_dir : Path
+    module : str
+        The module run with ``python -m`` (``tests.service_support.faulty`` for the
+        fault-injecting build).
     **settings
         Service settings, e.g. ``workers=1`` becomes ``FIXTURE_WORKERS=1``.
     """
 
-    def __init__(self, data_dir: Path, **settings):
+    def __init__(self, data_dir: Path, module: str = "service", **settings):
         self.data_dir = Path(data_dir)
+        self.module = module
         self.settings = {"workers": 2, "log_level": "info", **settings}
         self.port: int | None = None
         self.proc: subprocess.Popen | None = None
@@ -71,7 +75,7 @@ class ServiceProcess:
             env["FIXTURE_PORT"] = str(self.port)
             self._log = open(self.log_path, "ab")
             self.proc = subprocess.Popen(
-                [sys.executable, "-m", "service"], cwd=REPO, env=env,
+                [sys.executable, "-m", self.module], cwd=REPO, env=env,
                 stdout=self._log, stderr=subprocess.STDOUT,
             )
             if self._wait_healthy():

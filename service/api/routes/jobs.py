@@ -13,6 +13,7 @@ from ...models import Job, JobCreate, JobList, JobSettings
 from ...validation import request_hash, resolve_job
 from ..deps import QueueDep, Services, ServicesDep
 from ..errors import problem_responses
+from ..files import HeldFileResponse
 from ..views import decode_cursor, encode_cursor, job_response, job_summary
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -20,7 +21,8 @@ router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 IdempotencyKey = Annotated[
     str | None,
     Header(alias="Idempotency-Key", max_length=255,
-           description="Retries with the same key and body return the same job"),
+           description="Retries with the same key and body return the same job "
+                       "(1 to 255 characters)"),
 ]
 
 _ACCEPTED = {"description": "Accepted; Location is the job's URL, poll it after Retry-After",
@@ -31,6 +33,11 @@ _ACCEPTED = {"description": "Accepted; Location is the job's URL, poll it after 
 def submit_job(services: Services, mesh_id: str, job_settings: JobSettings,
                idempotency_key: str | None) -> tuple[JobRecord, bool]:
     """Validate against the mesh and enqueue; shared by ``/v1/jobs`` and ``/v1/solve``."""
+    if idempotency_key is not None and not idempotency_key.strip():
+        # An empty key is almost always a client bug (an unset variable); taking it as a key
+        # would make unrelated submissions replay each other.
+        raise ProblemError("bad-request", "the Idempotency-Key header is empty: send 1 to 255 "
+                           "characters, or leave the header out", header="Idempotency-Key")
     mesh = services.store.get(mesh_id)
     if mesh is None:
         raise validation_problem([field_error(["mesh_id"], f"no mesh with id {mesh_id}")])
@@ -135,9 +142,9 @@ def _contact_mesh(services: Services, job_id: str, ext: str, media_type: str) ->
                            f"job {job_id} is {job.status.value}, not succeeded",
                            job_id=job_id, job_status=job.status.value)
     path = services.settings.jobs_dir / job_id / f"contact-mesh.{ext}"
-    if not path.is_file():
-        raise ProblemError("not-found", f"the contact mesh of job {job_id} is missing")
-    return FileResponse(path, media_type=media_type, filename=f"{job_id}-contact-mesh.{ext}")
+    missing = ProblemError("not-found", f"the contact mesh of job {job_id} is missing")
+    return HeldFileResponse(path, missing, media_type=media_type,
+                            filename=f"{job_id}-contact-mesh.{ext}")
 
 
 _MESH_NOTE = "Triangle k is candidate k of the job's result"

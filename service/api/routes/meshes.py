@@ -8,14 +8,15 @@ from anyio import to_thread
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import FileResponse, JSONResponse, Response
 
-from ...core.problems import field_error, validation_problem
+from ...core.problems import ProblemError, field_error, validation_problem
 from ...models import Mesh, Units
 from ...storage import MeshRecord, inspect_stl
 from ...uploads import RAW_STL_TYPES, ReceivedFile, receive_upload
 from ...validation import check_units
 from ..deps import MeshStoreDep, Services, ServicesDep
 from ..errors import problem_responses
-from ..views import mesh_body
+from ..files import HeldFileResponse
+from ..views import mesh_body, resource_url
 
 router = APIRouter(prefix="/v1/meshes", tags=["meshes"])
 
@@ -111,7 +112,7 @@ async def upload_mesh(
     """
     upload, units = await receive_stl(request, services, units)
     mesh, created = await store_stl(services, upload, units)
-    location = str(request.url_for("getMesh", mesh_id=mesh.id))
+    location = resource_url(request, f"/v1/meshes/{mesh.id}")
     return JSONResponse(mesh_body(mesh), status_code=201 if created else 200,
                         headers={"Location": location})
 
@@ -140,8 +141,11 @@ async def get_mesh(mesh_id: str, store: MeshStoreDep) -> JSONResponse:
 def download_mesh(mesh_id: str, store: MeshStoreDep) -> FileResponse:
     """The original file, byte for byte."""
     mesh = store.require(mesh_id)
-    return FileResponse(store.blob_path(mesh.id), media_type="model/stl",
-                        filename=mesh.filename or f"{mesh.id}.stl")
+    # Held open from here on: a DELETE racing this download cannot cut it or make it a 500.
+    return HeldFileResponse(store.blob_path(mesh.id),
+                            ProblemError("mesh-not-found", f"no mesh with id {mesh_id!r}",
+                                         mesh_id=mesh_id),
+                            media_type="model/stl", filename=mesh.filename or f"{mesh.id}.stl")
 
 
 @router.delete(

@@ -62,11 +62,23 @@ def view_job(job_id: str, queue: QueueDep) -> HTMLResponse:
     return _page()
 
 
+def _static_files() -> dict[str, Path]:
+    # The page's files are fixed at install time: looking a request path up in this table
+    # (never joining it to a folder) leaves nothing for a NUL byte, an overlong name or
+    # ".." to reach the filesystem with.
+    return {p.relative_to(STATIC_DIR).as_posix(): p
+            for p in STATIC_DIR.rglob("*") if p.is_file()}
+
+
+STATIC_FILES = _static_files()
+
+
 @router.get("/static/{path:path}", include_in_schema=False)
 def static_file(path: str) -> FileResponse:
-    target = (STATIC_DIR / path).resolve()
-    if not target.is_relative_to(STATIC_DIR) or not target.is_file():
-        raise ProblemError("not-found", f"no static file {path!r}")
+    target = STATIC_FILES.get(path)
+    if target is None:
+        shown = path if len(path) <= 200 else path[:200] + "..."
+        raise ProblemError("not-found", f"no static file {shown!r}")
     media_type = _TYPES.get(target.suffix, "application/octet-stream")
     return FileResponse(target, media_type=media_type,
                         headers={"X-Content-Type-Options": "nosniff",
