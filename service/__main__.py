@@ -79,6 +79,10 @@ def main() -> None:
         workers=1,
         # Long ?wait= requests must not hold a shutdown (and the job re-queue) for a minute.
         timeout_graceful_shutdown=5,
+        # X-Forwarded-* only from the proxies named in the settings (uvicorn would otherwise
+        # believe any client on loopback, which is every client behind a local proxy).
+        proxy_headers=bool(settings.trusted_proxies),
+        forwarded_allow_ips=",".join(settings.trusted_proxies) or None,
     )
 
 

@@ -61,6 +61,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         # the service exports its own Prometheus /metrics and logs, so they stay off.
         telemetry={"tracing": False, "metrics": False, "logs": False},
     )
+    app.state.public_base_url = settings.public_base_url.rstrip("/")
     install_problem_handler(app)
     # Added before CORS, so that CORS is the outer layer: preflights need no key, and 401 and
     # 429 answers carry the CORS headers a browser needs to read them.

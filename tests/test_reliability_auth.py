@@ -33,7 +33,8 @@ B = {"X-API-Key": BETA}
 @pytest.fixture(scope="module")
 def service(tmp_path_factory):
     proc = ServiceProcess(tmp_path_factory.mktemp("auth") / "data", workers=1,
-                          api_keys=f"{ALPHA},{BETA}", metrics_require_key="true").start()
+                          api_keys=f"{ALPHA},{BETA}", metrics_require_key="true",
+                          auth_failure_burst=1000).start()
     yield proc
     proc.stop()
 

@@ -227,17 +227,22 @@ def test_retention_purges_only_old_finished_jobs(queue):
 
 @pytest.mark.parametrize("root_path", ["", "/fixtures"])
 @pytest.mark.parametrize("host", ["127.0.0.1:8000", "plm.example"])
-def test_job_url_is_what_url_for_gives(root_path, host):
-    # views.job_url spells out getJob's URL for speed; it must stay the framework's URL.
+@pytest.mark.parametrize("public", ["", "https://fixtures.example/api"])
+def test_job_url_is_getjobs_path_never_the_host_header(root_path, host, public):
+    # views.job_url spells out getJob's URL for speed; it must stay the framework's path,
+    # under the configured public base URL or relative, and never from the Host header.
     from starlette.requests import Request
 
     from service.api.views import job_url
     from service.main import create_app
 
-    app = create_app(Settings(_env_file=None))
+    app = create_app(Settings(_env_file=None, public_base_url=public))
     scope = {"type": "http", "method": "GET", "scheme": "http", "path": "/v1/jobs/x",
              "root_path": root_path, "query_string": b"", "headers": [(b"host", host.encode())],
              "server": ("127.0.0.1", 8000), "app": app, "router": app.router}
     request = Request(scope)
     job_id = "0b6f3c1e-4d7a-4f0e-9a51-2b8c9d7e6f10"
-    assert job_url(request, job_id) == str(request.url_for("getJob", job_id=job_id))
+    framework = request.url_for("getJob", job_id=job_id)
+    expected = f"{public}/v1/jobs/{job_id}" if public else framework.path
+    assert job_url(request, job_id) == expected
+    assert host not in job_url(request, job_id)

@@ -5,7 +5,8 @@ uploads) does, for every HTTP request, in this order:
 
 1. takes a sane incoming ``X-Request-ID`` or makes one, and echoes it on the response;
 2. on ``/v1`` (and ``/metrics`` when ``metrics_require_key``) with keys configured, reads the
-   key from ``Authorization: Bearer`` or ``X-API-Key``; ``401`` without a valid one;
+   key from ``Authorization: Bearer`` or ``X-API-Key``; ``401`` without a valid one, ``429``
+   once a client address has failed too often (``auth_failure_rate_per_s``);
 3. spends a token of the caller's bucket; ``429`` with ``Retry-After`` when it is empty;
 4. for request bodies other than the two STL uploads (``POST /v1/jobs``): refuses a body over
    ``max_json_bytes`` while reading it (``413``, before reading further), and a JSON body
@@ -77,6 +78,10 @@ class RequestContextMiddleware:
         self.settings = settings
         self.keys = KeyRing(settings.api_key_hashes())
         self.limiter = TokenBucketLimiter(settings.rate_limit_per_s, settings.rate_limit_burst)
+        # Failed key checks get a bucket of their own per client address, so a key cannot be
+        # guessed at line rate (and a guesser cannot drain a real tenant's bucket).
+        self.auth_failures = TokenBucketLimiter(settings.auth_failure_rate_per_s,
+                                                settings.auth_failure_burst)
 
     def _protected(self, path: str) -> bool:
         if path == "/v1" or path.startswith("/v1/"):
@@ -109,6 +114,16 @@ class RequestContextMiddleware:
                     key = presented_key(headers)
                     owner = self.keys.owner_of(key) if key is not None else None
                     if owner is None:
+                        client = (scope.get("client") or ("?",))[0]
+                        wait = self.auth_failures.take("auth:" + client)
+                        if wait > 0:
+                            retry = self.auth_failures.retry_after(wait)
+                            raise _Refused(
+                                429, "rate-limited",
+                                f"too many failed API-key checks from {client}: at most "
+                                f"{self.auth_failures.rate:g} a second (bursts of "
+                                f"{self.auth_failures.burst:g}); retry after {retry} s",
+                                headers={"Retry-After": retry}, retry_after_s=int(retry))
                         raise _Refused(
                             401, "unauthorized",
                             "an API key is required: send 'Authorization: Bearer <key>' or "

@@ -21,7 +21,7 @@ from ..storage import MeshRecord
 
 __all__ = [
     "JSONBytes", "decode_cursor", "encode_cursor", "iso", "job_body", "job_headers",
-    "job_response", "job_url", "mesh_body",
+    "job_response", "job_url", "mesh_body", "resource_url",
 ]
 
 
@@ -95,13 +95,20 @@ def job_body(job: JobRecord) -> bytes:
     return (head[:-1] + ',"result":' + (job.result_json or "null") + "}").encode()
 
 
-def job_url(request: Request, job_id: str) -> str:
-    """The absolute URL of ``getJob`` for this job.
+def resource_url(request: Request, path: str) -> str:
+    """The URL of a resource at ``path`` (``/v1/...``), for ``Location`` headers.
 
-    Spelled out rather than ``request.url_for("getJob", ...)``: that walks every route to find
-    the name and was a tenth of the cost of a poll. A test checks both give the same URL.
+    Under the ``public_base_url`` setting when it is set; otherwise relative (with the
+    ``root_path``), which RFC 9110 allows. Never built from the ``Host`` header: a client (or
+    anyone in between) could otherwise make the service hand out links to another host.
     """
-    return f"{request.base_url}v1/jobs/{job_id}"
+    base = getattr(request.app.state, "public_base_url", "")
+    return f"{base or request.scope.get('root_path', '')}{path}"
+
+
+def job_url(request: Request, job_id: str) -> str:
+    """The URL of ``getJob`` for this job (spelled out: ``url_for`` walks every route)."""
+    return resource_url(request, f"/v1/jobs/{job_id}")
 
 
 def job_headers(request: Request, job: JobRecord) -> dict:

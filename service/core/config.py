@@ -66,7 +66,8 @@ class Settings(BaseSettings):
     api_key_file : Path or None
         A file of SHA-256 hex digests of accepted keys, one a line (``#`` comments allowed).
     metrics_require_key : bool
-        ``/metrics`` needs a key too (when keys are configured).
+        ``/metrics`` needs a key too when keys are configured (the default: its counters
+        describe every tenant's jobs). ``false`` opens it to an in-cluster scraper.
     allow_remote_without_keys : bool
         Needed to listen on a non-loopback address with no keys configured.
     rate_limit_per_s, rate_limit_burst : float, int
@@ -93,6 +94,18 @@ class Settings(BaseSettings):
         Empty (the default): SQLite in ``data_dir``. ``postgresql://user:pw@host:5432/db``:
         the job store in PostgreSQL, shared by every API replica that has the same URL (the
         data-directory lock is then not taken: replicas share ``data_dir`` on purpose).
+    public_base_url : str
+        The service's URL as clients reach it (``https://fixtures.example/api``), for
+        ``Location`` headers. Empty (the default): ``Location`` is a relative URL. The
+        ``Host`` header is never used for it.
+    trusted_proxies : list of str
+        Addresses of reverse proxies whose ``X-Forwarded-For`` / ``X-Forwarded-Proto`` are
+        believed (comma-separated or a JSON list). Empty (the default): none, so a client
+        cannot pick its own address (and rate-limit bucket) with a header.
+    auth_failure_rate_per_s, auth_failure_burst : float, int
+        Failed API-key checks allowed per client address: a token bucket, ``429`` with
+        ``Retry-After`` past it, so keys cannot be guessed at line rate. Active only when
+        keys are configured; ``0`` disables it.
     executor : str
         Where solves run: ``local`` (the default: ``workers`` processes of this machine) or
         a Dask scheduler address (``tcp://host:8786``). With Dask, ``data_dir`` must be one
@@ -120,7 +133,7 @@ class Settings(BaseSettings):
     log_format: Literal["json", "text"] = "json"
     api_keys: Annotated[list[str], NoDecode] = Field(default_factory=list, repr=False)
     api_key_file: Path | None = None
-    metrics_require_key: bool = False
+    metrics_require_key: bool = True
     allow_remote_without_keys: bool = False
     rate_limit_per_s: float = Field(default=0.0, ge=0)
     rate_limit_burst: int = Field(default=100, ge=1)
@@ -133,8 +146,12 @@ class Settings(BaseSettings):
     lease_s: float = Field(default=30.0, ge=1.0)
     database_url: str = Field(default="", repr=False)
     executor: str = "local"
+    public_base_url: str = ""
+    trusted_proxies: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    auth_failure_rate_per_s: float = Field(default=1.0, ge=0)
+    auth_failure_burst: int = Field(default=20, ge=1)
 
-    @field_validator("cors_origins", "api_keys", mode="before")
+    @field_validator("cors_origins", "api_keys", "trusted_proxies", mode="before")
     @classmethod
     def _split_origins(cls, value):
         # Environment variables are strings: accept "a,b" as well as a JSON list.
@@ -145,6 +162,13 @@ class Settings(BaseSettings):
 
                 return json.loads(text)
             return [part.strip() for part in text.split(",") if part.strip()]
+        return value
+
+    @field_validator("public_base_url")
+    @classmethod
+    def _check_public_base_url(cls, value: str) -> str:
+        if value and not value.startswith(("http://", "https://")):
+            raise ValueError(f"public_base_url must be empty or an http(s) URL, not {value!r}")
         return value
 
     @field_validator("executor")

@@ -34,7 +34,8 @@ def readyz(services: ServicesDep) -> JSONResponse:
     checks: dict[str, str] = {}
     ok = True
     if services.dispatcher.alive:
-        checks["pool"] = f"ok ({services.dispatcher.busy}/{services.settings.workers} busy)"
+        checks["pool"] = ("ok" if services.settings.api_key_hashes() else
+                          f"ok ({services.dispatcher.busy}/{services.settings.workers} busy)")
     else:
         ok, checks["pool"] = False, "the dispatcher thread is not running"
     try:
@@ -44,10 +45,13 @@ def readyz(services: ServicesDep) -> JSONResponse:
         ok, checks["database"] = False, f"not writable: {exc}"
     queued = services.queue.counts()[JobStatus.queued]
     limit = services.settings.queue_limit
+    # /readyz needs no key: with keys configured, the counts (what other tenants are doing)
+    # stay out of it; /metrics, behind a key, has them.
+    shown = "" if services.settings.api_key_hashes() else f" ({queued}/{limit} queued)"
     if queued < limit:
-        checks["queue"] = f"ok ({queued}/{limit} queued)"
+        checks["queue"] = f"ok{shown}"
     else:
-        ok, checks["queue"] = False, f"full ({queued}/{limit} queued)"
+        ok, checks["queue"] = False, f"full{shown}"
     if not ok:
         failing = ", ".join(k for k, v in checks.items() if not v.startswith("ok"))
         body = problem_body("not-ready", f"failing checks: {failing}", checks=checks)

@@ -83,12 +83,13 @@ async def solve(
         upload.discard()
         raise
     mesh, _ = await store_stl(services, upload, units)
-    job, _ = await to_thread.run_sync(submit_job, services, mesh.id, job_settings,
-                                      idempotency_key)
+    job, created = await to_thread.run_sync(submit_job, services, mesh.id, job_settings,
+                                            idempotency_key)
     deadline = time.monotonic() + wait
     while not job.finished and time.monotonic() < deadline:
         await anyio.sleep(min(_POLL_S, max(0.0, deadline - time.monotonic())))
         if await request.is_disconnected():
             break  # the job stays queued; only the wait is abandoned
         job = services.queue.require(job.id)  # a WAL read, as in GET /v1/jobs/{id}
-    return job_response(request, job, 200 if job.finished else 202)
+    return job_response(request, job, 200 if job.finished else 202,
+                        None if created else {"Idempotent-Replayed": "true"})
