@@ -17,6 +17,7 @@ import sys
 import uvicorn
 
 from .core.config import Settings
+from .core.connections import bounded_protocol
 from .core.logs import configure_logging
 from .main import create_app
 
@@ -79,6 +80,9 @@ def main() -> None:
         workers=1,
         # Long ?wait= requests must not hold a shutdown (and the job re-queue) for a minute.
         timeout_graceful_shutdown=5,
+        # Slow or silent clients cannot hold descriptors (see service.core.connections).
+        http=bounded_protocol(settings.connection_idle_s, settings.header_timeout_s,
+                              settings.max_connections),
         # X-Forwarded-* only from the proxies named in the settings (uvicorn would otherwise
         # believe any client on loopback, which is every client behind a local proxy).
         proxy_headers=bool(settings.trusted_proxies),

@@ -94,6 +94,14 @@ class Settings(BaseSettings):
         Empty (the default): SQLite in ``data_dir``. ``postgresql://user:pw@host:5432/db``:
         the job store in PostgreSQL, shared by every API replica that has the same URL (the
         data-directory lock is then not taken: replicas share ``data_dir`` on purpose).
+    connection_idle_s : float
+        A connection that owes the server bytes (headers or a body) and sends none for this
+        long is closed. Responses being streamed are never cut.
+    header_timeout_s : float
+        A request's headers must be complete this long after its first byte.
+    max_connections : int
+        Open connections at most (lowered to fit the descriptor limit, less a reserve);
+        one more gets ``503`` and is closed, and the open ones keep being served.
     public_base_url : str
         The service's URL as clients reach it (``https://fixtures.example/api``), for
         ``Location`` headers. Empty (the default): ``Location`` is a relative URL. The
@@ -146,6 +154,9 @@ class Settings(BaseSettings):
     lease_s: float = Field(default=30.0, ge=1.0)
     database_url: str = Field(default="", repr=False)
     executor: str = "local"
+    connection_idle_s: float = Field(default=15.0, gt=0)
+    header_timeout_s: float = Field(default=30.0, gt=0)
+    max_connections: int = Field(default=2000, ge=1)
     public_base_url: str = ""
     trusted_proxies: Annotated[list[str], NoDecode] = Field(default_factory=list)
     auth_failure_rate_per_s: float = Field(default=1.0, ge=0)
