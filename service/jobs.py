@@ -17,6 +17,7 @@ from enum import StrEnum
 from .core.db import Database
 from .core.problems import ProblemError, field_error, validation_problem
 from .core.security import current_owner
+from .quotas import Quotas, quota_problem
 
 __all__ = ["ACTIVE", "LEASE_S", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
 
@@ -95,6 +96,18 @@ class ClaimedJob:
     attempt: int
 
 
+#: Jobs running for the owner of queued row ``q``: the dispatcher takes the oldest job of the
+#: tenant with the fewest, so one tenant's backlog never holds another's first job for more
+#: than the run time of one job.
+_RUNNING_OF_OWNER = "(SELECT COUNT(*) FROM jobs r WHERE r.status = 'running' AND r.owner = q.owner)"
+#: Among tenants with as many running jobs, the one whose last start is oldest goes first
+#: (round robin): otherwise, with one worker, the tenant with the oldest backlog would always
+#: win the tie at zero running. COALESCE: NULLs sort first in SQLite but last in PostgreSQL.
+_LAST_START_OF_OWNER = ("(SELECT COALESCE(MAX(r.started_at), 0) FROM jobs r "
+                        "WHERE r.owner = q.owner)")
+_FAIR_ORDER = f"{_RUNNING_OF_OWNER}, {_LAST_START_OF_OWNER}, seq"
+
+
 class JobQueue:
     """Queue operations on the ``jobs`` table.
 
@@ -105,9 +118,10 @@ class JobQueue:
         Queued jobs beyond which :meth:`submit` refuses with ``503``.
     """
 
-    def __init__(self, db: Database, queue_limit: int):
+    def __init__(self, db: Database, queue_limit: int, quotas: Quotas | None = None):
         self.db = db
         self.queue_limit = queue_limit
+        self.quotas = quotas if quotas is not None else Quotas()
 
     # -- API side ---------------------------------------------------------------------------
     def submit(
@@ -153,6 +167,13 @@ class JobQueue:
             if held.fetchone() is None:
                 # Checked again inside the transaction: the mesh may have just been deleted.
                 raise validation_problem([field_error(["mesh_id"], f"no mesh with id {mesh_id}")])
+            mine = tx.execute("SELECT COUNT(*) FROM jobs WHERE status = 'queued' AND owner = ?",
+                              (owner or "",)).fetchone()[0]
+            if self.quotas.queued_jobs and mine >= self.quotas.queued_jobs:
+                raise quota_problem(
+                    "queued_jobs", self.quotas.queued_jobs, mine,
+                    f"this key has {mine} queued jobs, its quota is "
+                    f"{self.quotas.queued_jobs}; retry when some have started", retry_after_s=10)
             queued = tx.execute("SELECT COUNT(*) FROM jobs WHERE status = 'queued'").fetchone()[0]
             if queued >= self.queue_limit:
                 raise ProblemError(
@@ -246,7 +267,11 @@ class JobQueue:
 
     # -- dispatcher side --------------------------------------------------------------------
     def claim_next(self, runner: str = "", lease_s: float = LEASE_S) -> ClaimedJob | None:
-        """Mark the oldest queued job running (one more attempt) and return it.
+        """Mark the next queued job running (one more attempt) and return it.
+
+        The next job is the oldest of the tenant with the fewest running jobs (and below its
+        ``running_jobs`` quota; ties go to the tenant whose last start is oldest), so a
+        tenant's long backlog does not hold back the others.
 
         ``runner`` names the executor that takes it, and the attempt is leased to it for
         ``lease_s`` (see :meth:`renew`). On PostgreSQL several replicas claim at once: each
@@ -258,10 +283,10 @@ class JobQueue:
                 row = tx.execute(
                     "UPDATE jobs SET status = 'running', attempts = attempts + 1, "
                     "started_at = ?, progress = NULL, runner = ?, lease_until = ? "
-                    "WHERE id = (SELECT id FROM jobs WHERE status = 'queued' ORDER BY seq "
-                    "LIMIT 1 FOR UPDATE SKIP LOCKED) "
+                    f"WHERE id = (SELECT id FROM jobs q WHERE {self._fair_where()} "
+                    f"ORDER BY {_FAIR_ORDER} LIMIT 1 FOR UPDATE SKIP LOCKED) "
                     "RETURNING id, mesh_id, params, time_limit_s, attempts",
-                    (now, runner, now + lease_s),
+                    (now, runner, now + lease_s, *self._fair_args()),
                 ).fetchone()
             if row is None:
                 return None
@@ -269,7 +294,8 @@ class JobQueue:
                               row["time_limit_s"], row["attempts"])
         with self.db.transaction() as tx:
             row = tx.execute(
-                "SELECT * FROM jobs WHERE status = 'queued' ORDER BY seq LIMIT 1"
+                f"SELECT * FROM jobs q WHERE {self._fair_where()} "
+                f"ORDER BY {_FAIR_ORDER} LIMIT 1", self._fair_args()
             ).fetchone()
             if row is None:
                 return None
@@ -281,6 +307,14 @@ class JobQueue:
             )
         return ClaimedJob(row["id"], row["mesh_id"], json.loads(row["params"]),
                           row["time_limit_s"], attempt)
+
+    def _fair_where(self) -> str:
+        if self.quotas.running_jobs:
+            return f"q.status = 'queued' AND {_RUNNING_OF_OWNER} < ?"
+        return "q.status = 'queued'"
+
+    def _fair_args(self) -> tuple:
+        return (self.quotas.running_jobs,) if self.quotas.running_jobs else ()
 
     def renew(self, attempts: list[tuple[str, int]], lease_s: float = LEASE_S) -> None:
         """Extend the leases of running attempts ``(job_id, attempt)`` this executor holds."""

@@ -22,6 +22,7 @@ from pathlib import Path
 from .core.db import Database
 from .core.problems import ProblemError
 from .core.security import current_owner
+from .quotas import Quotas, check_stored_bytes
 from .uploads import ReceivedFile
 
 __all__ = ["MeshRecord", "MeshStore", "inspect_stl"]
@@ -95,12 +96,13 @@ class MeshStore:
     blob_dir : Path
     """
 
-    def __init__(self, db: Database, blob_dir: Path):
+    def __init__(self, db: Database, blob_dir: Path, quotas: Quotas | None = None):
         self.db = db
         self.blob_dir = Path(blob_dir)
+        self.quotas = quotas if quotas is not None else Quotas()
         # Serialises "row + blob" changes: a delete must not unlink a blob that a concurrent
         # upload of the same bytes has just re-created. One API process per data directory
-        # (the start-up lock in service.main guarantees it), so a thread lock suffices.
+        # (the data-directory lock taken in service.api.deps guarantees it), so a thread lock suffices.
         self._lock = threading.Lock()
 
     def blob_path(self, mesh_id: str) -> Path:
@@ -165,6 +167,13 @@ class MeshStore:
                     tx.execute("UPDATE mesh_owners SET units = ? WHERE mesh_id = ? AND owner = ?",
                                (units, mesh_id, owner))
                 return self._as_owner(mesh_id, owner), False
+            try:
+                # New to this tenant, so it counts against its quota even when another
+                # tenant's copy of the bytes is already stored.
+                check_stored_bytes(self.db.connect(), owner, upload.size, self.quotas)
+            except ProblemError:
+                upload.discard()
+                raise
             now = time.time()
             if exists:
                 upload.discard()

@@ -38,7 +38,7 @@ def _closed_by_server(sock: socket.socket, within: float) -> bool:
             chunk = sock.recv(65536)
             if not chunk:
                 return True
-    except (TimeoutError, socket.timeout):
+    except TimeoutError:
         return False
     except ConnectionResetError:
         return True
@@ -86,7 +86,7 @@ def test_connections_past_the_cap_get_503_and_open_ones_are_served(server):
             sock.settimeout(0.2)
             try:
                 refused += sock.recv(4096).startswith(b"HTTP/1.1 503")
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 pass
         assert refused >= 10, refused
         for _ in range(5):

@@ -79,8 +79,9 @@ def test_full_queue_is_503_with_retry_after_and_busy_mesh_cannot_be_deleted(serv
         full = c.post("/v1/jobs", json={"mesh_id": mesh_id, **FAST})
         assert full.status_code == 503 and int(full.headers["retry-after"]) > 0
         assert full.json()["type"] == "/problems/queue-full"
+        # A full queue is reported, but it is not this instance being unhealthy.
         ready = c.get("/readyz")
-        assert ready.status_code == 503 and ready.json()["checks"]["queue"].startswith("full")
+        assert ready.status_code == 200 and ready.json()["checks"]["queue"].startswith("full")
 
         busy = c.delete(f"/v1/meshes/{mesh_id}")
         assert busy.status_code == 409 and busy.json()["type"] == "/problems/mesh-in-use"

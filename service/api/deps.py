@@ -21,6 +21,7 @@ from ..core.db import Database, PostgresDatabase, open_database
 from ..core.metrics import ServiceMetrics
 from ..executors import Executor, make_executor
 from ..jobs import JobQueue, JobStatus
+from ..quotas import Quotas
 from ..storage import MeshStore
 
 __all__ = [
@@ -70,8 +71,8 @@ class Services:
         db = open_database(settings)
         db.migrate()
         metrics = ServiceMetrics()
-        store = MeshStore(db, settings.blob_dir)
-        queue = JobQueue(db, settings.queue_limit)
+        store = MeshStore(db, settings.blob_dir, Quotas.from_settings(settings))
+        queue = JobQueue(db, settings.queue_limit, Quotas.from_settings(settings))
         dispatcher = make_executor(settings, queue, store, metrics)
         services = cls(settings, db, store, queue, dispatcher, metrics,
                        anyio.CapacityLimiter(max(1, settings.workers)), lock_fd)

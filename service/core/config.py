@@ -94,6 +94,12 @@ class Settings(BaseSettings):
         Empty (the default): SQLite in ``data_dir``. ``postgresql://user:pw@host:5432/db``:
         the job store in PostgreSQL, shared by every API replica that has the same URL (the
         data-directory lock is then not taken: replicas share ``data_dir`` on purpose).
+    tenant_queued_jobs, tenant_running_jobs, tenant_stored_bytes : int
+        Per-key quotas (one tenant for everyone when no keys are configured): queued jobs
+        (``429 quota-exceeded`` past it), jobs running at once (the dispatcher then takes
+        other tenants' jobs first; ``0``: as many as there are workers) and bytes stored
+        (meshes and results; ``429`` for the upload that would exceed it). The dispatcher
+        always takes the next job from the tenant with the fewest running jobs.
     connection_idle_s : float
         A connection that owes the server bytes (headers or a body) and sends none for this
         long is closed. Responses being streamed are never cut.
@@ -154,6 +160,9 @@ class Settings(BaseSettings):
     lease_s: float = Field(default=30.0, ge=1.0)
     database_url: str = Field(default="", repr=False)
     executor: str = "local"
+    tenant_queued_jobs: int = Field(default=200, ge=0)
+    tenant_running_jobs: int = Field(default=0, ge=0)
+    tenant_stored_bytes: int = Field(default=10 * 1024**3, ge=0)
     connection_idle_s: float = Field(default=15.0, gt=0)
     header_timeout_s: float = Field(default=30.0, gt=0)
     max_connections: int = Field(default=2000, ge=1)

@@ -114,6 +114,9 @@ _INDEXES = [
     "CREATE INDEX IF NOT EXISTS jobs_status_seq ON jobs (status, seq)",
     "CREATE INDEX IF NOT EXISTS jobs_mesh_seq ON jobs (mesh_id, seq)",
     "CREATE INDEX IF NOT EXISTS jobs_owner_seq ON jobs (owner, seq)",
+    # The dispatcher counts each tenant's running jobs (fair share, quotas).
+    "CREATE INDEX IF NOT EXISTS jobs_status_owner ON jobs (status, owner)",
+    "CREATE INDEX IF NOT EXISTS jobs_owner_started ON jobs (owner, started_at)",
 ]
 
 #: The advisory lock that serialises PostgreSQL write transactions the way SQLite's

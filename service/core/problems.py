@@ -92,6 +92,10 @@ PROBLEM_TYPES: dict[str, ProblemType] = {
         ProblemType("json-too-deep", 422, "JSON nested too deeply",
                     "The JSON body nests arrays and objects deeper than the service's "
                     "max_json_depth setting."),
+        ProblemType("quota-exceeded", 429, "Quota exceeded",
+                    "A per-key quota is used up: 'quota' names it (queued_jobs or "
+                    "stored_bytes), 'limit' and 'usage' give the numbers. Retry after "
+                    "Retry-After, or free some (finish or cancel jobs, delete meshes)."),
         ProblemType("rate-limited", 429, "Too many requests",
                     "This API key sent more requests than its rate limit allows; retry after "
                     "the Retry-After delay."),

@@ -30,7 +30,7 @@ def healthz() -> dict:
     responses=problem_responses("not-ready"),
 )
 def readyz(services: ServicesDep) -> JSONResponse:
-    """Ready for work: dispatcher alive, database writable, queue below its limit."""
+    """Ready for work: this instance's dispatcher is alive and its database writable."""
     checks: dict[str, str] = {}
     ok = True
     if services.dispatcher.alive:
@@ -43,15 +43,14 @@ def readyz(services: ServicesDep) -> JSONResponse:
         checks["database"] = "ok"
     except Exception as exc:  # any failure here means "not ready", whatever its type
         ok, checks["database"] = False, f"not writable: {exc}"
+    # The queue is reported, not judged: a full queue (one tenant's backlog, say) is not
+    # this instance being unhealthy, and a load balancer must not take it out for it.
+    # /readyz needs no key: with keys configured the counts (what other tenants are doing)
+    # stay out of it; /metrics, behind a key, has them.
     queued = services.queue.counts()[JobStatus.queued]
     limit = services.settings.queue_limit
-    # /readyz needs no key: with keys configured, the counts (what other tenants are doing)
-    # stay out of it; /metrics, behind a key, has them.
     shown = "" if services.settings.api_key_hashes() else f" ({queued}/{limit} queued)"
-    if queued < limit:
-        checks["queue"] = f"ok{shown}"
-    else:
-        ok, checks["queue"] = False, f"full{shown}"
+    checks["queue"] = f"{'ok' if queued < limit else 'full'}{shown}"
     if not ok:
         failing = ", ".join(k for k, v in checks.items() if not v.startswith("ok"))
         body = problem_body("not-ready", f"failing checks: {failing}", checks=checks)
