@@ -1,7 +1,10 @@
 """User constraints: forbidden regions, approach cones and contacts fixed beforehand.
 
 Forbidden candidates are erased from the candidate set, as section 3.4 says; fixed contacts
-become extra wrenches that every fixture contains and no algorithm moves.
+become extra wrenches that every fixture contains and no algorithm moves. A candidate meets a
+forbidden box or sphere when any point of its triangle does (exact tests in
+:mod:`fixture_core.trigeom`); triangles on a shape's boundary are split first
+(:func:`refine_for_forbidden`) so that contacts can still come close to it.
 """
 
 from __future__ import annotations
@@ -11,12 +14,21 @@ from dataclasses import dataclass
 import numpy as np
 from trimesh.triangles import closest_point
 
-from .contacts import ContactSet
+from .contacts import ContactSet, refine_around
 from .errors import InvalidParameterError, SnapError
 from .part import Part
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
+from .trigeom import (
+    triangles_in_box,
+    triangles_in_sphere,
+    triangles_meet_box,
+    triangles_meet_sphere,
+)
 
-__all__ = ["FixedContacts", "allowed_candidates", "resolve_fixed"]
+__all__ = ["FixedContacts", "allowed_candidates", "refine_for_forbidden", "resolve_fixed"]
+
+#: Rounds of 1 -> 4 splitting of triangles that straddle a forbidden box or sphere.
+FORBIDDEN_REFINE_ROUNDS = 3
 
 
 def _vec3(value, what: str) -> np.ndarray:
@@ -45,7 +57,49 @@ def _face_indices(faces, part: Part, what: str) -> np.ndarray:
     return idx
 
 
-def allowed_candidates(cs: ContactSet, part: Part, forbidden: dict | None) -> np.ndarray:
+def _shapes(forbidden: dict) -> tuple[list, list]:
+    """The forbidden boxes ``[(lo, hi)]`` and spheres ``[(center, radius)]``, checked."""
+    boxes, spheres = [], []
+    for i, box in enumerate(forbidden.get("boxes") or []):
+        lo = _vec3(box.get("min"), f"forbidden.boxes[{i}].min")
+        hi = _vec3(box.get("max"), f"forbidden.boxes[{i}].max")
+        if np.any(lo > hi):
+            raise InvalidParameterError(
+                f"forbidden.boxes[{i}]: min {lo.tolist()} exceeds max {hi.tolist()}",
+                parameter=f"forbidden.boxes[{i}]",
+            )
+        boxes.append((lo, hi))
+    for i, sph in enumerate(forbidden.get("spheres") or []):
+        c = _vec3(sph.get("center"), f"forbidden.spheres[{i}].center")
+        r = float(sph.get("radius", -1))
+        if not r > 0 or not np.isfinite(r):
+            raise InvalidParameterError(
+                f"forbidden.spheres[{i}].radius must be positive, got {sph.get('radius')!r}",
+                parameter=f"forbidden.spheres[{i}].radius",
+            )
+        spheres.append((c, r))
+    return boxes, spheres
+
+
+def _meeting(tri: np.ndarray, boxes, spheres, margin: float):
+    """Per triangle: meets some shape, and lies entirely inside one shape. (N,) bool each."""
+    meets = np.zeros(len(tri), bool)
+    within = np.zeros(len(tri), bool)
+    for lo, hi in boxes:
+        m = triangles_meet_box(tri, lo, hi, margin)
+        meets |= m
+        within[m] |= triangles_in_box(tri[m], lo, hi)
+    for c, r in spheres:
+        m = triangles_meet_sphere(tri, c, r, margin)
+        meets |= m
+        within[m] |= triangles_in_sphere(tri[m], c, r)
+    return meets, within
+
+
+def allowed_candidates(
+    cs: ContactSet, part: Part, forbidden: dict | None,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+) -> np.ndarray:
     """Mask of the candidates a contact may use.
 
     Parameters
@@ -54,10 +108,17 @@ def allowed_candidates(cs: ContactSet, part: Part, forbidden: dict | None) -> np
     part : Part
     forbidden : dict or None
         ``faces``: input face indices; ``boxes``: ``[{"min": xyz, "max": xyz}]``;
-        ``spheres``: ``[{"center": xyz, "radius": r}]`` (a candidate is forbidden when its
-        centroid or a corner lies inside); ``cones``: ``[{"direction": xyz, "angle_deg": t}]``,
-        approach cones: when given, a candidate is allowed only if its inward normal is within
-        ``t`` of one of the directions (e.g. clamps from above: direction ``(0, 0, -1)``).
+        ``spheres``: ``[{"center": xyz, "radius": r}]``. A candidate is forbidden when any
+        point of its triangle meets a box or a sphere (exact tests, see
+        :mod:`fixture_core.trigeom`). Boxes and spheres are closed: touching counts as
+        meeting, and they are grown by ``tolerances.merge(part.size)`` against rounding.
+        ``cones``: ``[{"direction": xyz, "angle_deg": t}]``, approach cones: when given, a
+        candidate is allowed only if its inward normal (one per triangle, so the test holds
+        for every point of it) is within ``t`` of one of the directions (e.g. clamps from
+        above: direction ``(0, 0, -1)``). Triangles that straddle a box or sphere are
+        forbidden whole; :func:`refine_for_forbidden` splits them first so that their parts
+        outside stay usable.
+    tolerances : Tolerances
 
     Returns
     -------
@@ -75,28 +136,10 @@ def allowed_candidates(cs: ContactSet, part: Part, forbidden: dict | None) -> np
     faces = _face_indices(forbidden.get("faces") or [], part, "forbidden.faces")
     if len(faces):
         allowed &= ~np.isin(cs.source_face, faces)
-    corners = cs.vertices[cs.faces]  # (N, 3, 3)
-    probe = np.concatenate([cs.points[:, None, :], corners], axis=1)  # (N, 4, 3)
-    for i, box in enumerate(forbidden.get("boxes") or []):
-        lo = _vec3(box.get("min"), f"forbidden.boxes[{i}].min")
-        hi = _vec3(box.get("max"), f"forbidden.boxes[{i}].max")
-        if np.any(lo > hi):
-            raise InvalidParameterError(
-                f"forbidden.boxes[{i}]: min {lo.tolist()} exceeds max {hi.tolist()}",
-                parameter=f"forbidden.boxes[{i}]",
-            )
-        inside = np.all((probe >= lo) & (probe <= hi), axis=2).any(axis=1)
-        allowed &= ~inside
-    for i, sph in enumerate(forbidden.get("spheres") or []):
-        c = _vec3(sph.get("center"), f"forbidden.spheres[{i}].center")
-        r = float(sph.get("radius", -1))
-        if not r > 0 or not np.isfinite(r):
-            raise InvalidParameterError(
-                f"forbidden.spheres[{i}].radius must be positive, got {sph.get('radius')!r}",
-                parameter=f"forbidden.spheres[{i}].radius",
-            )
-        inside = (np.sum((probe - c) ** 2, axis=2) <= r * r).any(axis=1)
-        allowed &= ~inside
+    boxes, spheres = _shapes(forbidden)
+    if boxes or spheres:
+        meets, _ = _meeting(cs.vertices[cs.faces], boxes, spheres, tolerances.merge(part.size))
+        allowed &= ~meets
     cones = forbidden.get("cones") or []
     if cones:
         in_any = np.zeros(len(cs), bool)
@@ -116,6 +159,62 @@ def allowed_candidates(cs: ContactSet, part: Part, forbidden: dict | None) -> np
             in_any |= cos >= np.cos(np.radians(angle)) - 1e-12
         allowed &= in_any
     return allowed
+
+
+def refine_for_forbidden(
+    cs: ContactSet, part: Part, forbidden: dict | None,
+    tolerances: Tolerances = DEFAULT_TOLERANCES,
+    rounds: int = FORBIDDEN_REFINE_ROUNDS,
+) -> ContactSet:
+    """The contact set with triangles that straddle a forbidden box or sphere split.
+
+    A triangle that meets a box or sphere without lying inside it is forbidden whole by
+    :func:`allowed_candidates`, which would keep contacts (and regions) up to a triangle's
+    size away from the shape. Such triangles are split 1 -> 4 (:func:`refine_around`, which
+    keeps the mesh conforming and every candidate's ``source_face``), and their straddling
+    children again, ``rounds`` times: the allowed part then reaches within about
+    ``h / 2**rounds`` of the shape. The children that still straddle stay forbidden. A
+    triangle is not split once its longest edge is below ``h / 2**rounds`` (``h`` the
+    contact mesh's ``max_edge``, or the median longest edge when the input was not refined),
+    and a round that would more than double the original number of candidates is not done.
+
+    Parameters
+    ----------
+    cs : ContactSet
+    part : Part
+    forbidden : dict or None
+        As for :func:`allowed_candidates`; only boxes and spheres cause splits.
+    tolerances : Tolerances
+    rounds : int
+
+    Returns
+    -------
+    ContactSet
+        ``cs`` itself when nothing straddles.
+    """
+    if not forbidden:
+        return cs
+    boxes, spheres = _shapes(forbidden)
+    if not (boxes or spheres):
+        return cs
+    margin = tolerances.merge(part.size)
+    budget = 2 * len(cs)
+    tri = cs.vertices[cs.faces]
+    longest = np.sqrt(np.max(np.sum((tri[:, [1, 2, 0]] - tri) ** 2, axis=2), axis=1))
+    h = cs.max_edge if np.isfinite(cs.max_edge) else float(np.median(longest))
+    floor = h / 2.0**rounds
+    for _ in range(rounds):
+        tri = cs.vertices[cs.faces]
+        meets, within = _meeting(tri, boxes, spheres, margin)
+        longest = np.sqrt(np.max(np.sum((tri[:, [1, 2, 0]] - tri) ** 2, axis=2), axis=1))
+        straddle = np.flatnonzero(meets & ~within & cs.offerable & (longest > floor))
+        if not len(straddle):
+            break
+        new_cs, _ = refine_around(cs, straddle)
+        if len(new_cs) > budget:
+            break
+        cs = new_cs
+    return cs
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from .constraints import allowed_candidates, resolve_fixed
+from .constraints import allowed_candidates, refine_for_forbidden, resolve_fixed
 from .contacts import build_contact_set, refine_around
 from .errors import InvalidParameterError, NoFormClosureError, SolveCancelled
 from .feasibility import infeasibility_certificate, weakest_twist
@@ -210,6 +210,9 @@ def solve(
     clock.lap("load")
     report("contact_set", 0)
     cs = build_contact_set(part, params["max_edge"], params["target_candidates"], tolerances)
+    if params["max_edge"] is None or np.isfinite(params["max_edge"]):
+        # Triangles across a forbidden box or sphere are split, so contacts can come close.
+        cs = refine_for_forbidden(cs, part, forbidden, tolerances)
     center = part.center_of_mass
     L = params["torque_scale"] or default_torque_scale(cs.points, center)
     Wc, allowed, fx, W = _rows(cs, part, fixed, forbidden, center, L, tolerances)
@@ -468,7 +471,7 @@ def _rows(cs, part, fixed, forbidden, center, L, tolerances):
     contacts' (row ``N + j`` is fixed contact ``j``).
     """
     Wc = wrenches(cs.points, cs.normals, center, L)
-    allowed = allowed_candidates(cs, part, forbidden)
+    allowed = allowed_candidates(cs, part, forbidden, tolerances)
     fx = resolve_fixed(fixed or (), part, cs, tolerances)
     W = np.vstack([Wc, wrenches(fx.points, fx.normals, center, L)]) if len(fx) else Wc
     return Wc, allowed, fx, W
