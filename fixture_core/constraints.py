@@ -85,14 +85,19 @@ def _meeting(tri: np.ndarray, boxes, spheres, margin: float):
     """Per triangle: meets some shape, and lies entirely inside one shape. (N,) bool each."""
     meets = np.zeros(len(tri), bool)
     within = np.zeros(len(tri), bool)
-    for lo, hi in boxes:
-        m = triangles_meet_box(tri, lo, hi, margin)
-        meets |= m
-        within[m] |= triangles_in_box(tri[m], lo, hi)
-    for c, r in spheres:
-        m = triangles_meet_sphere(tri, c, r, margin)
-        meets |= m
-        within[m] |= triangles_in_sphere(tri[m], c, r)
+    # Bounding boxes once for all shapes: each shape then tests only the few triangles
+    # whose bounding boxes reach it.
+    tmin, tmax = tri.min(axis=1), tri.max(axis=1)
+    tests = [(lo, hi, triangles_meet_box, triangles_in_box, (lo, hi)) for lo, hi in boxes]
+    tests += [(c - r, c + r, triangles_meet_sphere, triangles_in_sphere, (c, r))
+              for c, r in spheres]
+    for lo, hi, meet, inside, shape in tests:
+        near = np.flatnonzero(np.all((tmin <= hi + margin) & (tmax >= lo - margin), axis=1))
+        if not len(near):
+            continue
+        hit = near[meet(tri[near], *shape, margin=margin)]
+        meets[hit] = True
+        within[hit] |= inside(tri[hit], *shape)
     return meets, within
 
 
@@ -176,7 +181,8 @@ def refine_for_forbidden(
     ``h / 2**rounds`` of the shape. The children that still straddle stay forbidden. A
     triangle is not split once its longest edge is below ``h / 2**rounds`` (``h`` the
     contact mesh's ``max_edge``, or the median longest edge when the input was not refined),
-    and a round that would more than double the original number of candidates is not done.
+    and a round that would make more than 1.5 times the original number of candidates is
+    not done.
 
     Parameters
     ----------
@@ -198,7 +204,9 @@ def refine_for_forbidden(
     if not (boxes or spheres):
         return cs
     margin = tolerances.merge(part.size)
-    budget = 2 * len(cs)
+    # Each round about doubles the triangles along a shape's boundary: the budget keeps many
+    # shapes of about the mesh size from more than doubling the solve's work.
+    budget = int(1.5 * len(cs))
     tri = cs.vertices[cs.faces]
     longest = np.sqrt(np.max(np.sum((tri[:, [1, 2, 0]] - tri) ** 2, axis=2), axis=1))
     h = cs.max_edge if np.isfinite(cs.max_edge) else float(np.median(longest))

@@ -392,3 +392,21 @@ def test_approach_cones_hold_on_every_used_triangle(bracket_part):
     assert np.all(cos.max(axis=1) >= np.cos(np.radians(10)) - 1e-9)
     for c in r.to_dict()["fixture"]["contacts"]:
         assert max(np.dot(c["normal"], d) for d in dirs) >= np.cos(np.radians(10)) - 1e-9
+
+
+def test_splitting_is_bounded(box_part):
+    """Many shapes of about the mesh size: at most 1.5x the candidates, file order kept."""
+    cs0 = build_contact_set(box_part, target_candidates=3000)
+    rng = np.random.default_rng(6)
+    centers = cs0.points[rng.choice(len(cs0), 40, replace=False)]
+    forbidden = {"spheres": [{"center": c.tolist(), "radius": 0.08} for c in centers]}
+    cs = refine_for_forbidden(cs0, box_part, forbidden)
+    assert len(cs0) < len(cs) <= 1.5 * len(cs0)
+    # Children lie in their source face: every corner on the file triangle's plane.
+    file_to_mesh = {int(f): k for k, f in enumerate(box_part.face_map)}
+    src = box_part.mesh.triangles[[file_to_mesh[int(f)] for f in cs.source_face]]
+    n = np.cross(src[:, 1] - src[:, 0], src[:, 2] - src[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    off = np.einsum("nvj,nj->nv", cs.vertices[cs.faces] - src[:, :1], n)
+    assert np.abs(off).max() < 1e-12
+    assert np.abs(cs.areas.sum() - cs0.areas.sum()) < 1e-9 * cs0.areas.sum()
