@@ -16,6 +16,8 @@ from fixture_core.constraints import allowed_candidates, refine_for_forbidden
 from fixture_core.contacts import build_contact_set
 from fixture_core.trigeom import closest_points, triangles_meet_box, triangles_meet_sphere
 
+from .conftest import SHARED_MESHES, needs_shared
+
 # ---------------------------------------------------------------- independent geometry
 
 
@@ -289,14 +291,13 @@ def _missed_by_probes(triangles, boxes):
     return out
 
 
-@pytest.mark.parametrize("which", ["bracket_part", "box_part"])
-def test_random_realistic_boxes(request, which):
-    part = request.getfixturevalue(which)
-    opts = dict(target_candidates=3000, upper_bound=False, restarts=2, kicks=5, alpha=0.5)
+def _check_realistic_boxes(part, seeds, target_candidates=3000):
+    opts = dict(target_candidates=target_candidates, upper_bound=False, restarts=2, kicks=5,
+                alpha=0.5)
     plain = fc.solve(part, **opts)
     plain_tris, _ = used_triangles(plain)
     missed = 0
-    for seed in range(4):
+    for seed in range(seeds):
         rng = np.random.default_rng([3, seed])
         forbidden = {"boxes": _realistic_boxes(part, plain, rng, 6)}
         # How many triangles the old centroid-and-corner test would have let through.
@@ -313,6 +314,20 @@ def test_random_realistic_boxes(request, which):
             assert any(meets_box(t, np.asarray(b["min"]), np.asarray(b["max"]))
                        for b in forbidden["boxes"])
     assert missed > 0, "no box needed the exact test: the cases do not test it"
+
+
+@pytest.mark.parametrize("which", ["bracket_part", "box_part"])
+def test_random_realistic_boxes(request, which):
+    _check_realistic_boxes(request.getfixturevalue(which), seeds=4)
+
+
+@needs_shared
+@pytest.mark.parametrize("name", ["featuretype.stl", "idler_riser.stl", "nist_ctc03.stl"])
+def test_random_realistic_boxes_on_shared_meshes(name):
+    path = SHARED_MESHES / name
+    if not path.is_file():
+        pytest.skip(f"{path} not found")
+    _check_realistic_boxes(fc.load_part(path.read_bytes()), seeds=2, target_candidates=5000)
 
 
 def test_random_realistic_spheres_on_the_paper_box(box_part):
