@@ -425,3 +425,15 @@ def test_splitting_is_bounded(box_part):
     off = np.einsum("nvj,nj->nv", cs.vertices[cs.faces] - src[:, :1], n)
     assert np.abs(off).max() < 1e-12
     assert np.abs(cs.areas.sum() - cs0.areas.sum()) < 1e-9 * cs0.areas.sum()
+
+
+def test_input_triangles_kept_with_max_edge_inf(box_part):
+    """``max_edge=inf`` keeps the input triangles: straddlers are forbidden whole, not split."""
+    rng = np.random.default_rng(7)
+    tri = box_part.mesh.triangles[rng.choice(len(box_part.mesh.faces), 5, replace=False)]
+    spheres = [{"center": interior_point(t, rng).tolist(), "radius": 0.05 * inradius(t)}
+               for t in tri]
+    r = fc.solve(box_part, forbidden={"spheres": spheres}, max_edge=float("inf"), restarts=1,
+                 kicks=0, upper_bound=False)
+    assert r.frame.candidate_count == len(box_part.mesh.faces)
+    assert_clear(r, {"spheres": spheres}, rng)
