@@ -11,6 +11,7 @@ __all__ = [
     "FixtureError",
     "InvalidMeshError",
     "InvalidParameterError",
+    "MultipleBodiesError",
     "NoFormClosureError",
     "SnapError",
     "SolveCancelled",
@@ -53,6 +54,23 @@ class InvalidParameterError(FixtureError):
     def __init__(self, message: str, parameter: str, **details):
         super().__init__(message, parameter=parameter, **details)
         self.parameter = parameter
+
+
+class MultipleBodiesError(FixtureError):
+    """The file holds several bodies and the call did not say which to solve.
+
+    ``bodies`` lists each (largest first, at most 100): ``index``, ``triangles``, ``faces``
+    (first and last file index, count), ``watertight``, ``volume``, ``area``,
+    ``bounding_box``, ``center_of_mass``; ``count`` is the number of bodies. Pass
+    ``body=<index>`` to solve one, or ``bodies="rigid"`` for a rigid assembly.
+    """
+
+    code = "multiple-bodies"
+
+    def __init__(self, message: str, count: int, bodies: list, **details):
+        super().__init__(message, count=count, bodies=bodies, parameter="body", **details)
+        self.count = count
+        self.bodies = bodies
 
 
 class SnapError(InvalidParameterError):

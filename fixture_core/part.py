@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
+from .bodies import bodies_warning, label_bodies
 from .errors import InvalidMeshError
 from .stl import parse_stl
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
@@ -42,7 +43,8 @@ class Part:
     winding_repaired : bool
         Some faces were flipped to make the winding consistent or outward.
     bodies : int
-        Connected components (more than one is fixtured as one rigid part, with a warning).
+        Connected components (see :mod:`fixture_core.bodies`): a solve refuses more than
+        one unless it is told ``body=<index>`` or ``bodies="rigid"``.
     center_of_mass : (3,) float64
         Of the solid when watertight, else the area-weighted surface centroid.
     volume : float or None
@@ -50,6 +52,11 @@ class Part:
     size : float
         Bounding-box diagonal, the length scale of every tolerance.
     warnings : tuple of str
+    body_of : (F,) int64
+        Body index of each mesh face, 0 the largest (see :mod:`fixture_core.bodies`).
+    body_table : tuple of dict
+        Each body (at most :data:`fixture_core.bodies.MAX_LISTED_BODIES`): triangles,
+        file face range, watertight, volume, area, bounding box, centre of mass.
     """
 
     mesh: trimesh.Trimesh
@@ -65,6 +72,8 @@ class Part:
     volume: float | None
     size: float
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    body_of: np.ndarray | None = None
+    body_table: tuple = ()
 
     @property
     def dropped(self) -> int:
@@ -85,6 +94,7 @@ class Part:
             "watertight": self.watertight,
             "winding_repaired": self.winding_repaired,
             "bodies": self.bodies,
+            "body_details": [dict(b) for b in self.body_table],
             "bounding_box": {
                 "min": [float(x) for x in self.bounds[0]],
                 "max": [float(x) for x in self.bounds[1]],
@@ -208,7 +218,18 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
             "the mesh is not watertight: the reference point is the area-weighted surface "
             "centroid, not the centre of mass, and inward normals are a best guess"
         )
-    face_map = np.flatnonzero(keep).astype(np.int64)
+    body_of, body_table = label_bodies(mesh.faces, mesh.vertices, face_map_of(keep))
+    inward = np.zeros(len(mesh.faces), bool)
+    for b in body_table:
+        if b["watertight"] and _signed_volume(mesh, body_of == b["index"]) < 0:
+            # One closed body of several wound inward: flip it alone, so that every closed
+            # body's normals point out of it (the whole-mesh volume cannot tell).
+            inward |= body_of == b["index"]
+    if inward.any():
+        faces_now = mesh.faces.copy()
+        faces_now[inward] = faces_now[inward][:, ::-1]
+        mesh.faces = faces_now  # the table does not depend on the winding
+    face_map = face_map_of(keep)
     flipped = np.any(np.sort(before, 1) != np.sort(mesh.faces, 1), axis=1)
     assert not flipped.any(), "winding repair must not reorder faces"
     changed = int(np.any(before != mesh.faces, axis=1).sum())
@@ -216,11 +237,9 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     if winding_repaired:
         what = "inconsistent" if not winding_ok else "inverted (pointing inward)"
         warnings.append(f"winding was {what}: {changed} triangles flipped")
-    bodies = int(mesh.body_count)
+    bodies = int(body_of.max()) + 1
     if bodies > 1:
-        warnings.append(
-            f"the mesh has {bodies} disconnected bodies; they are fixtured as one rigid part"
-        )
+        warnings.append(bodies_warning(bodies))
     if watertight:
         com = np.asarray(mesh.center_mass, dtype=np.float64)
         volume = float(mesh.volume)
@@ -241,7 +260,19 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         volume=volume,
         size=size,
         warnings=tuple(warnings),
+        body_of=body_of,
+        body_table=tuple(body_table),
     )
+
+
+def face_map_of(keep: np.ndarray) -> np.ndarray:
+    """File triangle index of each kept face."""
+    return np.flatnonzero(keep).astype(np.int64)
+
+
+def _signed_volume(mesh: trimesh.Trimesh, sel: np.ndarray) -> float:
+    tri = np.asarray(mesh.vertices)[mesh.faces[sel]]
+    return float(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0)
 
 
 def _watertight(faces: np.ndarray) -> bool:

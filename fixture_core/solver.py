@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 
+from .bodies import BODY_MODES, bodies_warning, select_body
 from .constraints import allowed_candidates, resolve_fixed
 from .contacts import build_contact_set, refine_around
 from .errors import InvalidParameterError, NoFormClosureError, SolveCancelled
@@ -65,7 +66,7 @@ def _float(name, value, lo=-math.inf, hi=math.inf, open_lo=False, open_hi=False,
 def validate_params(
     contacts=7, alpha=0.75, restarts=5, kicks=20, alternatives=0, seed=0, method="exact",
     min_distance=0.0, torque_scale=None, target_candidates=20_000, max_edge=None,
-    min_quality=0.05, zones="proven", fixed=(), **_ignored,
+    min_quality=0.05, zones="proven", fixed=(), body=None, bodies="one", **_ignored,
 ) -> dict:
     """Check the scalar parameters of :func:`solve` without a mesh; return them normalised.
 
@@ -101,7 +102,17 @@ def validate_params(
         )
     if fixed is not None and len(fixed) > 6:
         raise InvalidParameterError(f"at most 6 contacts can be fixed, got {len(fixed)}", parameter="fixed")
+    if bodies not in BODY_MODES:
+        raise InvalidParameterError(f"bodies must be one of {list(BODY_MODES)}, got {bodies!r}",
+                                    parameter="bodies")
+    if body is not None:
+        out["body"] = _int("body", body, 0, 2**31 - 1)
+        if bodies == "rigid":
+            raise InvalidParameterError(
+                f"body={body} solves one body, bodies='rigid' all of them: pass one of the two",
+                parameter="body")
     out["method"], out["zones"] = method, zones
+    out["body"], out["bodies"] = out.get("body"), bodies
     return out
 
 
@@ -140,6 +151,8 @@ def solve(
     upper_bound: bool = True,
     min_quality: float = 0.05,
     zones: str = "proven",
+    body: int | None = None,
+    bodies: str = "one",
     progress=None,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     max_triangles: int | None = None,
@@ -180,6 +193,13 @@ def solve(
         Below this best quality the part is reported as nearly symmetric.
     zones : {"proven", "paper"}
         ICR zones with fixed contacts (see :mod:`fixture_core.regions`).
+    body : int, optional
+        Solve this body of a file with several (index in ``part.body_table``, largest
+        first): its faces keep their file indices, the other bodies' faces are forbidden,
+        and the wrenches are about its own centre of mass (:mod:`fixture_core.bodies`).
+    bodies : {"one", "rigid"}
+        ``"one"`` refuses a file with several bodies (:class:`MultipleBodiesError`, listing
+        them) unless ``body`` is given; ``"rigid"`` solves them as one rigid assembly.
     progress : callable, optional
         ``progress(phase, iteration, best_quality)``; returning True stops the solver with
         :class:`SolveCancelled`.
@@ -193,7 +213,7 @@ def solve(
         seed=seed,
         method=method, min_distance=min_distance, torque_scale=torque_scale,
         target_candidates=target_candidates, max_edge=max_edge, min_quality=min_quality,
-        zones=zones, fixed=fixed or (),
+        zones=zones, fixed=fixed or (), body=body, bodies=bodies,
     )
     clock = _Clock()
     best_so_far = [None]
@@ -207,12 +227,20 @@ def solve(
 
     report("load", 0)
     part = load_part(source, tolerances, max_triangles)
+    choice = select_body(part, params["body"], params["bodies"])
+    body_faces = None if choice is None else choice.keep
     clock.lap("load")
     report("contact_set", 0)
     cs = build_contact_set(part, params["max_edge"], params["target_candidates"], tolerances)
-    center = part.center_of_mass
-    L = params["torque_scale"] or default_torque_scale(cs.points, center)
-    Wc, allowed, fx, W = _rows(cs, part, fixed, forbidden, center, L, tolerances)
+    center = part.center_of_mass if choice is None else choice.center_of_mass
+    mine = cs.points if body_faces is None else cs.points[body_faces[cs.source_face]]
+    L = params["torque_scale"] or default_torque_scale(mine, center)
+    Wc, allowed, fx, W = _rows(cs, part, fixed, forbidden, center, L, tolerances, body_faces)
+    if body_faces is not None and not body_faces[fx.faces].all():
+        elsewhere = sorted(int(f) for f in fx.faces if not body_faces[int(f)])
+        raise InvalidParameterError(
+            f"fixed contacts on faces {elsewhere} of another body than body={choice.index}",
+            parameter="fixed", faces=elsewhere)
     forbidden_faces = set((forbidden or {}).get("faces") or [])
     clash = sorted(int(f) for f in fx.faces if int(f) in forbidden_faces)
     if clash:
@@ -380,7 +408,7 @@ def solve(
         init_idx = _remap(init_idx, child, old_n, N)
         alt_idx = [_remap(a, child, old_n, N) for a in alt_idx]
         cs = new_cs
-        Wc, allowed, fx, W = _rows(cs, part, fixed, forbidden, center, L, tolerances)
+        Wc, allowed, fx, W = _rows(cs, part, fixed, forbidden, center, L, tolerances, body_faces)
         pool = np.flatnonzero(allowed)
         fixed_rows = N + np.arange(k)
         usable = np.r_[pool, fixed_rows]
@@ -421,7 +449,14 @@ def solve(
     elif upper_bound:
         ub_info = {"method": "not computed: section 2.3 states the limit for 7 contacts"}
 
-    warnings = list(part.warnings)
+    warnings = [w for w in part.warnings if w != bodies_warning(part.bodies)]
+    if choice is not None:
+        warnings.append(
+            f"body {choice.index} of the file's {choice.count} bodies was solved: the other "
+            f"bodies' faces are forbidden, and the wrenches are about this body's centre of mass")
+    elif part.bodies > 1:
+        warnings.append(f"the file's {part.bodies} bodies were fixtured as one rigid assembly "
+                        f"(bodies='rigid')")
     if fixture.quality < params["min_quality"]:
         warnings.append(
             f"nearly symmetric: the best quality {fixture.quality:.4g} is below min_quality "
@@ -453,22 +488,28 @@ def solve(
         "upper_bound": ub_info,
         "coarse_to_fine": bool(len(pool) > 2 * COARSE_CANDIDATES),
         "quality_history": [float(q) for q in best.history],
+        "body": {"bodies": part.bodies, "mode": params["bodies"],
+                 "index": None if choice is None else choice.index},
     }
     frame = Frame(tuple(center), float(L), N, cs.max_edge,
-                  "center_of_mass" if part.watertight else "surface_centroid")
+                  "center_of_mass" if (part.watertight if choice is None else choice.watertight)
+                  else "surface_centroid")
     return FixtureResult(fixture, initial, tuple(alts), icr, ub, frame, tuple(warnings), stats,
                          twist, part, cs)
 
 
-def _rows(cs, part, fixed, forbidden, center, L, tolerances):
+def _rows(cs, part, fixed, forbidden, center, L, tolerances, keep=None):
     """What the search works on, for one contact set.
 
     Returns the candidates' wrenches ``Wc`` (N, 6), which candidates may be used (N,) bool,
     the resolved fixed contacts, and ``W`` (N + k, 6): the candidates' rows, then the fixed
-    contacts' (row ``N + j`` is fixed contact ``j``).
+    contacts' (row ``N + j`` is fixed contact ``j``). ``keep`` (file triangles, bool) is the
+    chosen body's faces: candidates elsewhere are not allowed.
     """
     Wc = wrenches(cs.points, cs.normals, center, L)
     allowed = allowed_candidates(cs, part, forbidden)
+    if keep is not None:
+        allowed &= keep[cs.source_face]
     fx = resolve_fixed(fixed or (), part, cs, tolerances)
     W = np.vstack([Wc, wrenches(fx.points, fx.normals, center, L)]) if len(fx) else Wc
     return Wc, allowed, fx, W
