@@ -130,7 +130,7 @@ def _open_faces(faces: np.ndarray) -> np.ndarray:
     return bad[inverse].reshape(-1, 3).any(axis=1).astype(np.float64)
 
 
-def describe(table: list, count: int, limit: int = 10) -> str:
+def describe(table: list, count: int, limit: int = 10) -> list[str]:
     """One line per body for a message: triangles, volume or area, box, file faces."""
     parts = []
     for b in table[:limit]:
@@ -142,9 +142,9 @@ def describe(table: list, count: int, limit: int = 10) -> str:
         box = b["bounding_box"]
         parts.append(f"body {b['index']}: {b['triangles']} triangles, {size}, box "
                      f"{_vec(box['min'])}..{_vec(box['max'])}, {faces}")
-    if count > limit:
-        parts.append(f"and {count - limit} more")
-    return "; ".join(parts)
+    if count > min(limit, len(table)):
+        parts.append(f"and {count - min(limit, len(table))} more")
+    return parts
 
 
 def _vec(v) -> str:
@@ -153,12 +153,14 @@ def _vec(v) -> str:
 
 def multiple_bodies_error(table: list, count: int) -> MultipleBodiesError:
     """The refusal of a file with ``count`` > 1 bodies, listing them (``table[:100]``)."""
-    return MultipleBodiesError(
-        f"the file holds {count} bodies (connected components), which cannot be held as one "
-        f"part unless they are one rigid assembly: choose one with body=<index> (0 is the "
-        f"largest) or pass bodies='rigid'; {describe(table, count)}",
-        count=int(count), bodies=list(table),
-    )
+    headline = (f"the file holds {count} bodies (connected components), which cannot be "
+                f"held as one part unless they are one rigid assembly: choose one with "
+                f"body=<index> (0 is the largest) or pass bodies='rigid'")
+    lines = describe(table, count)
+    err = MultipleBodiesError("; ".join([headline, *lines]), count=int(count),
+                              bodies=list(table))
+    err.lines = [headline, *lines]  # for a terminal: one body a line
+    return err
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,8 @@ import argparse
 import json
 import sys
 
-from .errors import FixtureError, NoFormClosureError
+from .bodies import BODY_MODES
+from .errors import FixtureError, MultipleBodiesError, NoFormClosureError
 from .solver import solve
 
 __all__ = ["main"]
@@ -91,6 +92,13 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--max-edge", type=float, default=None)
     s.add_argument("--torque-scale", type=float, default=None)
     s.add_argument("--no-upper-bound", action="store_true")
+    s.add_argument("--body", type=int, default=None,
+                   help="solve this body of a file with several (index as listed when the "
+                        "file is refused; 0 is the largest by volume, or by area if any body "
+                        "is open); the other bodies' faces are forbidden")
+    s.add_argument("--bodies", choices=list(BODY_MODES), default="one",
+                   help="'one' (default): refuse a file with several bodies unless --body "
+                        "picks one; 'rigid': fixture them as one rigid assembly")
     s.add_argument("--json", metavar="OUT", help="write the JSON here instead of stdout")
     s.add_argument("--contact-mesh", metavar="OUT.stl", help="export the contact mesh")
     s.add_argument("--glb", metavar="OUT.glb",
@@ -121,12 +129,19 @@ def main(argv=None) -> int:
             max_edge=args.max_edge,
             torque_scale=args.torque_scale,
             upper_bound=not args.no_upper_bound,
+            body=args.body,
+            bodies=args.bodies,
             progress=progress,
         )
     except NoFormClosureError as exc:
         _done(progress)
         print(f"error: {exc.message}", file=sys.stderr)
         return EXIT_NO_FIXTURE
+    except MultipleBodiesError as exc:
+        _done(progress)
+        lines = getattr(exc, "lines", None) or [exc.message]
+        print("error: " + "\n  ".join(lines), file=sys.stderr)
+        return EXIT_BAD_INPUT
     except (FixtureError, OSError) as exc:
         _done(progress)
         print(f"error: {getattr(exc, 'message', None) or exc}", file=sys.stderr)

@@ -151,6 +151,17 @@ class JobSettings(_Strict):
     upper_bound: bool = True
     min_quality: Annotated[FiniteFloat, Field(ge=0)] = 0.05
     zones: Literal["proven", "paper"] = "proven"
+    body: Annotated[StrictInt, Field(ge=0, le=2**31 - 1)] | None = Field(
+        default=None,
+        description="Solve this body of a file with several (index in the mesh's "
+                    "body_details, largest first: by volume when every body is closed, else "
+                    "by area); the other bodies' faces are forbidden and the wrenches are "
+                    "about this body's centre of mass")
+    bodies: Literal["one", "rigid"] = Field(
+        default="one",
+        description="'one': a file with several bodies is refused (422 multiple-bodies, "
+                    "listing them) unless body is given; 'rigid': all bodies are fixtured as "
+                    "one rigid assembly")
     time_limit_s: Annotated[FiniteFloat, Field(gt=0)] | None = Field(
         default=None, description="Wall-clock limit; default and maximum are service settings"
     )
@@ -165,6 +176,27 @@ class JobCreate(JobSettings):
 class BoundingBox(BaseModel):
     min: list[float]
     max: list[float]
+
+
+class FaceRange(BaseModel):
+    first: int = Field(description="Smallest file triangle index of the body")
+    last: int = Field(description="Largest file triangle index of the body")
+    count: int
+    contiguous: bool = Field(description="Whether the body is exactly the faces first..last")
+
+
+class BodyInfo(BaseModel):
+    """One connected component of the file (faces that share a vertex)."""
+
+    index: int = Field(description="The job parameter body that solves it (0 is the largest)")
+    triangles: int
+    faces: FaceRange
+    watertight: bool
+    volume: float | None = Field(description="Enclosed volume; null for an open body")
+    area: float
+    bounding_box: BoundingBox
+    center_of_mass: list[float] = Field(
+        description="Of the solid when watertight, else the area-weighted surface centroid")
 
 
 class Mesh(BaseModel):
@@ -185,6 +217,11 @@ class Mesh(BaseModel):
     bounding_box: BoundingBox
     volume: float | None
     center_of_mass: list[float]
+    bodies: int = Field(description="Connected components; more than one needs the job "
+                                    "parameter body or bodies='rigid'")
+    body_details: list[BodyInfo] | None = Field(
+        description="Each body, largest first (at most 100); null for meshes stored before "
+                    "bodies were listed")
     warnings: list[str]
 
 

@@ -14,6 +14,8 @@ from typing import get_args
 
 from pydantic import ValidationError
 
+from fixture_core.bodies import multiple_bodies_error
+
 from .core.config import Settings
 from .core.problems import field_error, validation_problem
 from .models import FixedFace, FixedPoint, JobSettings, Units, error_location
@@ -34,6 +36,9 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings) 
     ------
     ProblemError
         ``validation-error`` (422) listing every offending field.
+    fixture_core.MultipleBodiesError
+        ``multiple-bodies`` (422): the mesh has several bodies and neither ``body`` nor
+        ``bodies="rigid"`` says what to solve; ``bodies`` lists them.
     """
     n = mesh.triangles
     errors: list[dict] = []
@@ -73,6 +78,17 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings) 
             errors.append(field_error(["forbidden", "faces"],
                                       f"all {n} faces are forbidden: no contact can be placed"))
 
+    count = int(mesh.summary.get("bodies", 1))
+    listed = mesh.summary.get("body_details")
+    if settings_in.body is not None and settings_in.bodies == "rigid":
+        errors.append(field_error(["body"], f"body={settings_in.body} solves one body, "
+                                            f"bodies='rigid' all of them: pass one of the two"))
+    elif settings_in.body is not None and settings_in.body >= count:
+        errors.append(field_error(["body"], f"body {settings_in.body} is out of range: the "
+                                            f"mesh has {count} bod{'y' if count == 1 else 'ies'} "
+                                            f"(0..{count - 1})"))
+    refuse_bodies = settings_in.body is None and settings_in.bodies == "one" and count > 1
+
     limit = settings_in.time_limit_s
     if limit is None:
         params["time_limit_s"] = settings.job_time_default_s
@@ -81,6 +97,9 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings) 
                                                     f"of {settings.job_time_max_s} s"))
     if errors:
         raise validation_problem(errors)
+    if refuse_bodies:
+        # Meshes stored before bodies were listed have only the count.
+        raise multiple_bodies_error(listed or [], count)
     return params
 
 

@@ -57,6 +57,8 @@ def mesh_body(mesh: MeshRecord) -> dict:
         "bounding_box": s["bounding_box"],
         "volume": s["volume"],
         "center_of_mass": s["center_of_mass"],
+        "bodies": s.get("bodies", 1),
+        "body_details": s.get("body_details"),
         "warnings": s["warnings"],
     }
 

@@ -84,6 +84,11 @@ PROBLEM_TYPES: dict[str, ProblemType] = {
         ProblemType("invalid-parameter", 422, "Invalid parameter",
                     "A solver parameter is out of range or inconsistent with the mesh; "
                     "'parameter' names it."),
+        ProblemType("multiple-bodies", 422, "Several bodies",
+                    "The file holds several bodies (connected components); 'bodies' lists "
+                    "each (index, triangles, faces range, volume, area, bounding box). Pass "
+                    "the job parameter body=<index> to solve one, or bodies='rigid' for a "
+                    "rigid assembly."),
         ProblemType("snap-too-far", 422, "Fixed point too far from the surface",
                     "A fixed contact given as a point lies too far from the part's surface."),
         ProblemType("no-form-closure", 422, "No form closure",

@@ -59,7 +59,8 @@ def submit_job(services: Services, mesh_id: str, job_settings: JobSettings,
     status_code=202,
     response_model=Job,
     responses={202: _ACCEPTED,
-               **problem_responses("validation-error", "idempotency-key-reused", "queue-full")},
+               **problem_responses("validation-error", "multiple-bodies", "idempotency-key-reused",
+                                  "queue-full")},
 )
 def create_job(body: JobCreate, request: Request, services: ServicesDep,
                idempotency_key: IdempotencyKey = None) -> JSONResponse:

@@ -58,6 +58,7 @@ _SOLVE_BODY = {
         202: {"description": "The job is queued or running; Location is its URL"},
         **problem_responses("bad-request", "mesh-units-conflict", "payload-too-large",
                             "unsupported-media-type", "invalid-mesh", "validation-error",
+                            "multiple-bodies",
                             "idempotency-key-reused", "queue-full"),
     },
 )
