@@ -16,8 +16,21 @@ from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = ["Certificate", "infeasibility_certificate", "weakest_twist"]
 
-#: Relative singular value below which the candidate wrenches count as rank-deficient.
-RANK_TOL = 1e-9
+#: Smallest over largest singular value of the wrench matrix below which the candidate
+#: wrenches count as rank-deficient (a free twist).
+#:
+#: Why 1e-11. The wrenches are data with rounding in them: each row ``w`` carries an error
+#: ``|dw| <= c eps |w|``, with ``c`` at most a few hundred for normals from cross products of
+#: rounded coordinates. The error matrix ``E`` then has ``||E||_2 <= ||E||_F <= c eps
+#: ||W||_F <= c eps sqrt(6) s_max`` (``W`` has rank at most 6), and by Weyl's inequality
+#: ``s_min`` moves by at most ``||E||_2``: below ``1e3 * 2.2e-16 * 2.5 = 6e-13`` of
+#: ``s_max``, whatever the number of rows. Householder QR followed by an SVD of ``R`` is
+#: backward stable, adding about ``sqrt(N) eps`` (7e-13 for N = 10^7). So an exact free twist
+#: shows as at most ~1e-12 (a heptagonal prism with its caps forbidden: 1.2e-16), while parts
+#: that can be held, nearly symmetric ones included (faceted spheres and cylinders), have
+#: ratios of 1e-4 and more. The Gram matrix's eigenvalues could not separate these: their
+#: square roots carry noise of ``sqrt(eps) ~ 1e-8``.
+RANK_TOL = 1e-11
 
 
 @dataclass(frozen=True)
@@ -57,13 +70,15 @@ def weakest_twist(W: np.ndarray):
         Smallest over largest singular value.
     """
     W = np.asarray(W, np.float64)
-    # The 6x6 Gram matrix keeps this O(N) in time and memory for a million candidates.
-    gram = W.T @ W
-    vals, vecs = np.linalg.eigh(gram)
-    vals = np.clip(vals, 0, None)
-    t = vecs[:, 0]
-    strength = float(np.sqrt(vals[0] / len(W)))
-    relative = float(np.sqrt(vals[0] / vals[-1])) if vals[-1] > 0 else 0.0
+    # Singular values of W itself, not eigenvalues of W^T W (which square the condition
+    # number, see RANK_TOL). A QR first keeps this O(N) in time and memory: W = Q R with R
+    # 6x6 has the same singular values and right singular vectors as W.
+    R = np.linalg.qr(W, mode="r") if len(W) > 6 else W
+    _, sv, vt = np.linalg.svd(R, full_matrices=True)
+    sv = np.r_[sv, np.zeros(6 - len(sv))]  # fewer than 6 rows: the rest are exact zeros
+    t = vt[-1]
+    strength = float(sv[-1] / np.sqrt(len(W))) if len(W) else 0.0
+    relative = float(sv[-1] / sv[0]) if sv[0] > 0 else 0.0
     return t, strength, relative
 
 

@@ -77,3 +77,65 @@ def test_every_face_forbidden(box_part):
     with pytest.raises(fc.NoFormClosureError) as exc:
         fc.solve(box_part, forbidden={"faces": list(range(3422))}, target_candidates=1000)
     assert exc.value.kind == "too_few_candidates"
+
+
+def _heptagonal_prism():
+    """``trimesh.creation.cylinder(sections=7)``: file triangles and the side-face mask.
+
+    The side faces are told apart from the caps by the test's own normals from the corners.
+    """
+    import trimesh
+
+    tri = trimesh.creation.cylinder(radius=1.0, height=2.0, sections=7).triangles
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    return tri, np.abs(n[:, 2]) < 0.5
+
+
+@pytest.mark.parametrize("target", [2000, 3000, 20_000])
+def test_heptagonal_prism_without_caps_gets_the_free_twist_certificate(target):
+    """Issue 10, item 4: the rank test must see the free translation along the axis.
+
+    With the caps forbidden every allowed normal is horizontal, so the translation along z
+    is resisted by no contact: ``W t = 0``. The Gram matrix put ``s_min / s_max`` at 1.2e-8
+    (its noise floor), above the old tolerance, and the user got ``search_exhausted`` (at
+    2,000 candidates; at 3,000 the noise happened to fall below it).
+    """
+    tri, side = _heptagonal_prism()
+    part = fc.load_part(tri)
+    assert part.watertight and side.sum() == 14
+    caps = np.flatnonzero(~side).tolist()
+    with pytest.raises(fc.NoFormClosureError) as info:
+        fc.solve(part, forbidden={"faces": caps}, restarts=1, target_candidates=target)
+    err = info.value
+    assert err.kind == "free_twist", err.message
+    t = np.asarray(err.certificate)
+    assert np.linalg.norm(t) == pytest.approx(1.0)
+
+    # Independent check: wrenches of random points on the side faces, normals from the
+    # triangles' own corners, about the prism's centre (by symmetry the origin).
+    rng = np.random.default_rng(3)
+    sides = tri[side]
+    pick = rng.integers(0, len(sides), 20_000)
+    bary = rng.dirichlet(np.ones(3), len(pick))
+    p = np.einsum("sk,skd->sd", bary, sides[pick])
+    n = np.cross(sides[pick, 1] - sides[pick, 0], sides[pick, 2] - sides[pick, 0])
+    n = -n / np.linalg.norm(n, axis=1, keepdims=True)  # inward: the direction a locator pushes
+    for L in (1.0, 2.0):  # the torque scale the solver used is not in the error
+        W = np.hstack([n, np.cross(p, n) / L])
+        assert np.abs(W @ t).max() < 1e-9
+    # And it is the translation along the axis, the only twist these contacts leave free.
+    np.testing.assert_allclose(np.abs(t), [0, 0, 1, 0, 0, 0], atol=1e-9)
+
+
+def test_rank_ratio_by_svd_is_at_rounding_level_for_the_prism():
+    tri, side = _heptagonal_prism()
+    part = fc.load_part(tri)
+    cs = fc.build_contact_set(part, target_candidates=3000)
+    allowed = side[cs.source_face]
+    W = wrenches(cs.points[allowed], cs.normals[allowed], part.center_of_mass, 1.0)
+    _, _, relative = weakest_twist(W)
+    # Independent reference: numpy's full SVD of W itself.
+    s = np.linalg.svd(W, compute_uv=False)
+    assert relative < 1e-12 and s[-1] / s[0] < 1e-12
+    assert relative == pytest.approx(s[-1] / s[0], abs=1e-13)
