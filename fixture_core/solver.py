@@ -29,7 +29,7 @@ from .regions import ZONES, contact_regions
 from .result import ICR, Contact, Fixture, FixtureResult, Frame, Region
 from .search import initial_fixture
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
-from .upper import upper_quality_bound
+from .upper import quality_ceiling, upper_quality_bound
 from .wrench import TriangleWrenches, default_torque_scale, twist_of_singular_vector, wrenches
 
 __all__ = ["solve", "validate_params", "MAX_CONTACTS"]
@@ -442,8 +442,13 @@ def solve(
         torques = W[usable, 3:]
         u = upper_quality_bound(torques.min(0), torques.max(0), start=W[best_idx],
                                 seed=params["seed"], tolerances=tolerances)
+        # The fixture is itself a feasible point of section 2.3's problem and one of the
+        # starts, so the optimiser's value is below its quality only by rounding, or by a
+        # bug; either way the maximum is at least the quality. stats say when it happened.
         ub = max(u.value, fixture.quality)
-        ub_info = {"method": u.method, "starts": u.starts,
+        ub_info = {"method": u.method, "starts": u.starts, "value": u.value,
+                   "raised_to_quality": bool(u.value < fixture.quality),
+                   "ceiling": quality_ceiling(torques.min(0), torques.max(0)),
                    "torque_box": {"min": _list(torques.min(0)), "max": _list(torques.max(0))}}
         clock.lap("upper_bound")
     elif upper_bound:
