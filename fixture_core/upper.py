@@ -69,25 +69,35 @@ def _distances(W, tolerances):
     return s.distance
 
 
-def _distance_jacobian(x, tolerances):
-    """(7, 43) Jacobian of ``d_i - t`` for SLSQP.
+def _constraint(x, tolerances, memo):
+    """``(d_i - t, (7, 43) Jacobian)`` for SLSQP, one closed form for both.
+
+    SLSQP asks for the value and the Jacobian at the same point; ``memo`` keeps the last
+    point's answer so that the 7x7 simplex is solved once per point, not twice.
 
     With ``B = A^-1``, ``dB = -B dA B`` and wrench ``j`` in column ``j`` of ``A``:
     ``d b_i / d w_j = -a_i b_j`` and ``d a_i / d w_j = -a_i (x) a_j``, hence
     ``d d_i / d w_j = a_i (-b_j / |a_i| + b_i (a_i . a_j) / |a_i|^3)``.
     """
-    W, _ = _unpack(x)
+    key = x.tobytes()
+    if memo.get("key") == key:
+        return memo["value"]
+    W, t = _unpack(x)
     s = simplex(W, tolerances)
     J = np.zeros((7, 43))
     J[:, 42] = -1.0
     if not np.isfinite(s.a).all():
-        return J
+        out = (np.full(7, -1.0) - t, J)
+        memo.update(key=key, value=out)
+        return out
     a, b = s.a, s.b
     na = np.linalg.norm(a, axis=1)
     G = a @ a.T
     c = -b[None, :] / na[:, None] + b[:, None] * G / na[:, None] ** 3  # (7 i, 7 j)
     J[:, :42] = (c[:, :, None] * a[:, None, :]).reshape(7, 42)
-    return J
+    out = (s.distance - t, J)
+    memo.update(key=key, value=out)
+    return out
 
 
 def _norm_jacobian(x):
@@ -130,11 +140,12 @@ def upper_quality_bound(
     lo = np.r_[[-1.0] * 3, torque_low]
     hi = np.r_[[1.0] * 3, torque_high]
     bounds = [(lo[k % 6], hi[k % 6]) for k in range(42)] + [(0.0, None)]
+    memo: dict = {}
     cons = [
         {"type": "eq", "fun": lambda x: np.sum(x[:42].reshape(7, 6)[:, :3] ** 2, axis=1) - 1.0,
          "jac": _norm_jacobian},
-        {"type": "ineq", "fun": lambda x: _distances(_unpack(x)[0], tolerances) - x[42],
-         "jac": lambda x: _distance_jacobian(x, tolerances)},
+        {"type": "ineq", "fun": lambda x: _constraint(x, tolerances, memo)[0],
+         "jac": lambda x: _constraint(x, tolerances, memo)[1]},
     ]
     initial = []
     if start is not None:
@@ -158,7 +169,7 @@ def upper_quality_bound(
             method="SLSQP",
             bounds=bounds,
             constraints=cons,
-            options={"maxiter": max_iterations, "ftol": 1e-10},
+            options={"maxiter": max_iterations, "ftol": 1e-8},
         )
         for cand in (res.x, x0):
             W, _ = _unpack(cand)
