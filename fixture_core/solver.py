@@ -494,7 +494,7 @@ def solve(
         "coarse_to_fine": bool(len(pool) > 2 * COARSE_CANDIDATES),
         "quality_history": [float(q) for q in best.history],
         "body": {"bodies": part.bodies, "mode": params["bodies"],
-                 "index": None if choice is None else choice.index},
+                 "index": choice.index if choice is not None else 0 if part.bodies == 1 else None},
     }
     frame = Frame(tuple(center), float(L), N, cs.max_edge,
                   "center_of_mass" if (part.watertight if choice is None else choice.watertight)
