@@ -220,3 +220,28 @@ def test_service_refuses_two_bodies_with_422_then_solves_body_0(bodies, client):
     labels = _components(tri)
     mine = labels == labels[CUBE_FACES]
     assert all(mine[c["face"]] for c in job["result"]["fixture"]["contacts"])
+
+
+def test_open_bodies_are_ranked_by_area_and_have_no_volume():
+    cube = trimesh.creation.box([1.0, 1.0, 1.0]).triangles  # closed, area 6
+    tray = trimesh.creation.box([2.0, 2.0, 2.0])
+    tray = tray.triangles[tray.face_normals[:, 2] < 0.5] + 10.0  # open top, area 20
+    part = fc.load_part(np.concatenate([cube, tray]))
+    assert part.bodies == 2 and not part.watertight
+    first, second = part.body_table
+    assert first["faces"]["first"] == len(cube) and first["volume"] is None
+    assert first["area"] == pytest.approx(20.0) and not first["watertight"]
+    assert second["volume"] == pytest.approx(1.0) and second["watertight"]
+
+
+def test_a_closed_body_wound_inward_among_several_is_turned_outward():
+    cube = trimesh.creation.box([1.0, 1.0, 1.0]).triangles
+    big = trimesh.creation.box([3.0, 3.0, 3.0]).triangles + 10.0
+    part = fc.load_part(np.concatenate([cube[:, ::-1], big]))  # the small cube inside out
+    tri = np.asarray(part.mesh.vertices)[part.mesh.faces]
+    labels = _components(tri)
+    for lab in np.unique(labels):
+        t = tri[labels == lab]
+        signed = np.einsum("ij,ij->", t[:, 0], np.cross(t[:, 1], t[:, 2])) / 6.0
+        assert signed > 0  # outward: positive enclosed volume
+    assert part.winding_repaired
