@@ -1,6 +1,6 @@
 """The local executor: hands queued jobs to worker processes of this machine and watches them.
 
-One thread in the API process runs :meth:`Dispatcher._loop`. Each job attempt gets its own
+One thread in the API process runs the loop of :class:`service.executors.base.Executor`. Each job attempt gets its own
 process, started from a forkserver (or spawn) context, never forked from the threaded API
 process. At most ``workers`` run at once, and a job leaves the SQLite queue only when a slot
 is free. One process per attempt makes every way of stopping a job exact: a cancel, a time
@@ -32,7 +32,7 @@ from ..storage import MeshStore
 from ..worker import run_job
 from .base import Executor
 
-__all__ = ["Dispatcher", "LocalExecutor"]
+__all__ = ["LocalExecutor"]
 
 log = logging.getLogger("service.dispatcher")
 
@@ -286,6 +286,3 @@ class LocalExecutor(Executor):
             log.info("job %s re-queued at shutdown", attempt.job.id)
         self._running.clear()
 
-
-#: The name this class had before there were other executors.
-Dispatcher = LocalExecutor
