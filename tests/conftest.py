@@ -35,9 +35,14 @@ def shared_params():
 
 
 @pytest.fixture(scope="session")
-def box_part():
-    """The paper's parallelepiped: 3,422 triangles."""
-    return fc.load_part(paper_box(3422))
+def box_triangles():
+    """The paper's parallelepiped as file triangles (3,422, 3, 3), in file order."""
+    return paper_box(3422)
+
+
+@pytest.fixture(scope="session")
+def box_part(box_triangles):
+    return fc.load_part(box_triangles)
 
 
 @pytest.fixture(scope="session")
@@ -66,3 +71,14 @@ def sphere_mesh():
 @pytest.fixture(scope="session")
 def cylinder_mesh():
     return trimesh.creation.cylinder(radius=1.0, height=3.0, sections=48)
+
+
+@pytest.fixture(scope="session")
+def wedge_mesh():
+    """A wedge: a right-triangle prism (legs 4 and 2, 3 deep), no two faces alike."""
+    v = np.array([[0, 0, 0], [4, 0, 0], [0, 0, 2], [0, 3, 0], [4, 3, 0], [0, 3, 2]], float)
+    f = np.array([[0, 2, 1], [3, 4, 5], [0, 1, 4], [0, 4, 3], [0, 3, 5], [0, 5, 2],
+                  [1, 2, 5], [1, 5, 4]])
+    mesh = trimesh.Trimesh(v, f[:, ::-1], process=False)  # wound outward
+    assert mesh.is_watertight and mesh.volume > 0
+    return mesh

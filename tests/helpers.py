@@ -1,65 +1,57 @@
-"""Helpers shared by the core tests: wrench sets of solved parts and guarantee sampling."""
+"""Glue between solved results and the independent checks of ``tests/independent.py``.
+
+Nothing here imports fixture_core's geometry: the library's result provides the JSON and its
+contact mesh (the triangles the regions list), the test provides the raw file's triangles,
+and everything geometric is recomputed by ``tests.independent``.
+"""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
-import fixture_core as fc
-from fixture_core.wrench import wrenches
+from . import independent as ind
+
+#: Fixtures per part whose quality is also computed by Qhull, to cross-check the closed form.
+QHULL_SUBSET = 300
 
 
-def result_wrenches(result):
-    """(candidate wrenches (N, 6), fixture wrenches (n, 6)) in the result's own frame."""
-    d = result.to_dict()
-    c = np.asarray(d["frame"]["center_of_mass"])
-    L = d["frame"]["torque_scale"]
+def contact_triangles(result) -> np.ndarray:
+    """(N, 3, 3): the result's contact mesh, triangle k = candidate k."""
     cs = result.contact_set
-    Wc = wrenches(cs.points, cs.normals, c, L)
-    pts = np.array([x["point"] for x in d["fixture"]["contacts"]])
-    nrm = np.array([x["normal"] for x in d["fixture"]["contacts"]])
-    return Wc, wrenches(pts, nrm, c, L)
+    return np.asarray(cs.vertices, np.float64)[np.asarray(cs.faces)]
 
 
-def sample_icr_qualities(result, samples=10_000, seed=0, method="qhull", anywhere=True):
-    """Qualities of ``samples`` random fixtures drawn one contact per region.
+def sample_guarantee(result, file_triangles, samples=10_000, seed=0, source="mixed",
+                     at="uniform"):
+    """Qualities of ``samples`` random fixtures drawn from the result's regions.
 
-    Fixed contacts stay where they are. The first sample is the fixture itself. With
-    ``anywhere`` (the default) each contact is a random point of a random member triangle,
-    every other sample at one of the triangle's corners (where the zone is tightest); only
-    on a seed triangle that is not ``seed_whole`` is the contact point itself used. Without
-    it, contacts are member centroids (the candidates' own wrenches).
+    Each fixture takes, for every region, a uniform random point inside a uniformly chosen
+    member triangle (a contact-mesh candidate, or a file face listed in ``whole_faces``),
+    with that triangle's own normal (``at="corners"``: at a random corner of it); fixed
+    contacts stay. The qualities come from
+    ``independent.qualities``; for 7 contacts the first :data:`QHULL_SUBSET` of them are
+    recomputed by Qhull and must agree.
 
     Returns
     -------
-    (samples,) float64
+    q : (samples,) float64
+    figures : dict
+        ``samples``, ``min_ratio`` (smallest sampled quality over ``icr.min_quality``),
+        ``seconds`` (sampling and checking only, not the solve).
     """
+    t0 = time.perf_counter()
     d = result.to_dict()
-    c = np.asarray(d["frame"]["center_of_mass"])
-    L = d["frame"]["torque_scale"]
-    cs = result.contact_set
-    Wc, Wf = result_wrenches(result)
-    regions = {r["contact"]: r for r in d["icr"]["regions"]}
-    rng = np.random.default_rng(seed)
-    n = len(Wf)
-    combos = np.empty((samples, n, 6))
-    for j in range(n):
-        if j not in regions:
-            combos[:, j] = Wf[j]
-            continue
-        members = np.asarray(regions[j]["candidates"])
-        pick = rng.choice(members, samples)
-        pick[0] = members[0]
-        if not anywhere:
-            combos[:, j] = Wc[pick]
-            continue
-        bary = rng.dirichlet(np.ones(3), samples)
-        corner = np.arange(samples) % 2 == 1
-        bary[corner] = np.eye(3)[rng.integers(0, 3, corner.sum())]
-        centroid_only = (np.arange(samples) == 0) | (
-            (pick == members[0]) & (not regions[j]["seed_whole"]))
-        bary[centroid_only] = 1.0 / 3.0
-        p = np.einsum("sk,skd->sd", bary, cs.vertices[cs.faces[pick]])
-        combos[:, j] = wrenches(p, cs.normals[pick], c, L)
-    if method == "qhull":
-        return np.array([fc.hull_quality(w)[0] for w in combos])
-    return fc.simplex_quality(combos)[0]
+    regions = ind.region_triangles(d, np.asarray(file_triangles, np.float64),
+                                   contact_triangles(result), result.contact_set.source_face)
+    W = ind.sample_fixtures(d, regions, samples, np.random.default_rng(seed), source, at)
+    q = ind.qualities(W)
+    if W.shape[1] == 7:
+        k = min(QHULL_SUBSET, samples)
+        by_qhull = np.array([ind.hull_quality(w) for w in W[:k]])
+        np.testing.assert_allclose(q[:k], by_qhull, atol=1e-9, rtol=0)
+    floor = d["icr"]["min_quality"]
+    figures = {"samples": samples, "min_ratio": float(q.min() / floor),
+               "seconds": time.perf_counter() - t0}
+    return q, figures

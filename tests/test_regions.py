@@ -1,66 +1,101 @@
-"""Algorithm 3: every fixture drawn from the ICRs holds the part at the promised quality."""
+"""Algorithm 3: every fixture drawn from the ICRs holds the part at the promised quality.
+
+The guarantee is checked by ``tests.independent`` (Qhull and a closed form written in the
+tests, uniform random points anywhere in the region triangles with their own normals), never
+by the library's quality or region code.
+"""
 
 import numpy as np
 import pytest
 import scipy.sparse.csgraph as csg
+import trimesh
 
 import fixture_core as fc
 from fixture_core.regions import grow
 
+from . import independent as ind
 from .conftest import shared_params
-from .helpers import sample_icr_qualities
+from .helpers import contact_triangles, sample_guarantee
 
 SAMPLES = 10_000
 
 
-def assert_guarantee(result, samples=SAMPLES):
+def assert_guarantee(result, file_triangles, samples=SAMPLES, label=""):
+    """Sampled fixtures all reach ``icr.min_quality`` (less ``independent.QUALITY_TOL``).
+
+    ``samples`` fixtures at uniform random points of the region triangles (the promise), and
+    as many again at random corners of them (the extreme points, where a zone is tightest).
+    """
     d = result.to_dict()
-    q = sample_icr_qualities(result, samples)
     floor = d["icr"]["min_quality"]
     assert floor == pytest.approx(d["icr"]["alpha"] * d["fixture"]["quality"])
-    assert q.min() >= floor * (1 - 1e-9), (q.min(), floor)
+    assert floor > 0
     assert np.prod([len(r["candidates"]) for r in d["icr"]["regions"]], dtype=object) == d["icr"]["fixture_count"]
-    return q
+    uniform = None
+    for seed, at in enumerate(("uniform", "corners")):
+        q, figures = sample_guarantee(result, file_triangles, samples, seed=seed, at=at)
+        print(f"ICR sampling {label} ({at}): {figures['samples']} fixtures, min ratio "
+              f"{figures['min_ratio']:.4f}, {figures['seconds']:.2f} s")
+        assert q.min() >= floor - ind.QUALITY_TOL, (at, q.min(), floor, int((q < floor).sum()))
+        uniform = q if uniform is None else uniform
+    return uniform
+
+
+def test_reported_quality_is_the_qhull_quality(bracket_part):
+    r = fc.solve(bracket_part, restarts=2, target_candidates=4000, upper_bound=False)
+    d = r.to_dict()
+    for fx in ("fixture", "initial_fixture"):
+        assert ind.hull_quality(ind.fixture_wrenches(d, fx)) == pytest.approx(
+            d[fx]["quality"], abs=1e-9)
 
 
 @pytest.mark.parametrize("alpha", [0.5, 0.75, 0.9])
-def test_guarantee_on_the_box(box_part, alpha):
+def test_guarantee_on_the_box(box_part, box_triangles, alpha):
     r = fc.solve(box_part, alpha=alpha, restarts=2, target_candidates=20_000, upper_bound=False)
-    q = assert_guarantee(r)
+    q = assert_guarantee(r, box_triangles, label=f"box alpha={alpha}")
     if alpha <= 0.75:
         assert r.icr.fixture_count > 1 and q.max() > q.min()
 
 
-def test_guarantee_on_refined_bracket(bracket_part):
+def test_guarantee_on_refined_bracket(bracket_part, bracket_mesh):
     r = fc.solve(bracket_part, restarts=2, target_candidates=20_000, upper_bound=False)
-    assert_guarantee(r)
+    assert_guarantee(r, bracket_mesh.triangles, label="L-bracket")
     assert r.icr.fixture_count > 1000
 
 
-def test_regions_hold_anywhere_on_their_triangles_not_only_at_centroids(bracket_part):
-    """Member triangles are wholly in their zones: every corner of every one is checked."""
-    from fixture_core.regions import hull_facets
-    from fixture_core.wrench import wrenches
+def test_guarantee_on_the_wedge(wedge_mesh):
+    r = fc.solve(wedge_mesh, restarts=2, target_candidates=20_000, upper_bound=False)
+    assert_guarantee(r, wedge_mesh.triangles, label="wedge")
+    assert r.icr.fixture_count > 1000
 
-    from .helpers import result_wrenches
 
+def test_regions_hold_anywhere_on_their_triangles_not_only_at_centroids(bracket_part, bracket_mesh):
+    """Member triangles are wholly in their zones: every corner of every one is checked.
+
+    The zone of contact j is where a wrench keeps at least ``min_quality`` of support along
+    every hull facet through the contact's own wrench (``shared/notes/geometry.md``); the
+    facets come from Qhull here, the corners' wrenches from their own triangle's normal.
+    """
     r = fc.solve(bracket_part, restarts=2, target_candidates=20_000, upper_bound=False)
     d = r.to_dict()
-    cs = r.contact_set
-    c, L = np.asarray(d["frame"]["center_of_mass"]), d["frame"]["torque_scale"]
-    _, Wf = result_wrenches(r)
-    normals, _, inc = hull_facets(Wf)
+    c, L = ind.frame(d)
+    Wf = ind.fixture_wrenches(d)
+    hull = ind.ConvexHull(Wf)
+    normals = hull.equations[:, :-1]
+    regions = ind.region_triangles(d, np.asarray(bracket_mesh.triangles), contact_triangles(r),
+                                   r.contact_set.source_face)
     floor = d["icr"]["min_quality"]
     checked = 0
-    for region in d["icr"]["regions"]:
-        j, members = region["contact"], np.asarray(region["candidates"])
-        if not region["seed_whole"]:
-            members = members[1:]
-        corners = cs.vertices[cs.faces[members]].reshape(-1, 3)
-        w = wrenches(corners, np.repeat(cs.normals[members], 3, axis=0), c, L)
-        assert (w @ normals[inc[j]].T >= floor * (1 - 1e-12)).all()
-        checked += len(members)
+    for j, reg in regions.items():
+        through_j = (hull.simplices == j).any(axis=1)
+        assert through_j.sum() == 6  # a simplex: every facet but the opposite one
+        for key, nkey in (("candidates", "candidate_normals"), ("faces", "face_normals")):
+            tri = reg[key]
+            w = ind.wrenches(tri.reshape(-1, 3), np.repeat(reg[nkey], 3, axis=0), c, L)
+            assert (w @ normals[through_j].T >= floor - ind.QUALITY_TOL).all(), (j, key)
+            checked += len(tri)
     assert checked > 7
+    cs = r.contact_set
     # Whole faces are covered by such triangles only.
     for region in d["icr"]["regions"]:
         whole = set(region["whole_faces"])
@@ -71,7 +106,7 @@ def test_regions_hold_anywhere_on_their_triangles_not_only_at_centroids(bracket_
 
 
 def test_a_coarse_contact_mesh_says_when_only_the_contact_point_is_guaranteed(
-        box_part, monkeypatch):
+        box_part, box_triangles, monkeypatch):
     import fixture_core.solver as solver
 
     monkeypatch.setattr(solver, "REGION_REFINE_ROUNDS", 0)  # no local refinement
@@ -83,7 +118,7 @@ def test_a_coarse_contact_mesh_says_when_only_the_contact_point_is_guaranteed(
     for region in partial:
         seed_face = int(r.contact_set.source_face[region["candidates"][0]])
         assert seed_face not in region["whole_faces"]
-    assert_guarantee(r)  # sampled anywhere on the other triangles, at the contact on its own
+    assert_guarantee(r, box_triangles, label="box, coarse")  # the contact on its own
 
 
 def test_local_refinement_fits_contact_triangles_to_their_zones(monkeypatch):
@@ -93,12 +128,11 @@ def test_local_refinement_fits_contact_triangles_to_their_zones(monkeypatch):
     contact mesh gains candidates around the contacts only, stays conforming, and the
     regions hold anywhere on their triangles.
     """
-    import trimesh
-
     import fixture_core.solver as solver
 
     # Twelve triangles, refined by the solver to about 1,000 candidates.
-    box_part = fc.load_part(trimesh.creation.box((3.0, 2.0, 1.0)))
+    twelve = trimesh.creation.box((3.0, 2.0, 1.0))
+    box_part = fc.load_part(twelve)
     kw = dict(alpha=0.9, restarts=1, target_candidates=1000, upper_bound=False)
     fine = fc.solve(box_part, **kw)
     monkeypatch.setattr(solver, "REGION_REFINE_ROUNDS", 0)
@@ -122,7 +156,7 @@ def test_local_refinement_fits_contact_triangles_to_their_zones(monkeypatch):
     np.testing.assert_allclose(cs.points[[x["candidate"] for x in d["fixture"]["contacts"]]],
                                [x["point"] for x in d["fixture"]["contacts"]], atol=0)
     assert fine.icr.fixture_count > coarse.icr.fixture_count
-    assert_guarantee(fine)
+    assert_guarantee(fine, twelve.triangles, label="12-triangle box")
 
 
 def test_smaller_alpha_gives_larger_regions(bracket_part):
@@ -138,19 +172,20 @@ def test_smaller_alpha_gives_larger_regions(bracket_part):
 @pytest.mark.parametrize("path", shared_params())
 def test_guarantee_on_shared_meshes(path):
     r = fc.solve(path, restarts=2, target_candidates=8000, upper_bound=False)
-    assert_guarantee(r)
+    raw = trimesh.load(path, process=False, force="mesh")  # file order, not the library's parser
+    assert_guarantee(r, raw.triangles, label=path.name)
 
 
-def test_more_than_seven_contacts(bracket_part):
+def test_more_than_seven_contacts(bracket_part, bracket_mesh):
     r = fc.solve(bracket_part, contacts=9, restarts=1, target_candidates=3000, upper_bound=False)
     d = r.to_dict()
     assert len(d["fixture"]["contacts"]) == 9 and d["fixture"]["form_closure"]
     seven = fc.solve(bracket_part, contacts=7, restarts=1, target_candidates=3000, upper_bound=False)
     assert r.quality >= seven.quality  # the 9-contact fixture grows from the 7-contact one
-    assert_guarantee(r, samples=3000)
+    assert_guarantee(r, bracket_mesh.triangles, samples=3000, label="L-bracket, 9 contacts")
 
 
-def test_fixed_contacts_never_move_and_get_no_region(box_part):
+def test_fixed_contacts_never_move_and_get_no_region(box_part, box_triangles):
     fixed = [5, {"point": [1.0, 0.5, -0.5]}]
     r = fc.solve(box_part, fixed=fixed, restarts=2, target_candidates=1000, upper_bound=False)
     d = r.to_dict()
@@ -164,17 +199,17 @@ def test_fixed_contacts_never_move_and_get_no_region(box_part):
     # The initial fixture has them too, at the same places.
     init_fixed = [c for c in d["initial_fixture"]["contacts"] if c["fixed"]]
     assert [c["point"] for c in init_fixed] == [c["point"] for c in fixed_contacts]
-    assert_guarantee(r)
+    assert_guarantee(r, box_triangles, label="box, 2 fixed")
 
 
-def test_paper_zones_with_fixed_contacts_sampled(box_part):
+def test_paper_zones_with_fixed_contacts_sampled(box_part, box_triangles):
     """Section 3.4's enlarged zones: no proof, so sampled here (and larger than the proven ones)."""
     fixed = [{"point": [-1.0, -0.5, -0.5]}, {"point": [1.0, 0.5, -0.5]}]
     kw = dict(fixed=fixed, restarts=2, target_candidates=1000, upper_bound=False, alpha=0.5)
     proven = fc.solve(box_part, zones="proven", **kw)
     paper = fc.solve(box_part, zones="paper", **kw)
     assert paper.icr.fixture_count >= proven.icr.fixture_count
-    assert_guarantee(paper)
+    assert_guarantee(paper, box_triangles, label="box, paper zones")
 
 
 def test_forbidden_faces_never_used(bracket_part):
@@ -188,7 +223,7 @@ def test_forbidden_faces_never_used(bracket_part):
     assert used.isdisjoint(banned)
 
 
-def test_min_distance_holds_across_regions(bracket_part):
+def test_min_distance_holds_across_regions(bracket_part, bracket_mesh):
     dmin = 0.8
     r = fc.solve(bracket_part, min_distance=dmin, target_candidates=3000, upper_bound=False, alpha=0.5)
     d = r.to_dict()
@@ -201,7 +236,7 @@ def test_min_distance_holds_across_regions(bracket_part):
         for j in range(i + 1, len(regs)):
             gap = np.linalg.norm(regs[i][:, None] - regs[j][None], axis=2).min()
             assert gap >= dmin - 1e-12
-    assert_guarantee(r, samples=3000)
+    assert_guarantee(r, bracket_mesh.triangles, samples=3000, label="L-bracket, min_distance")
 
 
 @pytest.mark.parametrize("alpha", [0, 1, -0.5, 1.5, float("nan")])

@@ -1,0 +1,270 @@
+"""Independent checks of a result's geometric promises, for the tests.
+
+Nothing here imports fixture_core: the wrenches, the quality (Qhull facet distances and a
+closed form of our own), the triangle normals and the random points are recomputed from the
+raw mesh (the file's triangles, in file order) and the result's JSON (``result.to_dict()`` or
+a job's HTTP ``result``), so that a test built on them cannot share the library's blind spot.
+
+Conventions are the specification's (``shared/notes/geometry.md``), not the library's code: a
+wrench is ``w = (n, (p - c) x n / L)`` with ``n`` the unit normal pointing into the part,
+``c`` the reported ``frame.center_of_mass`` and ``L`` the reported ``frame.torque_scale``;
+form closure is the origin strictly inside the convex hull of the wrenches, and the quality
+is the distance from the origin to the nearest facet of that hull.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+#: Slack of "sampled quality >= promised minimum", in wrench units (wrenches are O(1): unit
+#: force, torque divided by the torque scale). The library merges vertices closer than
+#: 1e-9 x the part size, which moves a contact's torque by up to about 2e-9; Qhull and the
+#: closed form round at about 1e-14. 1e-8 covers both and is still 10^5 times smaller than
+#: any quality floor the tests meet (0.005 and up), so a real violation cannot hide in it.
+QUALITY_TOL = 1e-8
+
+
+# -- wrenches and quality -----------------------------------------------------------------
+
+def frame(result: dict) -> tuple[np.ndarray, float]:
+    """(centre (3,), torque scale L) of a result's JSON."""
+    f = result["frame"]
+    return np.asarray(f["center_of_mass"], np.float64), float(f["torque_scale"])
+
+
+def wrenches(points, normals, center, torque_scale) -> np.ndarray:
+    """``(n, (p - c) x n / L)`` for points and normals of shape (..., 3): (..., 6)."""
+    p = np.asarray(points, np.float64)
+    n = np.asarray(normals, np.float64)
+    return np.concatenate([n, np.cross(p - center, n) / torque_scale], axis=-1)
+
+
+def fixture_wrenches(result: dict, which: str = "fixture") -> np.ndarray:
+    """Wrenches (n, 6) of a fixture's reported contact points and normals."""
+    c, L = frame(result)
+    contacts = result[which]["contacts"]
+    return wrenches([x["point"] for x in contacts], [x["normal"] for x in contacts], c, L)
+
+
+def hull_facets(W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Qhull's facets of the hull of ``W`` ((k, 6)): unit outward normals (f, 6), offsets (f,).
+
+    A point ``x`` is inside when ``normals @ x + offsets <= 0`` for every facet.
+    """
+    hull = ConvexHull(np.asarray(W, np.float64))
+    return hull.equations[:, :-1], hull.equations[:, -1]
+
+
+def hull_quality(W: np.ndarray) -> float:
+    """Ferrari-Canny quality of the wrenches ``W`` ((k, 6)) by Qhull; 0.0 without form closure.
+
+    Qhull refuses a flat set (affinely dependent wrenches: not form closure); otherwise the
+    origin's distance to facet ``f`` is ``-offset_f``, and the origin is strictly inside when
+    every one is positive.
+    """
+    try:
+        _, offsets = hull_facets(W)
+    except QhullError:
+        return 0.0
+    d = -offsets
+    return float(d.min()) if (d > 0).all() else 0.0
+
+
+def simplex_qualities(W: np.ndarray) -> np.ndarray:
+    """Quality of many 7-wrench fixtures at once ((S, 7, 6) -> (S,)), 0.0 without closure.
+
+    Written from the definition, not from the library's barycentric form: the facet
+    opposite vertex ``i`` is the hyperplane ``y . x = 1`` through the other six wrenches
+    (``P y = 1``), so the origin lies at distance ``1 / |y|`` on its ``< 1`` side. The
+    origin is strictly inside the simplex when, for every facet, the opposite vertex is on
+    that same side (``y . w_i < 1``); a facet through the origin (singular ``P``) means it
+    is not. Samples whose systems are singular to working precision are handed to Qhull.
+    """
+    W = np.asarray(W, np.float64)
+    S = len(W)
+    keep = ~np.eye(7, dtype=bool)
+    P = np.stack([W[:, keep[i]] for i in range(7)], axis=1)  # (S, 7, 6, 6)
+    out = np.zeros(S)
+    cond = np.linalg.cond(P.reshape(-1, 6, 6)).reshape(S, 7)
+    ok = (cond < 1e12).all(axis=1)
+    if ok.any():
+        y = np.linalg.solve(P[ok], np.ones((ok.sum(), 7, 6, 1)))[..., 0]  # (s, 7, 6)
+        opposite = np.einsum("sid,sid->si", y, W[ok])
+        inside = (opposite < 1 - 1e-12).all(axis=1)
+        dist = 1.0 / np.linalg.norm(y, axis=2)
+        out[ok] = np.where(inside, dist.min(axis=1), 0.0)
+    for s in np.flatnonzero(~ok):
+        out[s] = hull_quality(W[s])
+    return out
+
+
+def qualities(W: np.ndarray) -> np.ndarray:
+    """Quality of each fixture in ``W`` ((S, n, 6)): closed form for n = 7, else Qhull."""
+    if W.shape[1] == 7:
+        return simplex_qualities(W)
+    return np.array([hull_quality(w) for w in W])
+
+
+# -- triangles ----------------------------------------------------------------------------
+
+def signed_volume(triangles: np.ndarray) -> float:
+    """Volume enclosed by triangles (F, 3, 3); positive when they are wound outward."""
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def outward_unit_normals(triangles: np.ndarray) -> np.ndarray:
+    """Unit normals (F, 3) by the right-hand rule of each triangle's own corners."""
+    t = np.asarray(triangles, np.float64)
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def inward_unit_normals(triangles: np.ndarray) -> np.ndarray:
+    """Unit normals (F, 3) pointing into a closed part whose triangles are wound consistently.
+
+    The winding's sense is read from the signed volume, so an inverted file still gets
+    normals into the solid.
+    """
+    sense = -1.0 if signed_volume(triangles) > 0 else 1.0
+    return sense * outward_unit_normals(triangles)
+
+
+def uniform_points(triangles: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One uniform random point in each triangle (k, 3, 3): (k, 3).
+
+    The square-root trick: with ``r1, r2`` uniform on [0, 1), the point
+    ``(1 - sqrt r1) a + sqrt r1 (1 - r2) b + sqrt r1 r2 c`` is uniform over the triangle.
+    """
+    r1 = np.sqrt(rng.random(len(triangles)))[:, None]
+    r2 = rng.random(len(triangles))[:, None]
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    return (1 - r1) * a + r1 * (1 - r2) * b + r1 * r2 * c
+
+
+def point_in_triangle(points: np.ndarray, triangles: np.ndarray, tol: float) -> np.ndarray:
+    """Whether each point (k, 3) lies on its triangle (k, 3, 3), within ``tol`` (a length)."""
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    n = np.cross(b - a, c - a)
+    area2 = np.linalg.norm(n, axis=1)
+    unit = n / area2[:, None]
+    off_plane = np.abs(np.einsum("ij,ij->i", points - a, unit))
+
+    def edge(p, q):  # signed distance to edge pq, positive inside
+        return np.einsum("ij,ij->i", np.cross(q - p, points - p), unit) / np.linalg.norm(q - p, axis=1)
+
+    inside = np.minimum(np.minimum(edge(a, b), edge(b, c)), edge(c, a))
+    return (off_plane <= tol) & (inside >= -tol)
+
+
+# -- sampling fixtures from the regions ------------------------------------------------------
+
+def region_triangles(result: dict, file_triangles: np.ndarray, contact_triangles: np.ndarray,
+                     contact_faces: np.ndarray | None = None) -> dict:
+    """Per region: the triangles anywhere on which the result promises the guarantee.
+
+    Parameters
+    ----------
+    result : dict
+        The result's JSON.
+    file_triangles : (F, 3, 3)
+        The uploaded file, in file order (a closed, consistently wound part).
+    contact_triangles : (N, 3, 3)
+        The contact mesh, triangle ``k`` is candidate ``k``.
+    contact_faces : (N,) int, optional
+        The file face each candidate lies in, if known (it is checked, not trusted); else
+        it is searched among the region's ``faces``.
+
+    Returns
+    -------
+    dict
+        ``contact -> {"candidates": (k, 3, 3), "candidate_normals": (k, 3), "faces":
+        (m, 3, 3), "face_normals": (m, 3), "point": (3,) or None}``. ``point`` is the
+        contact point when its own triangle is not wholly guaranteed (``seed_whole`` false):
+        that triangle is then left out and only the point counts. Normals are inward, the
+        candidates' taken from their own corners and checked against their file face's.
+    """
+    size = float(np.ptp(file_triangles.reshape(-1, 3), axis=0).max())
+    file_normals = inward_unit_normals(file_triangles)
+    out = {}
+    for region in result["icr"]["regions"]:
+        j = region["contact"]
+        members = np.asarray(region["candidates"], np.int64)
+        tri = np.asarray(contact_triangles[members], np.float64)
+        faces = np.asarray(region["faces"], np.int64)
+        if contact_faces is not None:
+            of = np.asarray(contact_faces, np.int64)[members]
+        else:
+            of = np.full(len(members), -1)
+            for f in faces:
+                hit = point_in_triangle(tri.mean(1), np.repeat(file_triangles[f][None], len(tri), 0),
+                                        1e-7 * size)
+                of[(of < 0) & hit] = f
+        assert (of >= 0).all(), f"region {j}: candidates in none of its faces"
+        assert np.isin(of, faces).all(), f"region {j}: candidates outside its faces"
+        # Each candidate lies in its file face: all three corners, not only the centroid.
+        corners = tri.reshape(-1, 3)
+        assert point_in_triangle(corners, np.repeat(file_triangles[of], 3, 0), 1e-7 * size).all(), \
+            f"region {j}: a candidate triangle sticks out of its file face"
+        own = outward_unit_normals(tri)
+        sense = np.sign(np.einsum("ij,ij->i", own, file_normals[of]))
+        normals = own * sense[:, None]
+        # Coplanar with the face it lies in (rounding slack grows as a triangle thins).
+        assert (np.einsum("ij,ij->i", normals, file_normals[of]) > 1 - 1e-6).all(), j
+        point = point_normal = None
+        if not region["seed_whole"]:
+            point = np.asarray(result["fixture"]["contacts"][j]["point"], np.float64)
+            point_normal = normals[0]
+            tri, normals = tri[1:], normals[1:]
+        whole = np.asarray(region["whole_faces"], np.int64)
+        out[j] = {"candidates": tri, "candidate_normals": normals,
+                  "faces": np.asarray(file_triangles[whole], np.float64),
+                  "face_normals": file_normals[whole], "point": point,
+                  "point_normal": point_normal}
+    return out
+
+
+def random_corners(triangles: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One corner, chosen uniformly, of each triangle (k, 3, 3): (k, 3)."""
+    return triangles[np.arange(len(triangles)), rng.integers(0, 3, len(triangles))]
+
+
+def sample_fixtures(result: dict, regions: dict, samples: int, rng: np.random.Generator,
+                    source: str = "mixed", at: str = "uniform") -> np.ndarray:
+    """Wrenches (samples, n, 6) of random fixtures drawn from the regions.
+
+    Each fixture takes, for every region, a uniform random point inside a uniformly chosen
+    member triangle with that triangle's own normal; fixed contacts (no region) stay as
+    reported. ``source`` picks the members: ``"candidates"`` (contact-mesh triangles),
+    ``"faces"`` (the file faces listed as ``whole_faces``; a region without any uses its
+    candidates) or ``"mixed"`` (every other fixture from each). A region whose own triangle
+    is guaranteed only at the contact point offers that point as one more member. With
+    ``at="corners"`` the point is a random corner of the triangle instead: the extreme
+    points of a region, where its zone is tightest.
+    """
+    place = {"uniform": uniform_points, "corners": random_corners}[at]
+    c, L = frame(result)
+    W = np.broadcast_to(fixture_wrenches(result), (samples, len(result["fixture"]["contacts"]),
+                                                   6)).copy()
+    use_faces = {"candidates": np.zeros(samples, bool), "faces": np.ones(samples, bool),
+                 "mixed": np.arange(samples) % 2 == 1}[source]
+    for j, reg in regions.items():
+        points = np.empty((samples, 3))
+        normals = np.empty((samples, 3))
+        for from_faces in (False, True):
+            rows = np.flatnonzero(use_faces == from_faces)
+            if not len(rows):
+                continue
+            key = "faces" if from_faces and len(reg["faces"]) else "candidates"
+            tris, nrm = reg[key], reg["face_normals" if key == "faces" else "candidate_normals"]
+            count = len(tris) + (reg["point"] is not None)
+            pick = rng.integers(0, count, len(rows))
+            on_tri = pick < len(tris)
+            points[rows[on_tri]] = place(tris[pick[on_tri]], rng)
+            normals[rows[on_tri]] = nrm[pick[on_tri]]
+            if (~on_tri).any():
+                points[rows[~on_tri]] = reg["point"]
+                normals[rows[~on_tri]] = reg["point_normal"]
+        W[:, j] = wrenches(points, normals, c, L)
+    return W
