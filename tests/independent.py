@@ -115,10 +115,14 @@ def signed_volume(triangles: np.ndarray) -> float:
 
 
 def outward_unit_normals(triangles: np.ndarray) -> np.ndarray:
-    """Unit normals (F, 3) by the right-hand rule of each triangle's own corners."""
+    """Unit normals (F, 3) by the right-hand rule of each triangle's own corners.
+
+    Zero-area triangles (files have them) get NaN, so that using one fails loudly.
+    """
     t = np.asarray(triangles, np.float64)
     n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-    return n / np.linalg.norm(n, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
 def inward_unit_normals(triangles: np.ndarray) -> np.ndarray:

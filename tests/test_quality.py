@@ -11,6 +11,8 @@ from fixture_core.quality import simplex, simplex_quality
 from fixture_core.shapes import grid_box
 from fixture_core.wrench import default_torque_scale, wrenches
 
+from . import independent as ind
+
 
 def random_fixtures(rng, k, spread=0.6):
     n = rng.normal(size=(k, 7, 3))
@@ -28,9 +30,13 @@ def test_closed_form_agrees_with_qhull_on_thousands():
     q, ok = simplex_quality(W)
     hq = np.array([fc.hull_quality(w)[0] for w in W])
     hok = np.array([fc.hull_quality(w)[1] for w in W])
+    # The truth: the tests' own Qhull call (tests/independent.py), not the library's wrapper.
+    truth = np.array([ind.hull_quality(w) for w in W])
     assert ok.sum() > 1000 and (~ok).sum() > 1000, (ok.sum(), (~ok).sum())
-    np.testing.assert_array_equal(ok, hok)
-    np.testing.assert_allclose(q, hq, atol=1e-9, rtol=0)
+    np.testing.assert_array_equal(ok, truth > 0)
+    np.testing.assert_array_equal(hok, truth > 0)
+    np.testing.assert_allclose(q, truth, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(hq, truth, atol=1e-9, rtol=0)
 
 
 def test_affinely_dependent_is_not_form_closure():
@@ -54,6 +60,8 @@ def test_quality_is_distance_to_closest_facet():
     # The facet opposite the last vertex is the coordinate simplex x1+..+x6 = 1.
     assert np.isclose(s.distance[6], 1 / np.sqrt(6))
     assert np.isclose(s.quality, s.distance.min())
+    normals, offsets = ind.hull_facets(base)  # Qhull's facets: the same seven distances
+    np.testing.assert_allclose(np.sort(-offsets), np.sort(s.distance), atol=1e-12)
 
 
 def _fixture_quality(tri, idx):

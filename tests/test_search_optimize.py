@@ -9,6 +9,8 @@ from fixture_core.quality import simplex
 from fixture_core.search import initial_fixture
 from fixture_core.wrench import default_torque_scale, wrenches
 
+from . import independent as ind
+
 
 @pytest.fixture(scope="module")
 def box_wrenches(box_part):
@@ -28,7 +30,7 @@ def test_initial_fixture_is_form_closure(box_wrenches):
     W, cs = box_wrenches
     for seed in range(10):
         init, _ = run(W, cs, seed, "exact")
-        assert simplex(W[init.contacts]).form_closure
+        assert ind.hull_quality(W[init.contacts]) > 0  # form closure, by Qhull
         assert init.alternatives >= 1
 
 
@@ -40,18 +42,17 @@ def test_rank_one_swap_scores_are_exact(box_wrenches):
     cand = rng.choice(len(W), 400, replace=False)
     ZT = s.a @ W[cand].T + s.b[:, None]
     score = _swap_scores(ZT, s.a, s.b, np.ones(7, bool), 1e-12)
-    checked = 0
-    for m in range(7):
-        for col, u in enumerate(cand):
-            trial = init.contacts.copy()
-            trial[m] = u
-            t = simplex(W[trial])
-            if t.form_closure:
-                assert score[m, col] == pytest.approx(t.quality, abs=1e-9)
-                checked += 1
-            else:
-                assert score[m, col] == -np.inf or score[m, col] <= 1e-9
-    assert checked > 50
+    # Every swap's true quality, by the tests' own closed form (checked against Qhull).
+    trials = np.repeat(init.contacts[None], 7 * len(cand), 0).reshape(7, len(cand), 7)
+    trials[np.arange(7), :, np.arange(7)] = cand
+    truth = ind.simplex_qualities(W[trials.reshape(-1, 7)]).reshape(7, len(cand))
+    closure = truth > 1e-9  # the origin on a facet (quality ~1e-17) is no closure either
+    np.testing.assert_allclose(score[closure], truth[closure], atol=1e-9, rtol=0)
+    assert np.all((score[~closure] == -np.inf) | (score[~closure] <= 1e-9))
+    assert closure.sum() > 50
+    some = np.flatnonzero(closure.ravel())[:20]
+    for k in some:
+        assert ind.hull_quality(W[trials.reshape(-1, 7)[k]]) == pytest.approx(truth.ravel()[k], abs=1e-9)
 
 
 def test_screening_keeps_every_swap_that_beats_the_floor(box_wrenches):
@@ -75,9 +76,9 @@ def test_quality_strictly_increases(box_wrenches, method):
     for seed in range(8):
         init, opt = run(W, cs, seed, method)
         h = np.array(opt.history)
-        assert h[0] == pytest.approx(simplex(W[init.contacts]).quality)
+        assert h[0] == pytest.approx(ind.hull_quality(W[init.contacts]), abs=1e-9)
         assert np.all(np.diff(h) > 0)
-        assert opt.quality == pytest.approx(simplex(W[opt.contacts]).quality)
+        assert opt.quality == pytest.approx(ind.hull_quality(W[opt.contacts]), abs=1e-9)
 
 
 def test_paper_box_improvement_factor(box_wrenches):

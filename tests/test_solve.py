@@ -7,6 +7,7 @@ import pytest
 
 import fixture_core as fc
 
+from . import independent as ind
 from .conftest import shared_params
 
 FIXTURE_KEYS = {"contacts", "quality", "form_closure"}
@@ -52,11 +53,17 @@ def test_indices_are_consistent_with_file_and_contact_mesh(bracket_result, brack
 
 
 def test_quality_reported_is_the_real_one(bracket_result):
-    from .helpers import result_wrenches
-
-    _, Wf = result_wrenches(bracket_result)
-    assert fc.hull_quality(Wf)[0] == pytest.approx(bracket_result.quality, abs=1e-9)
-    assert bracket_result.to_dict()["fixture"]["form_closure"]
+    """Every fixture's quality is Qhull's, from its reported points and normals."""
+    d = bracket_result.to_dict()
+    fixtures = [d["fixture"], d["initial_fixture"], *d["alternatives"]]
+    assert len(fixtures) >= 3
+    for fx in fixtures:
+        c, L = ind.frame(d)
+        W = ind.wrenches([x["point"] for x in fx["contacts"]],
+                         [x["normal"] for x in fx["contacts"]], c, L)
+        assert ind.hull_quality(W) == pytest.approx(fx["quality"], abs=1e-9)
+        assert fx["form_closure"] is (ind.hull_quality(W) > 0)
+    assert d["fixture"]["form_closure"]
 
 
 def test_upper_bound_and_ratio(bracket_result):

@@ -1,0 +1,57 @@
+"""The independent check library itself: right on known cases, Qhull and closed form agree."""
+
+import numpy as np
+import pytest
+
+from . import independent as ind
+
+BASE = np.vstack([np.eye(6), -np.ones((1, 6)) / np.sqrt(6)])
+
+
+def test_known_simplex_quality():
+    # The facet opposite the last vertex is x1 + ... + x6 = 1, at 1/sqrt(6) from the origin;
+    # the facet opposite e_1 passes through e_2..e_6 and -1/sqrt(6) (1, ..., 1).
+    y = np.linalg.solve(BASE[1:], np.ones(6))
+    expected = min(1 / np.sqrt(6), 1 / np.linalg.norm(y))
+    assert ind.hull_quality(BASE) == pytest.approx(expected, abs=1e-12)
+    assert ind.simplex_qualities(BASE[None])[0] == pytest.approx(expected, abs=1e-12)
+
+
+def test_origin_outside_or_on_the_hull_is_zero():
+    shifted = BASE + np.array([1.0, 0, 0, 0, 0, 0])  # the origin is now outside
+    assert ind.hull_quality(shifted) == 0.0 == ind.simplex_qualities(shifted[None])[0]
+    flat = BASE.copy()
+    flat[:, 5] = 0.0  # all in a hyperplane: affinely dependent, not form closure
+    assert ind.hull_quality(flat) == 0.0 == ind.simplex_qualities(flat[None])[0]
+
+
+def test_closed_form_agrees_with_qhull_on_random_simplices():
+    rng = np.random.default_rng(3)
+    W = np.concatenate([rng.normal(size=(1000, 7, 6)),
+                        BASE + rng.normal(size=(1000, 7, 6)) * 0.15])
+    q = ind.simplex_qualities(W)
+    h = np.array([ind.hull_quality(w) for w in W])
+    assert (q > 0).sum() > 500 and (q == 0).sum() > 300
+    np.testing.assert_allclose(q, h, atol=1e-9, rtol=0)
+
+
+def test_uniform_points_are_inside_and_uniform():
+    rng = np.random.default_rng(0)
+    tri = np.array([[[0.0, 0, 0], [4, 0, 0], [0, 1, 0]]])
+    p = ind.uniform_points(np.repeat(tri, 200_000, 0), rng)
+    assert ind.point_in_triangle(p, np.repeat(tri, len(p), 0), 1e-12).all()
+    np.testing.assert_allclose(p.mean(0), tri[0].mean(0), atol=0.01)
+    # Uniform: the share of points within the half-size triangle at corner a is 1/4.
+    near_a = (p[:, 0] / 4 + p[:, 1]) < 0.5
+    assert near_a.mean() == pytest.approx(0.25, abs=0.005)
+
+
+def test_inward_normals_follow_the_winding_sense():
+    import trimesh
+
+    box = trimesh.creation.box((3.0, 2.0, 1.0))
+    tri = np.asarray(box.triangles)
+    inward = ind.inward_unit_normals(tri)
+    centre_side = np.einsum("ij,ij->i", -tri.mean(1), inward)
+    assert (centre_side > 0).all()
+    np.testing.assert_allclose(ind.inward_unit_normals(tri[:, ::-1]), inward, atol=1e-15)
