@@ -65,17 +65,39 @@ def test_result_is_the_core_result_unchanged(client):
     assert set(got) == set(expected)
 
 
+#: What each shared mesh must give with the FAST job (seen by solving each one once with the
+#: library): every one succeeds; the sphere only through its facets, flagged nearly symmetric.
+SHARED_OUTCOMES = {
+    "adis16480.stl": "holds",
+    "cast_manifold.stl": "holds",
+    "cube_7_8.stl": "holds",
+    "fanuc_link3.stl": "holds",
+    "featuretype.stl": "holds",
+    "idler_riser.stl": "holds",
+    "nist_ctc03.stl": "holds",
+    "nist_ctc05.stl": "holds",
+    "sphere.stl": "nearly_symmetric",
+}
+MIN_QUALITY = 0.05  # the solver's default floor, below which it warns "nearly symmetric"
+
+
 @pytest.mark.parametrize("path", shared_mesh_params())
-def test_shared_mesh_job_runs_to_completion(client, path):
+def test_shared_mesh_job_gives_its_outcome(client, path):
+    assert path.name in SHARED_OUTCOMES, f"no expected outcome recorded for {path.name}"
     data = path.read_bytes()
     mesh_id = upload_id(client, data)
     job = wait_job(client, submit(client, mesh_id, **FAST)["id"])
-    if job["status"] == "failed":
-        # Only a certified "no form closure" is an acceptable failure (the sphere).
-        assert job["error"]["type"] == "/problems/no-form-closure", job["error"]
-        return
     assert job["status"] == "succeeded", job
-    check_result(job["result"], fc.parse_stl(data), contact_mesh(client, job["id"]))
+    result = job["result"]
+    check_result(result, fc.parse_stl(data), contact_mesh(client, job["id"]))
+    symmetric = [w for w in result["warnings"] if "symmetric" in str(w)]
+    if SHARED_OUTCOMES[path.name] == "nearly_symmetric":
+        assert symmetric, result["warnings"]
+        assert 0 < result["fixture"]["quality"] < MIN_QUALITY
+        assert result["weakest_twist"]["kind"] == "rotation"
+    else:
+        assert not symmetric, result["warnings"]
+        assert result["fixture"]["quality"] >= MIN_QUALITY
 
 
 def test_fixed_and_forbidden_constraints_reach_the_solver(client):
@@ -180,18 +202,30 @@ def test_malformed_json_is_a_problem(client):
 
 
 def test_solver_refusal_fails_the_job_with_its_problem(client):
-    sphere = trimesh.creation.icosphere(subdivisions=2)
-    mesh_id = upload_id(client, binary_stl(np.asarray(sphere.triangles)))
-    job = wait_job(client, submit(client, mesh_id, **FAST)["id"])
-    if job["status"] == "succeeded":
-        # A faceted sphere may hold through tessellation: the core then warns instead.
-        assert any("symmetric" in w for w in job["result"]["warnings"])
-        return
-    assert job["status"] == "failed" and job["result"] is None
-    assert job["error"]["type"] == "/problems/no-form-closure"
+    """A box whose top and bottom are forbidden: the side faces leave it free to slide in z."""
+    tri = box_triangles((3.0, 2.0, 1.0), 1)
+    caps = [i for i, t in enumerate(tri) if np.allclose(np.abs(t[:, 2]), 0.5)]
+    assert len(caps) == len(tri) // 3  # two of the six faces
+    mesh_id = upload_id(client, binary_stl(tri))
+    job = wait_job(client, submit(client, mesh_id, **FAST, forbidden={"faces": caps})["id"])
+    assert job["status"] == "failed" and job["result"] is None, job
+    assert job["error"]["type"] == "/problems/no-form-closure", job["error"]
+    assert job["error"]["kind"] == "free_twist", job["error"]
+    twist = np.asarray(job["error"]["certificate"], float)
+    assert abs(twist[2]) / np.linalg.norm(twist) > 0.999, twist  # translation along z
     missing = client.get(f"/v1/jobs/{job['id']}/contact-mesh.stl")
     assert missing.status_code == 409
     assert missing.json()["type"] == "/problems/result-not-available"
+
+
+def test_faceted_sphere_holds_only_through_its_facets(client):
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    data = binary_stl(np.asarray(sphere.triangles))
+    job = wait_job(client, submit(client, upload_id(client, data), **FAST)["id"])
+    assert job["status"] == "succeeded", job
+    check_result(job["result"], fc.parse_stl(data), contact_mesh(client, job["id"]))
+    assert any("nearly symmetric" in str(w) for w in job["result"]["warnings"])
+    assert 0 < job["result"]["fixture"]["quality"] < MIN_QUALITY
 
 
 def test_idempotent_retries(client, box_id):

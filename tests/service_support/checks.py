@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from tests import independent as ind
+
 RESULT_KEYS = {"fixture", "initial_fixture", "alternatives", "icr", "upper_bound",
                "quality_ratio", "frame", "warnings", "stats", "weakest_twist", "mesh"}
 
@@ -69,6 +71,10 @@ def check_result(result: dict, file_tris: np.ndarray, contact_tris: np.ndarray,
         slack = 1e-4 + 8 * np.finfo(np.float32).eps * np.abs(tri).max((1, 2)) / height
         assert (np.abs(normal[movable] + outward).max(1) <= slack).all(), (normal, -outward)
         assert _inside(tri.mean(1), file_tris[face[movable]], tol).all()
+        # The quality is the real one: Qhull's, from the reported points and normals.
+        real = ind.hull_quality(ind.fixture_wrenches({**result, "f": fixture}, "f"))
+        assert abs(real - fixture["quality"]) <= 1e-9, (real, fixture["quality"])
+        assert fixture["form_closure"] is (real > 0)
 
     icr = result["icr"]
     for region in icr["regions"]:
