@@ -4,7 +4,7 @@ Every case must get a ``4xx`` ``application/problem+json`` whose ``type`` (and, 
 ``reason``; for fields, ``errors[].field``) names the problem, the server must stay up, and a
 job accepted before the whole batch must still finish (the last test). Files that are odd
 but usable (one triangle, two bodies, inverted winding, non-manifold) are accepted with the
-defect reported, and a job on them ends in a documented state, never a crash.
+defect reported, and a job on each ends in the one outcome that file must give.
 """
 
 from __future__ import annotations
@@ -14,7 +14,9 @@ import socket
 
 import pytest
 
+import fixture_core as fc
 from tests.service_support.api import FAST, get_job, submit, upload, upload_id, wait_job
+from tests.service_support.checks import check_result
 from tests.service_support.fixtures import client_fixture, service_fixture
 from tests.service_support.hostile import (
     BOX,
@@ -75,14 +77,14 @@ BROKEN_FILES = [
     pytest.param(b"", "empty", id="empty-body"),
     pytest.param(b"s", "not_stl", id="1-byte"),
     pytest.param(b"\0" * 83, "truncated", id="83-bytes"),
-    pytest.param(header_claims(10**9), ("truncated", "count_mismatch"), id="header-claims-1e9"),
+    pytest.param(header_claims(10**9), "truncated", id="header-claims-1e9"),
     pytest.param(BOX_STL[:-20], "truncated", id="truncated-binary"),
     pytest.param(ascii_with_vertex("nan"), "non_finite", id="ascii-nan"),
     pytest.param(ascii_with_vertex("inf"), "non_finite", id="ascii-inf"),
     pytest.param(ascii_with_vertex("1e300"), "non_finite", id="ascii-1e300"),
     pytest.param(BOX_ASCII.replace("endloop", "").encode(), "truncated", id="missing-endloop"),
-    pytest.param(REPEATED_SOLIDS, ("empty", "not_stl", "truncated"), id="1e6-repeated-solid"),
-    pytest.param(NESTED_SOLIDS, ("empty", "not_stl", "truncated"), id="1e6-nested-solid"),
+    pytest.param(REPEATED_SOLIDS, "empty", id="1e6-repeated-solid"),
+    pytest.param(NESTED_SOLIDS, "empty", id="1e6-nested-solid"),
     pytest.param(png_bytes(), "not_stl", id="png-renamed-stl"),
     pytest.param(zip_bytes(), "not_stl", id="zip-renamed-stl"),
     pytest.param(binary_stl(BOX * 0.0), "degenerate", id="all-degenerate"),
@@ -96,43 +98,57 @@ BROKEN_FILES = [
 def test_broken_file_is_422_naming_the_defect(client, data, reason, how):
     assert len(data) <= UPLOAD_LIMIT
     body = assert_problem(upload(client, data, how), 422, "invalid-mesh")
-    reasons = (reason,) if isinstance(reason, str) else reason
-    assert body["reason"] in reasons, body
+    assert body["reason"] == reason, body
 
 
+#: Each odd file's mesh summary, and the one outcome its FAST job must have (found by solving
+#: each once with the library): ("fails", kind) for a certified refusal, or ("holds",
+#: warnings) for a form-closure result whose warnings contain each of these phrases and no
+#: "nearly symmetric" unless listed.
 USABLE_ODD = [
-    pytest.param(binary_stl(BOX[:1]), {"triangles": 1, "watertight": False}, id="single-triangle"),
-    pytest.param(two_bodies(), {"triangles": 96, "watertight": True}, id="two-disjoint-bodies"),
+    pytest.param(binary_stl(BOX[:1]), {"triangles": 1, "watertight": False},
+                 ("fails", "free_twist"), id="single-triangle"),
+    # Fixtured as one rigid part today (issue 10 will refuse it by default), and weakly.
+    pytest.param(two_bodies(), {"triangles": 96, "watertight": True},
+                 ("holds", ["2 disconnected bodies", "nearly symmetric"]),
+                 id="two-disjoint-bodies"),
     pytest.param(inverted(), {"winding_repaired": True, "watertight": True},
-                 id="inverted-winding"),
-    pytest.param(non_manifold(), {"watertight": False}, id="non-manifold"),
+                 ("holds", ["winding was inverted"]), id="inverted-winding"),
+    pytest.param(non_manifold(), {"watertight": False},
+                 ("holds", ["not watertight"]), id="non-manifold"),
     # The core's ASCII parser skips stray 'solid' lines: a million of them before real facets
     # cost a linear scan (no blow-up), and the facets are the mesh.
     pytest.param(b"solid a\n" * 10**6 + BOX_ASCII.encode(), {"triangles": 48},
-                 id="1e6-solid-lines-then-facets"),
+                 ("holds", []), id="1e6-solid-lines-then-facets"),
 ]
 
 
-@pytest.mark.parametrize(("data", "expected"), USABLE_ODD)
-def test_odd_but_usable_mesh_is_accepted_with_its_defect_reported(client, data, expected):
+@pytest.mark.parametrize(("data", "expected", "outcome"), USABLE_ODD)
+def test_odd_but_usable_mesh_is_accepted_with_its_defect_reported(client, data, expected,
+                                                                  outcome):
     response = upload(client, data)
     assert response.status_code == 201, response.text
     mesh = response.json()
     for key, value in expected.items():
         assert mesh[key] == value, (key, mesh)
-    # A job on it ends in a documented state: a result, or a named refusal.
-    answer = client.post("/v1/jobs", json={"mesh_id": mesh["id"], **FAST})
-    if answer.status_code == 422:
-        assert_problem(answer, 422)
+    job = wait_job(client, submit(client, mesh["id"], **FAST)["id"])
+    kind, detail = outcome
+    if kind == "fails":
+        assert job["status"] == "failed" and job["result"] is None, job
+        assert job["error"]["type"] == "/problems/no-form-closure", job["error"]
+        assert job["error"]["kind"] == detail, job["error"]
         return
-    assert answer.status_code == 202, answer.text
-    job = wait_job(client, answer.json()["id"])
-    assert job["status"] in ("succeeded", "failed"), job
-    if job["status"] == "failed":
-        assert job["error"]["type"] in ("/problems/no-form-closure", "/problems/invalid-mesh",
-                                        "/problems/invalid-parameter"), job["error"]
-    else:
-        assert job["result"]["fixture"]["form_closure"] is True
+    assert job["status"] == "succeeded", job
+    result = job["result"]
+    contact = client.get(f"/v1/jobs/{job['id']}/contact-mesh.stl")
+    assert contact.status_code == 200
+    check_result(result, fc.parse_stl(data), fc.parse_stl(contact.content))  # Qhull quality
+    assert result["fixture"]["form_closure"] is True and result["fixture"]["quality"] > 0
+    warnings = [str(w) for w in result["warnings"]]
+    for phrase in detail:
+        assert any(phrase in w for w in warnings), (phrase, warnings)
+    if "nearly symmetric" not in detail:
+        assert not any("nearly symmetric" in w for w in warnings), warnings
 
 
 # -- size limits on the wire ------------------------------------------------------------------
