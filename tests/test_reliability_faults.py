@@ -199,14 +199,24 @@ def test_concurrent_writers_lose_no_update(server):
 
     Clients retry a 503 with the same Idempotency-Key, as a PLM integration would; in the
     end there is exactly one job per key, every one of them finished, none lost or doubled.
+    The first grab is held until a submission has been refused, so that retries surely
+    happen however fast or slow the machine is (a submission waits ``db_busy_timeout_s``,
+    then gets its 503); the later grabs are short.
     """
     svc = server(workers=2, db_busy_timeout_s=1.0)
     stop = threading.Event()
+    holding = threading.Event()
+    refused = threading.Event()
     grabs = [0]
 
     def lock_holder():
         conn = sqlite3.connect(svc.data_dir / "fixture.sqlite3", isolation_level=None,
                                timeout=30)
+        conn.execute("BEGIN IMMEDIATE")
+        holding.set()
+        refused.wait(timeout=120)  # bounded: the test fails below if no 503 ever came
+        conn.execute("COMMIT")
+        grabs[0] += 1
         while not stop.is_set():
             conn.execute("BEGIN IMMEDIATE")
             time.sleep(0.3)
@@ -219,6 +229,7 @@ def test_concurrent_writers_lose_no_update(server):
         mesh_id = upload_id(c, BOX_STL)
         holder = threading.Thread(target=lock_holder)
         holder.start()
+        assert holding.wait(timeout=60), "the lock holder never got the write lock"
         refusals = [0]
 
         def one(n: int) -> str:
@@ -231,6 +242,7 @@ def test_concurrent_writers_lose_no_update(server):
                     assert r.status_code == 503, r.text
                     assert r.json()["type"] == "/problems/database-busy"
                     refusals[0] += 1
+                    refused.set()
                     time.sleep(0.1)
 
         try:
@@ -240,6 +252,7 @@ def test_concurrent_writers_lose_no_update(server):
             stop.set()
             holder.join()
         assert grabs[0] > 0
+        assert refusals[0] >= 1, "no submission was refused with 503: the retry path went untested"
         assert len(set(ids)) == 24
         jobs = [wait_job(c, i) for i in ids]
         assert [j["status"] for j in jobs] == ["succeeded"] * 24
