@@ -24,6 +24,12 @@ from scipy.spatial import ConvexHull, QhullError
 #: any quality floor the tests meet (0.005 and up), so a real violation cannot hide in it.
 QUALITY_TOL = 1e-8
 
+#: The same slack for a contact mesh read back from an STL download, whose corners are
+#: float32: rounding moves a point by up to 6e-8 x its coordinates, so a torque by about
+#: 1e-7 for a part centred near the origin (the candidates' normals are then taken from the
+#: file faces they lie in, which the solver read from the same float32 values).
+QUALITY_TOL_FLOAT32 = 1e-6
+
 
 # -- wrenches and quality -----------------------------------------------------------------
 
@@ -108,6 +114,16 @@ def qualities(W: np.ndarray) -> np.ndarray:
 
 # -- triangles ----------------------------------------------------------------------------
 
+def stl_triangles(data: bytes) -> np.ndarray:
+    """(F, 3, 3) float64: an STL file's triangles in file order, read by trimesh."""
+    import io
+
+    import trimesh
+
+    mesh = trimesh.load(io.BytesIO(data), file_type="stl", process=False)
+    return np.asarray(mesh.triangles, np.float64)
+
+
 def signed_volume(triangles: np.ndarray) -> float:
     """Volume enclosed by triangles (F, 3, 3); positive when they are wound outward."""
     a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
@@ -165,7 +181,7 @@ def point_in_triangle(points: np.ndarray, triangles: np.ndarray, tol: float) -> 
 # -- sampling fixtures from the regions ------------------------------------------------------
 
 def region_triangles(result: dict, file_triangles: np.ndarray, contact_triangles: np.ndarray,
-                     contact_faces: np.ndarray | None = None) -> dict:
+                     contact_faces: np.ndarray | None = None, normals: str = "own") -> dict:
     """Per region: the triangles anywhere on which the result promises the guarantee.
 
     Parameters
@@ -179,6 +195,9 @@ def region_triangles(result: dict, file_triangles: np.ndarray, contact_triangles
     contact_faces : (N,) int, optional
         The file face each candidate lies in, if known (it is checked, not trusted); else
         it is searched among the region's ``faces``.
+    normals : {"own", "face"}
+        A candidate's normal from its own corners (checked to be parallel to its file
+        face's), or its file face's (for a contact mesh with rounded corners).
 
     Returns
     -------
@@ -213,16 +232,17 @@ def region_triangles(result: dict, file_triangles: np.ndarray, contact_triangles
             f"region {j}: a candidate triangle sticks out of its file face"
         own = outward_unit_normals(tri)
         sense = np.sign(np.einsum("ij,ij->i", own, file_normals[of]))
-        normals = own * sense[:, None]
+        own = own * sense[:, None]
         # Coplanar with the face it lies in (rounding slack grows as a triangle thins).
-        assert (np.einsum("ij,ij->i", normals, file_normals[of]) > 1 - 1e-6).all(), j
+        assert (np.einsum("ij,ij->i", own, file_normals[of]) > 1 - 1e-6).all(), j
+        tri_normals = own if normals == "own" else file_normals[of]
         point = point_normal = None
         if not region["seed_whole"]:
             point = np.asarray(result["fixture"]["contacts"][j]["point"], np.float64)
-            point_normal = normals[0]
-            tri, normals = tri[1:], normals[1:]
+            point_normal = tri_normals[0]
+            tri, tri_normals = tri[1:], tri_normals[1:]
         whole = np.asarray(region["whole_faces"], np.int64)
-        out[j] = {"candidates": tri, "candidate_normals": normals,
+        out[j] = {"candidates": tri, "candidate_normals": tri_normals,
                   "faces": np.asarray(file_triangles[whole], np.float64),
                   "face_normals": file_normals[whole], "point": point,
                   "point_normal": point_normal}

@@ -9,6 +9,7 @@ import pytest
 import trimesh
 
 import fixture_core as fc
+from tests import independent as ind
 from tests.service_support.api import FAST, submit, upload_id, wait_job
 from tests.service_support.checks import check_result
 from tests.service_support.fixtures import client_fixture, service_fixture
@@ -51,6 +52,14 @@ def test_job_runs_to_a_consistent_result(client):
     assert result["fixture"]["form_closure"] and result["fixture"]["quality"] > 0
     assert result["upper_bound"] >= result["fixture"]["quality"]
     assert result["icr"]["regions"], "the box must have non-empty ICRs"
+    # The promise over HTTP: fixtures drawn anywhere on the regions (the downloaded contact
+    # mesh's triangles and the whole faces of the uploaded file) keep the minimum quality.
+    download = client.get(f"/v1/jobs/{job['id']}/contact-mesh.stl").content
+    regions = ind.region_triangles(result, ind.stl_triangles(paper_box_stl()),
+                                   ind.stl_triangles(download), normals="face")
+    W = ind.sample_fixtures(result, regions, 2000, np.random.default_rng(0))
+    q = ind.qualities(W)
+    assert q.min() >= result["icr"]["min_quality"] - ind.QUALITY_TOL_FLOAT32, q.min()
     assert job["params"]["restarts"] == 2 and job["params"]["time_limit_s"] > 0
     assert job["progress"]["phase"] and isinstance(job["progress"]["worker_pid"], int)
 
