@@ -292,3 +292,101 @@ def sample_fixtures(result: dict, regions: dict, samples: int, rng: np.random.Ge
                 normals[rows[~on_tri]] = reg["point_normal"]
         W[:, j] = wrenches(points, normals, c, L)
     return W
+
+
+# -- distances between triangles -------------------------------------------------------------
+
+def _closest_on_segments(p1, q1, p2, q2):
+    """Closest points of segments p1q1 and p2q2, pairwise over (k, 3): two (k, 3) arrays.
+
+    The minimiser of |p1 + s d1 - p2 - t d2| over [0, 1]^2 (Ericson, "Real-Time Collision
+    Detection", 5.1.9), with the parallel and point-like cases clamped explicitly.
+    """
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = np.einsum("ij,ij->i", d1, d1)
+    e = np.einsum("ij,ij->i", d2, d2)
+    f = np.einsum("ij,ij->i", d2, r)
+    c = np.einsum("ij,ij->i", d1, r)
+    b = np.einsum("ij,ij->i", d1, d2)
+    denom = a * e - b * b
+    tiny = 1e-300
+    s = np.where(denom > 1e-14 * np.maximum(a * e, tiny),
+                 np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0, 1), 0.0)
+    t = (b * s + f) / np.maximum(e, tiny)
+    s = np.where(t < 0, np.clip(-c / np.maximum(a, tiny), 0, 1), s)
+    s = np.where(t > 1, np.clip((b - c) / np.maximum(a, tiny), 0, 1), s)
+    t = np.clip(t, 0, 1)
+    return p1 + s[:, None] * d1, p2 + t[:, None] * d2
+
+
+def closest_on_triangles(p, tri):
+    """Closest point of each triangle (k, 3, 3) to each point (k, 3): (k, 3).
+
+    The interior projection when it falls inside, else the closest point of the three edges.
+    """
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    n = np.cross(b - a, c - a)
+    n2 = np.einsum("ij,ij->i", n, n)
+    proj = p - (np.einsum("ij,ij->i", p - a, n) / np.maximum(n2, 1e-300))[:, None] * n
+    inside = n2 > 0
+    for u, v in ((a, b), (b, c), (c, a)):
+        inside &= np.einsum("ij,ij->i", np.cross(v - u, proj - u), n) >= 0
+    best = proj.copy()
+    best_d = np.where(inside, np.linalg.norm(p - proj, axis=1), np.inf)
+    for u, v in ((a, b), (b, c), (c, a)):
+        q, _ = _closest_on_segments(u, v, p, p)
+        d = np.linalg.norm(p - q, axis=1)
+        better = ~inside & (d < best_d)
+        best[better], best_d[better] = q[better], d[better]
+    return best
+
+
+def _segment_crosses_triangle(p, q, tri):
+    """Whether each segment pq (k, 3) meets its triangle (k, 3, 3) (Moller-Trumbore)."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    d = q - p
+    e1, e2 = b - a, c - a
+    h = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    ok = np.abs(det) > 1e-14 * np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1) * \
+        np.maximum(np.linalg.norm(d, axis=1), 1e-300)
+    inv = 1.0 / np.where(ok, det, 1.0)
+    s = p - a
+    u = inv * np.einsum("ij,ij->i", s, h)
+    qv = np.cross(s, e1)
+    v = inv * np.einsum("ij,ij->i", d, qv)
+    t = inv * np.einsum("ij,ij->i", e2, qv)
+    return ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
+
+
+def triangle_distances(A, B) -> np.ndarray:
+    """Exact distance between triangles ``A[k]`` and ``B[k]`` ((k, 3, 3) each): (k,).
+
+    Two disjoint triangles are closest at a corner of one against the other, or edge
+    against edge; they meet when an edge of one crosses the other (coplanar overlaps show up
+    as a corner inside the other, at distance 0).
+    """
+    A = np.asarray(A, np.float64)
+    B = np.asarray(B, np.float64)
+    best = np.full(len(A), np.inf)
+    for X, Y in ((A, B), (B, A)):
+        for i in range(3):
+            q = closest_on_triangles(X[:, i], Y)
+            best = np.minimum(best, np.linalg.norm(X[:, i] - q, axis=1))
+            p, r = X[:, i], X[:, (i + 1) % 3]
+            best[_segment_crosses_triangle(p, r, Y)] = 0.0
+    for i in range(3):
+        for j in range(3):
+            u, v = _closest_on_segments(A[:, i], A[:, (i + 1) % 3], B[:, j], B[:, (j + 1) % 3])
+            best = np.minimum(best, np.linalg.norm(u - v, axis=1))
+    return best
+
+
+def min_distance_between(A, B, chunk: int = 200_000) -> float:
+    """Smallest exact distance between any triangle of ``A`` (m, 3, 3) and of ``B`` (k, 3, 3)."""
+    ia, ib = np.meshgrid(np.arange(len(A)), np.arange(len(B)), indexing="ij")
+    ia, ib = ia.ravel(), ib.ravel()
+    best = np.inf
+    for s in range(0, len(ia), chunk):
+        best = min(best, float(triangle_distances(A[ia[s:s + chunk]], B[ib[s:s + chunk]]).min()))
+    return best

@@ -55,3 +55,46 @@ def test_inward_normals_follow_the_winding_sense():
     centre_side = np.einsum("ij,ij->i", -tri.mean(1), inward)
     assert (centre_side > 0).all()
     np.testing.assert_allclose(ind.inward_unit_normals(tri[:, ::-1]), inward, atol=1e-15)
+
+
+def _brute_distance(a, b):
+    """Distance between two triangles by minimising over both barycentric simplices (SLSQP)."""
+    from scipy.optimize import minimize
+
+    def f(x):
+        la = np.array([x[0], x[1], 1 - x[0] - x[1]])
+        lb = np.array([x[2], x[3], 1 - x[2] - x[3]])
+        return float(np.sum((la @ a - lb @ b) ** 2))
+
+    cons = [{"type": "ineq", "fun": lambda x: 1 - x[0] - x[1]},
+            {"type": "ineq", "fun": lambda x: 1 - x[2] - x[3]}]
+    best = np.inf
+    for x0 in ([1 / 3] * 4, [0.8, 0.1, 0.1, 0.8], [0.1, 0.1, 0.8, 0.1]):
+        r = minimize(f, x0, bounds=[(0, 1)] * 4, constraints=cons, method="SLSQP",
+                     options={"ftol": 1e-16, "maxiter": 500})
+        best = min(best, r.fun)
+    return np.sqrt(max(best, 0.0))
+
+
+def test_triangle_distances_against_a_brute_force_minimisation():
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(150, 3, 3))
+    B = rng.normal(size=(150, 3, 3)) + rng.normal(size=(150, 1, 3)) * 1.5
+    exact = ind.triangle_distances(A, B)
+    brute = np.array([_brute_distance(a, b) for a, b in zip(A, B, strict=True)])
+    assert (exact == 0).sum() > 5 and (exact > 0.1).sum() > 50  # both cases represented
+    np.testing.assert_allclose(exact, brute, atol=1e-5)
+
+
+def test_triangle_distances_known_cases():
+    t = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    cases = [
+        (t + [0, 0, 2], 2.0),                              # parallel, stacked
+        (t + [3, 0, 0], 2.0),                              # coplanar, apart along x
+        (np.array([[0.2, 0.2, -1], [0.2, 0.2, 1], [0.3, 0.2, 1]]), 0.0),  # pierces
+        (np.array([[2, 2, 0], [3, 2, 0], [2, 3, 0]]), 3 / np.sqrt(2)),  # corner to edge
+        (np.array([[0.5, -1, 1], [0.5, 1, 1], [0.6, 0, 3]]), 1.0),  # edge above edge
+    ]
+    for other, expected in cases:
+        got = ind.triangle_distances(t[None], np.asarray(other, float)[None])[0]
+        assert got == pytest.approx(expected, abs=1e-12), (other, got, expected)
