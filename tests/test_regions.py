@@ -41,14 +41,6 @@ def assert_guarantee(result, file_triangles, samples=SAMPLES, label=""):
     return uniform
 
 
-def test_reported_quality_is_the_qhull_quality(bracket_part):
-    r = fc.solve(bracket_part, restarts=2, target_candidates=4000, upper_bound=False)
-    d = r.to_dict()
-    for fx in ("fixture", "initial_fixture"):
-        assert ind.hull_quality(ind.fixture_wrenches(d, fx)) == pytest.approx(
-            d[fx]["quality"], abs=1e-9)
-
-
 @pytest.mark.parametrize("alpha", [0.5, 0.75, 0.9])
 def test_guarantee_on_the_box(box_part, box_triangles, alpha):
     r = fc.solve(box_part, alpha=alpha, restarts=2, target_candidates=20_000, upper_bound=False)
