@@ -3,7 +3,7 @@
 Every case must get a ``4xx`` ``application/problem+json`` whose ``type`` (and, for meshes,
 ``reason``; for fields, ``errors[].field``) names the problem, the server must stay up, and a
 job accepted before the whole batch must still finish (the last test). Files that are odd
-but usable (one triangle, two bodies, inverted winding, non-manifold) are accepted with the
+but usable (one triangle, inverted winding, non-manifold) are accepted with the
 defect reported, and a job on each ends in the one outcome that file must give.
 """
 
@@ -102,16 +102,16 @@ def test_broken_file_is_422_naming_the_defect(client, data, reason, how):
 
 
 #: Each odd file's mesh summary, and the one outcome its FAST job must have (found by solving
-#: each once with the library): ("fails", kind) for a certified refusal, or ("holds",
+#: each once with the library): ("refused", problem) for a job refused at submission,
+#: ("fails", kind) for a certified refusal, or ("holds",
 #: warnings) for a form-closure result whose warnings contain each of these phrases and no
 #: "nearly symmetric" unless listed.
 USABLE_ODD = [
     pytest.param(binary_stl(BOX[:1]), {"triangles": 1, "watertight": False},
                  ("fails", "free_twist"), id="single-triangle"),
-    # Fixtured as one rigid part today (issue 10 will refuse it by default), and weakly.
+    # Stored, but a job on it is refused until it names a body (or bodies="rigid").
     pytest.param(two_bodies(), {"triangles": 96, "watertight": True},
-                 ("holds", ["2 disconnected bodies", "nearly symmetric"]),
-                 id="two-disjoint-bodies"),
+                 ("refused", "multiple-bodies"), id="two-disjoint-bodies"),
     pytest.param(inverted(), {"winding_repaired": True, "watertight": True},
                  ("holds", ["winding was inverted"]), id="inverted-winding"),
     pytest.param(non_manifold(), {"watertight": False},
@@ -131,8 +131,15 @@ def test_odd_but_usable_mesh_is_accepted_with_its_defect_reported(client, data, 
     mesh = response.json()
     for key, value in expected.items():
         assert mesh[key] == value, (key, mesh)
-    job = wait_job(client, submit(client, mesh["id"], **FAST)["id"])
     kind, detail = outcome
+    if kind == "refused":
+        refused = client.post("/v1/jobs", json={"mesh_id": mesh["id"], **FAST})
+        assert_problem(refused, 422, detail)
+        assert len(refused.json()["bodies"]) == 2, refused.json()
+        job = wait_job(client, submit(client, mesh["id"], body=0, **FAST)["id"])
+        assert job["status"] == "succeeded", job
+        return
+    job = wait_job(client, submit(client, mesh["id"], **FAST)["id"])
     if kind == "fails":
         assert job["status"] == "failed" and job["result"] is None, job
         assert job["error"]["type"] == "/problems/no-form-closure", job["error"]
