@@ -258,6 +258,25 @@ class JobQueue:
             row = tx.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
         return JobRecord.from_row(row), status is JobStatus.running
 
+    def delete(self, job_id: str) -> None:
+        """Delete the caller's finished job (its row; the caller removes its folder).
+
+        Raises
+        ------
+        ProblemError
+            ``job-not-found`` (404); ``job-active`` (409) while it is queued or running.
+        """
+        with self.db.transaction() as tx:
+            row = tx.execute(*_scoped("SELECT status FROM jobs WHERE id = ?",
+                                      (job_id,))).fetchone()
+            if row is None:
+                raise ProblemError("job-not-found", f"no job with id {job_id!r}", job_id=job_id)
+            if row["status"] in (JobStatus.queued.value, JobStatus.running.value):
+                raise ProblemError(
+                    "job-active", f"job {job_id} is {row['status']}: cancel it first "
+                    f"(POST /v1/jobs/{job_id}:cancel)", job_id=job_id, status=row["status"])
+            tx.execute("DELETE FROM jobs WHERE id = ?", (job_id,))
+
     def counts(self) -> dict[JobStatus, int]:
         rows = self.db.connect().execute("SELECT status, COUNT(*) FROM jobs GROUP BY status")
         counts = dict.fromkeys(JobStatus, 0)

@@ -76,12 +76,9 @@ def test_worker_over_its_memory_limit_fails_cleanly_and_is_freed(server):
 
 # -- the disk --------------------------------------------------------------------------------
 
-@pytest.fixture
-def tmpfs(tmp_path):
-    """A real 8 MiB tmpfs mounted at ``tmp_path/mnt`` (needs root); unmounted afterwards."""
-    mnt = tmp_path / "mnt"
+def _mount_tmpfs(mnt: Path, size: str):
     mnt.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(mnt)],
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)],
                           capture_output=True, text=True)
     if done.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
@@ -90,6 +87,18 @@ def tmpfs(tmp_path):
     finally:
         subprocess.run(["mount", "-o", "remount,rw", str(mnt)], capture_output=True)
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+@pytest.fixture
+def tmpfs(tmp_path):
+    """A real 8 MiB tmpfs mounted at ``tmp_path/mnt`` (needs root); unmounted afterwards."""
+    yield from _mount_tmpfs(tmp_path / "mnt", "8m")
+
+
+@pytest.fixture
+def tmpfs40(tmp_path):
+    """A real 40 MiB tmpfs (room for a finished job and the delete reserve)."""
+    yield from _mount_tmpfs(tmp_path / "mnt40", "40m")
 
 
 def fill(path: Path) -> Path:
@@ -131,6 +140,41 @@ def test_full_disk_at_upload_is_507_and_stores_nothing(server, tmpfs):
         filler.unlink()
         assert upload(c, new).status_code == 201  # space again: business as usual
         assert wait_job(c, submit(c, new_id, **FAST)["id"])["status"] == "succeeded"
+
+
+#: Reserve of the full-disk test (with none, the DELETEs below get 507: SQLite needs room).
+RESERVE = 2 * 1024 * 1024
+
+
+def test_full_disk_is_not_ready_refuses_jobs_and_still_deletes(server, tmpfs40):
+    """On a full disk: /readyz 503, submissions 503 with Retry-After, DELETEs still work
+    (the reserve file is given up for them), and all is normal once space is back."""
+    svc = server(tmpfs40 / "data", workers=1, disk_reserve_bytes=RESERVE)
+    reserve = svc.data_dir / "disk-reserve"
+    with svc.client() as c:
+        kept = upload_id(c, BOX_STL)
+        other = upload_id(c, binary_stl(box_triangles((5.0, 2.0, 1.0))))
+        done = wait_job(c, submit(c, kept, **FAST)["id"])
+        assert done["status"] == "succeeded" and reserve.stat().st_size == RESERVE
+        filler = fill(tmpfs40)
+        ready = c.get("/readyz")
+        assert ready.status_code == 503, ready.text
+        assert "storage" in ready.json()["detail"] and int(ready.headers["retry-after"]) > 0
+        refused = c.post("/v1/jobs", json={"mesh_id": kept, **FAST})
+        assert refused.status_code == 503, refused.text
+        assert refused.json()["type"] == "/problems/storage-unavailable"
+        assert int(refused.headers["retry-after"]) > 0
+        # A tenant can always free space, and what was accepted is still served.
+        assert c.get(f"/v1/jobs/{done['id']}").json()["status"] == "succeeded"
+        assert c.delete(f"/v1/jobs/{done['id']}").status_code == 204
+        assert c.get(f"/v1/jobs/{done['id']}").status_code == 404
+        assert c.delete(f"/v1/meshes/{other}").status_code == 204
+        assert c.get(f"/v1/meshes/{other}").status_code == 404
+        assert c.get("/healthz").status_code == 200
+        filler.unlink()
+        wait_until(lambda: c.get("/readyz"), lambda r: r.status_code == 200, timeout=60)
+        assert reserve.stat().st_size == RESERVE  # made again once there is room
+        assert wait_job(c, submit(c, kept, **FAST, seed=5)["id"])["status"] == "succeeded"
 
 
 def test_read_only_data_dir_is_503_and_recovers(server, tmp_path):

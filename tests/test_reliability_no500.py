@@ -122,6 +122,7 @@ def _route_requests(mesh_id: str, job_id: str) -> dict:
         ("GET", "/v1/jobs"): ("/v1/jobs", {}),
         ("GET", "/v1/jobs/{job_id}"): (job, {}),
         ("POST", "/v1/jobs/{job_id}:cancel"): (f"{job}:cancel", {}),
+        ("DELETE", "/v1/jobs/{job_id}"): (job, {}),
         ("GET", "/v1/jobs/{job_id}/contact-mesh.stl"): (f"{job}/contact-mesh.stl", {}),
         ("GET", "/v1/jobs/{job_id}/contact-mesh.ply"): (f"{job}/contact-mesh.ply", {}),
         ("GET", "/v1/jobs/{job_id}/result.glb"): (f"{job}/result.glb", {}),

@@ -18,6 +18,7 @@ from fastapi import Depends, Request
 
 from ..core.config import Settings
 from ..core.db import Database, PostgresDatabase, open_database
+from ..core.disk import DiskReserve, WriteProbe
 from ..core.metrics import ServiceMetrics
 from ..executors import Executor, make_executor
 from ..jobs import JobQueue, JobStatus
@@ -43,6 +44,8 @@ class Services:
     metrics: ServiceMetrics
     parse_limiter: anyio.CapacityLimiter
     lock_fd: int | None
+    probe: WriteProbe | None = None
+    reserve: DiskReserve | None = None
 
     @classmethod
     def open(cls, settings: Settings) -> Services:
@@ -76,6 +79,10 @@ class Services:
         dispatcher = make_executor(settings, queue, store, metrics)
         services = cls(settings, db, store, queue, dispatcher, metrics,
                        anyio.CapacityLimiter(max(1, settings.workers)), lock_fd)
+        services.probe = WriteProbe(settings.tmp_dir, db)
+        services.reserve = DiskReserve(settings.data_dir / "disk-reserve",
+                                       settings.disk_reserve_bytes)
+        services.reserve.ensure()
         services._register_gauges()
         dispatcher.start()
         log.info("data directory %s, %s store, executor %s, %d workers (%s)",
@@ -98,6 +105,16 @@ class Services:
         m.add_gauge("fixture_workers", "Worker slots", lambda: self.settings.workers)
         m.add_gauge("fixture_workers_busy", "Worker slots running a job",
                     lambda: self.dispatcher.busy)
+
+    def unwritable(self, cached: bool = True) -> str | None:
+        """What keeps the data folder or database from taking writes now, or ``None``.
+
+        When they take writes and the delete reserve was given up, it is made again.
+        """
+        failure = self.probe.failure(cached)
+        if failure is None and self.reserve.size and not self.reserve.held:
+            self.reserve.ensure()
+        return failure
 
     def close(self) -> None:
         self.dispatcher.stop()

@@ -94,6 +94,9 @@ class Settings(BaseSettings):
         Empty (the default): SQLite in ``data_dir``. ``postgresql://user:pw@host:5432/db``:
         the job store in PostgreSQL, shared by every API replica that has the same URL (the
         data-directory lock is then not taken: replicas share ``data_dir`` on purpose).
+    disk_reserve_bytes : int
+        A file this large is kept in ``data_dir`` and given up when a delete meets a full
+        disk, so that tenants can always free space; ``0`` for none.
     tenant_queued_jobs, tenant_running_jobs, tenant_stored_bytes : int
         Per-key quotas (one tenant for everyone when no keys are configured): queued jobs
         (``429 quota-exceeded`` past it), jobs running at once (the dispatcher then takes
@@ -160,6 +163,7 @@ class Settings(BaseSettings):
     lease_s: float = Field(default=30.0, ge=1.0)
     database_url: str = Field(default="", repr=False)
     executor: str = "local"
+    disk_reserve_bytes: int = Field(default=16 * 1024 * 1024, ge=0)
     tenant_queued_jobs: int = Field(default=200, ge=0)
     tenant_running_jobs: int = Field(default=0, ge=0)
     tenant_stored_bytes: int = Field(default=10 * 1024**3, ge=0)

@@ -65,6 +65,8 @@ PROBLEM_TYPES: dict[str, ProblemType] = {
                     "The mesh cannot be deleted while a job on it is queued or running."),
         ProblemType("mesh-units-conflict", 409, "Units conflict",
                     "The same file was uploaded before with other declared units."),
+        ProblemType("job-active", 409, "Job still active",
+                    "A queued or running job cannot be deleted: cancel it first."),
         ProblemType("job-finished", 409, "Job already finished",
                     "Only queued or running jobs can be cancelled."),
         ProblemType("result-not-available", 409, "Result not available",

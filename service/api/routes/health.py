@@ -30,7 +30,7 @@ def healthz() -> dict:
     responses=problem_responses("not-ready"),
 )
 def readyz(services: ServicesDep) -> JSONResponse:
-    """Ready for work: this instance's dispatcher is alive and its database writable."""
+    """Ready for work: the dispatcher is alive, and the data folder and database take writes."""
     checks: dict[str, str] = {}
     ok = True
     if services.dispatcher.alive:
@@ -38,11 +38,11 @@ def readyz(services: ServicesDep) -> JSONResponse:
                           f"ok ({services.dispatcher.busy}/{services.settings.workers} busy)")
     else:
         ok, checks["pool"] = False, "the dispatcher thread is not running"
-    try:
-        services.db.check_writable()
-        checks["database"] = "ok"
-    except Exception as exc:  # any failure here means "not ready", whatever its type
-        ok, checks["database"] = False, f"not writable: {exc}"
+    failure = services.unwritable(cached=False)
+    if failure is None:
+        checks["storage"] = "ok"
+    else:
+        ok, checks["storage"] = False, failure
     # The queue is reported, not judged: a full queue (one tenant's backlog, say) is not
     # this instance being unhealthy, and a load balancer must not take it out for it.
     # /readyz needs no key: with keys configured the counts (what other tenants are doing)

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import shutil
 from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, JSONResponse, Response
 
 from ...core.problems import ProblemError, field_error, validation_problem
 from ...jobs import JobRecord, JobStatus
@@ -38,6 +39,11 @@ def submit_job(services: Services, mesh_id: str, job_settings: JobSettings,
         # would make unrelated submissions replay each other.
         raise ProblemError("bad-request", "the Idempotency-Key header is empty: send 1 to 255 "
                            "characters, or leave the header out", header="Idempotency-Key")
+    failure = services.unwritable()
+    if failure is not None:
+        # Refused whole now rather than accepted and failed half-way (or lost) later.
+        raise ProblemError("storage-unavailable", f"jobs cannot be accepted now: {failure}",
+                           headers={"Retry-After": "30"})
     mesh = services.store.get(mesh_id)
     if mesh is None:
         raise validation_problem([field_error(["mesh_id"], f"no mesh with id {mesh_id}")])
@@ -119,6 +125,24 @@ async def get_job(job_id: str, request: Request):
     # The queue is taken from the app state rather than through QueueDep, because resolving
     # a dependency was a fifth of the remaining cost of a poll.
     return job_response(request, request.app.state.services.queue.require(job_id))
+
+
+@router.delete(
+    "/{job_id}",
+    operation_id="deleteJob",
+    name="deleteJob",
+    status_code=204,
+    response_class=Response,
+    responses=problem_responses("job-not-found", "job-active"),
+)
+def delete_job(job_id: str, services: ServicesDep) -> Response:
+    """Delete a finished job with its result and files (its mesh stays); 409 while active.
+
+    Works on a full disk: the service gives up its reserve file for it.
+    """
+    services.reserve.freeing(services.queue.delete, job_id)
+    shutil.rmtree(services.settings.jobs_dir / job_id, ignore_errors=True)
+    return Response(status_code=204)
 
 
 @router.post(

@@ -156,11 +156,12 @@ def download_mesh(mesh_id: str, store: MeshStoreDep) -> FileResponse:
     response_class=Response,
     responses=problem_responses("mesh-not-found", "mesh-in-use"),
 )
-def delete_mesh(mesh_id: str, store: MeshStoreDep) -> Response:
+def delete_mesh(mesh_id: str, services: ServicesDep) -> Response:
     """Delete a mesh; refused (409) while a job on it is queued or running.
 
-    Finished jobs on the mesh keep their results and contact meshes.
+    Finished jobs on the mesh keep their results and contact meshes. Works on a full disk:
+    the service gives up its reserve file for it.
     """
-    store.delete(mesh_id)
+    services.reserve.freeing(services.store.delete, mesh_id)
     return Response(status_code=204)
 
