@@ -21,14 +21,13 @@ from __future__ import annotations
 
 import logging
 import os
-import shutil
 import socket
 import sqlite3
 import threading
 import time
 import uuid
-from pathlib import Path
 
+from .. import retention
 from ..core.config import Settings
 from ..core.metrics import ServiceMetrics
 from ..core.problems import problem_body
@@ -222,22 +221,4 @@ class Executor:
     def _housekeeping(self) -> None:
         if self.settings.uses_postgres:
             self._recover()
-        retention = self.settings.result_retention_s
-        if retention > 0:
-            cutoff = time.time() - retention
-            jobs = self.queue.purge_finished(cutoff)
-            for job_id in jobs:
-                shutil.rmtree(self.settings.jobs_dir / job_id, ignore_errors=True)
-            meshes = self.store.purge_unreferenced(cutoff)
-            if jobs or meshes:
-                log.info("retention: purged %d finished jobs and %d unreferenced meshes",
-                         len(jobs), len(meshes),
-                         extra={"purged_jobs": len(jobs), "purged_meshes": len(meshes)})
-        # Upload temporaries older than an hour were left by a crash mid-upload.
-        cutoff = time.time() - 3600
-        for path in Path(self.settings.tmp_dir).glob("upload-*"):
-            try:
-                if path.stat().st_mtime < cutoff:
-                    path.unlink()
-            except OSError:
-                pass  # gone meanwhile, or a read-only disk: the next sweep tries again
+        retention.sweep(self.settings, self.queue, self.store)
