@@ -12,17 +12,16 @@ palette); triangles in no region are :data:`NEUTRAL`.
 from __future__ import annotations
 
 import colorsys
-import csv
-import io
 import json
 import struct
+from collections.abc import Iterator
 
 import numpy as np
 import trimesh
 
 __all__ = [
     "NEUTRAL", "candidate_faces", "contact_colors", "fixture_scene", "region_face_colors",
-    "regions_csv", "regions_rows", "to_glb", "to_ply",
+    "regions_csv", "regions_csv_chunks", "regions_rows", "to_glb", "to_ply",
 ]
 
 #: RGBA of contact-mesh triangles that belong to no region.
@@ -168,12 +167,35 @@ def regions_rows(result: dict, contact_mesh, **faces_from) -> list[tuple]:
 
 def regions_csv(result: dict, contact_mesh, **faces_from) -> str:
     """CSV text with header ``contact,candidate,face,x,y,z`` (see :func:`regions_rows`)."""
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(CSV_COLUMNS)
-    for contact, cand, face, x, y, z in regions_rows(result, contact_mesh, **faces_from):
-        writer.writerow([contact, cand, face, repr(x), repr(y), repr(z)])
-    return buf.getvalue()
+    return "".join(regions_csv_chunks(result, contact_mesh, **faces_from))
+
+
+def regions_csv_chunks(result: dict, contact_mesh, **faces_from) -> Iterator[str]:
+    """:func:`regions_csv` as pieces: the header, then one piece per region.
+
+    For writing a large CSV to a file without holding it (a 100,000-candidate, 64-contact
+    job has some 170 MB of rows) or a Python tuple per row in memory. Numbers are written as
+    ``repr`` (shortest round-trip), exactly like :func:`regions_csv` always has.
+    """
+    tris = _triangles(contact_mesh)
+    yield ",".join(CSV_COLUMNS) + "\n"
+    regions = _regions(result, len(tris))
+    source_face = faces_from.get("source_face")
+    face_of = None
+    if source_face is None:
+        face_of = candidate_faces(result, tris, **faces_from)
+    else:
+        source_face = np.asarray(source_face, dtype=np.int64)
+    for region in regions:
+        members = np.asarray(region["candidates"], dtype=np.int64)
+        if not members.size:
+            continue
+        contact = int(region["contact"])
+        faces = (source_face[members].tolist() if face_of is None
+                 else [face_of[c] for c in members.tolist()])
+        centroids = tris[members].mean(1).tolist()
+        yield "".join(f"{contact},{cand},{face},{x!r},{y!r},{z!r}\n" for cand, face, (x, y, z)
+                      in zip(members.tolist(), faces, centroids, strict=True))
 
 
 def _colored_mesh(tris: np.ndarray, colors: np.ndarray) -> trimesh.Trimesh:

@@ -42,7 +42,12 @@ TERMINAL = frozenset({JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled
 
 @dataclass(frozen=True)
 class JobRecord:
-    """A row of ``jobs``. ``result`` stays JSON text: it is large and rarely needed decoded."""
+    """A row of ``jobs``. ``result`` stays JSON text: it is large and rarely needed decoded.
+
+    ``result_json`` is the stored text only when it is at most the queue's ``inline_max``
+    bytes (and only for the single-job reads): a larger result is served from the job's
+    ``result.json`` file. ``result_bytes`` is its size either way.
+    """
 
     seq: int
     id: str
@@ -59,6 +64,7 @@ class JobRecord:
     result_json: str | None
     idempotency_key: str | None
     request_hash: str | None
+    result_bytes: int | None = None
 
     @classmethod
     def from_row(cls, row) -> JobRecord:
@@ -75,9 +81,11 @@ class JobRecord:
             finished_at=row["finished_at"],
             attempts=row["attempts"],
             error=json.loads(row["error"]) if row["error"] else None,
-            result_json=row["result"],
+            # Read only where a body embeds it (JobQueue._one); lists never select it.
+            result_json=row["result"] if "result" in row.keys() else None,
             idempotency_key=row["idempotency_key"],
             request_hash=row["request_hash"],
+            result_bytes=row["result_bytes"],
         )
 
     @property
@@ -116,12 +124,20 @@ class JobQueue:
     db : Database
     queue_limit : int
         Queued jobs beyond which :meth:`submit` refuses with ``503``.
+    inline_max : int
+        Largest stored result (bytes) that a single-job read returns with the job; a larger
+        one is never read from the database (jobs stored before the worker wrote
+        ``result.json`` may hold one).
     """
 
-    def __init__(self, db: Database, queue_limit: int, quotas: Quotas | None = None):
+    def __init__(self, db: Database, queue_limit: int, quotas: Quotas | None = None,
+                 inline_max: int = 1 << 20):
         self.db = db
         self.queue_limit = queue_limit
         self.quotas = quotas if quotas is not None else Quotas()
+        self.inline_max = int(inline_max)
+        self._one = (f"SELECT {_COLUMNS}, CASE WHEN result_bytes <= {self.inline_max} "
+                     f"THEN result END AS result FROM jobs")
 
     # -- API side ---------------------------------------------------------------------------
     def submit(
@@ -148,7 +164,7 @@ class JobQueue:
         with self.db.transaction() as tx:
             if idempotency_key is not None:
                 row = tx.execute(
-                    "SELECT * FROM jobs WHERE idempotency_key = ?", (idempotency_key,)
+                    self._one + " WHERE idempotency_key = ?", (idempotency_key,)
                 ).fetchone()
                 if row is not None:
                     if row["request_hash"] != request_hash:
@@ -189,14 +205,24 @@ class JobQueue:
                 (job_id, mesh_id, json.dumps(params), time_limit_s, time.time(),
                  idempotency_key, request_hash, owner or ""),
             )
-            row = tx.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            row = tx.execute(self._one + " WHERE id = ?", (job_id,)).fetchone()
         return JobRecord.from_row(row), True
 
     def get(self, job_id: str) -> JobRecord | None:
         """The job, scoped to :func:`current_owner` (another tenant's job is ``None``)."""
-        sql, args = _scoped("SELECT * FROM jobs WHERE id = ?", (job_id,))
+        sql, args = _scoped(self._one + " WHERE id = ?", (job_id,))
         row = self.db.connect().execute(sql, args).fetchone()
         return None if row is None else JobRecord.from_row(row)
+
+    def stored_result(self, job_id: str) -> str | None:
+        """The result text kept in the job store, whatever its size (``None``: none kept).
+
+        Only for jobs finished before the worker wrote ``result.json``; blocking, so call it
+        from a thread, never on the event loop.
+        """
+        sql, args = _scoped("SELECT result FROM jobs WHERE id = ?", (job_id,))
+        row = self.db.connect().execute(sql, args).fetchone()
+        return None if row is None else row["result"]
 
     def require(self, job_id: str) -> JobRecord:
         job = self.get(job_id)
@@ -226,7 +252,7 @@ class JobQueue:
         if before_seq is not None:
             where.append("seq < ?")
             args.append(before_seq)
-        sql = "SELECT * FROM jobs"
+        sql = f"SELECT {_COLUMNS} FROM jobs"  # never the result column
         if where:
             sql += " WHERE " + " AND ".join(where)
         sql += " ORDER BY seq DESC LIMIT ?"
@@ -240,7 +266,8 @@ class JobQueue:
         """
         now = time.time()
         with self.db.transaction() as tx:
-            row = tx.execute(*_scoped("SELECT * FROM jobs WHERE id = ?", (job_id,))).fetchone()
+            row = tx.execute(*_scoped(f"SELECT {_COLUMNS} FROM jobs WHERE id = ?",
+                                      (job_id,))).fetchone()
             if row is None:
                 raise ProblemError("job-not-found", f"no job with id {job_id!r}", job_id=job_id)
             status = JobStatus(row["status"])
@@ -255,7 +282,7 @@ class JobQueue:
                 "UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE id = ?",
                 (now, job_id),
             )
-            row = tx.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            row = tx.execute(f"SELECT {_COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchone()
         return JobRecord.from_row(row), status is JobStatus.running
 
     def counts(self) -> dict[JobStatus, int]:
@@ -294,8 +321,8 @@ class JobQueue:
                               row["time_limit_s"], row["attempts"])
         with self.db.transaction() as tx:
             row = tx.execute(
-                f"SELECT * FROM jobs q WHERE {self._fair_where()} "
-                f"ORDER BY {_FAIR_ORDER} LIMIT 1", self._fair_args()
+                f"SELECT id, mesh_id, params, time_limit_s, attempts FROM jobs q "
+                f"WHERE {self._fair_where()} ORDER BY {_FAIR_ORDER} LIMIT 1", self._fair_args()
             ).fetchone()
             if row is None:
                 return None
@@ -372,6 +399,7 @@ class JobQueue:
         status: JobStatus,
         *,
         result_json: str | None = None,
+        result_bytes: int | None = None,
         error: dict | None = None,
         progress: dict | None = None,
         finished_at: float | None = None,
@@ -379,14 +407,18 @@ class JobQueue:
         """Record the end of an attempt; ``False`` when the job was cancelled meanwhile.
 
         ``finished_at`` defaults to now; an outcome written late passes when it ended.
+        ``result_bytes`` is the size of the job's ``result.json``; ``result_json`` its text
+        when small enough to embed, else ``None``.
         """
+        if result_json is not None and result_bytes is None:
+            result_bytes = len(result_json.encode())
         with self.db.transaction() as tx:
             cur = tx.execute(
-                "UPDATE jobs SET status = ?, finished_at = ?, result = ?, error = ?, "
-                "progress = COALESCE(?, progress) "
+                "UPDATE jobs SET status = ?, finished_at = ?, result = ?, result_bytes = ?, "
+                "error = ?, progress = COALESCE(?, progress) "
                 "WHERE id = ? AND attempts = ? AND status = 'running'",
                 (status.value, time.time() if finished_at is None else finished_at,
-                 result_json,
+                 result_json, result_bytes,
                  None if error is None else json.dumps(error),
                  None if progress is None else json.dumps(progress), job_id, attempt),
             )
@@ -432,6 +464,13 @@ class JobQueue:
             ids = [r["id"] for r in rows]
             tx.executemany("DELETE FROM jobs WHERE id = ?", [(i,) for i in ids])
         return ids
+
+
+#: Every column of ``jobs`` but ``result`` (a result may be megabytes: only the single-job
+#: reads select it, and only when it is small enough to embed).
+_COLUMNS = ("seq, id, mesh_id, params, time_limit_s, status, progress, created_at, "
+            "started_at, finished_at, attempts, error, idempotency_key, request_hash, "
+            "result_bytes")
 
 
 def _scoped(sql: str, args: tuple) -> tuple[str, tuple]:

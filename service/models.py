@@ -227,7 +227,7 @@ class Mesh(BaseModel):
 
 class Progress(BaseModel):
     phase: str | None = Field(description="load, contact_set, feasibility, search, optimize, "
-                                          "regions, upper_bound")
+                                          "regions, upper_bound, artefacts")
     iteration: int | None
     best_quality: float | None
     updated_at: datetime | None
@@ -325,7 +325,15 @@ class JobSummary(BaseModel):
 
 
 class Job(JobSummary):
-    result: FixtureResult | None
+    result_bytes: int | None = Field(
+        description="Size of the result's JSON in bytes (succeeded jobs; else null)")
+    result_url: str | None = Field(
+        description="GET it for the result as a file, whatever its size (succeeded jobs; "
+                    "else null)")
+    result: FixtureResult | None = Field(
+        description="The result, embedded when it is at most the service's "
+                    "result_inline_max_bytes (1 MiB by default); null for a larger one: "
+                    "fetch result_url")
 
 
 class JobList(BaseModel):

@@ -5,7 +5,9 @@ The dispatcher starts one process per attempt (forkserver or spawn, never fork) 
 holds solver-sized data, and talks to the dispatcher over a one-way pipe:
 
 - ``("progress", {...})`` at most every :data:`PROGRESS_INTERVAL_S` and at each new phase;
-- then exactly one of ``("result", json_text)`` or ``("error", problem_dict)``.
+- then exactly one of ``("result", payload)`` or ``("error", problem_dict)``, as
+  :func:`service.executors.attempt.run_solve` returns them (the attempt itself, shared with
+  the Dask executor: load, solve, and write every artefact into the job's folder).
 
 Cancellation and time limits are enforced from outside by killing the process, which is
 exact whatever the solver is doing; the process itself only watches for its parent going
@@ -20,17 +22,14 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 
-import json  # noqa: E402
-import math  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
 
 import numpy  # noqa: E402, F401  (imported here so the forkserver preloads it once)
 
-import fixture_core as fc  # noqa: E402
+import fixture_core  # noqa: E402, F401  (likewise: the solver, trimesh and scipy)
 
-from .core.logs import log_worker_exception  # noqa: E402
-from .core.problems import problem_body, problem_from_fixture_error  # noqa: E402
+from .executors.attempt import run_solve, solver_kwargs  # noqa: E402
 
 __all__ = ["PROGRESS_INTERVAL_S", "run_job", "solver_kwargs"]
 
@@ -40,15 +39,6 @@ _PARENT_POLL_S = 0.5
 #: Niceness added to worker processes (bench_service.py: poll p99 7 ms instead of 230 ms
 #: with both cores solving).
 WORKER_NICE = 10
-
-
-def solver_kwargs(params: dict) -> dict:
-    """``fixture_core.solve`` keyword arguments from a job's stored params."""
-    kwargs = {k: v for k, v in params.items() if k != "time_limit_s"}
-    if kwargs.get("forbidden") is not None:
-        # Empty kinds are left out: "cones: []" must not mean "no approach allowed".
-        kwargs["forbidden"] = {k: v for k, v in kwargs["forbidden"].items() if v}
-    return kwargs
 
 
 def _watch_parent(parent_pid: int) -> None:
@@ -67,16 +57,8 @@ def _limit_memory(limit_bytes: int) -> None:
         resource.setrlimit(resource.RLIMIT_AS, (limit_bytes, limit_bytes))
 
 
-def _out_of_memory(limit_bytes: int) -> dict:
-    return problem_body(
-        "out-of-memory",
-        "the solver needed more memory than this worker may use"
-        + (f" ({limit_bytes} bytes, the worker_memory_bytes setting)" if limit_bytes else ""),
-        limit_bytes=limit_bytes or None)
-
-
 def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
-            max_triangles: int, memory_limit: int = 0) -> None:
+            max_triangles: int, memory_limit: int = 0, inline_max: int = 1 << 20) -> None:
     """Solve one job and send the outcome through ``conn``; the process target.
 
     Parameters
@@ -89,10 +71,12 @@ def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
     params : dict
         The job's stored params.
     out_dir : str
-        Where to write ``contact-mesh.stl`` and ``contact-mesh.ply``.
+        The job's folder: where the artefacts go (``service.executors.attempt``).
     max_triangles : int
     memory_limit : int
         Address-space limit in bytes (``RLIMIT_AS``); 0 for none.
+    inline_max : int
+        Results up to this many bytes of JSON also come back through the pipe.
     """
     # Solving is batch work: below the API process in CPU priority, so that polls and
     # uploads are answered promptly even when every core runs a solver.
@@ -119,48 +103,8 @@ def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
     try:
         conn.send(("progress", {"phase": "load", "iteration": 0, "best_quality": None,
                                 "worker_pid": pid}))
-        part = fc.load_part(blob_path, max_triangles=max_triangles)
-        result = fc.solve(part, progress=progress, **solver_kwargs(params))
-        text = _to_json(result.to_dict())
-        _write_contact_mesh(result.contact_set.to_trimesh(), out_dir)
-        conn.send(("result", text))
-    except fc.FixtureError as exc:
-        conn.send(("error", problem_from_fixture_error(exc)))
-    except MemoryError:
-        conn.send(("error", _out_of_memory(memory_limit)))
-    except Exception as exc:
-        # The traceback goes to the server log (stderr is inherited), never to the client.
-        log_worker_exception(f"unexpected {type(exc).__name__} in the solver", job_id=job_id)
-        conn.send(("error", problem_body(
-            "solver-error", f"unexpected {type(exc).__name__} in the solver for job {job_id}")))
+        conn.send(run_solve(job_id, blob_path, params, out_dir, max_triangles=max_triangles,
+                            inline_max=inline_max, progress=progress,
+                            memory_limit=memory_limit))
     finally:
         conn.close()
-
-
-def _to_json(value) -> str:
-    """Strict JSON; a stray NaN or infinity (JSON has neither) becomes null."""
-    try:
-        return json.dumps(value, allow_nan=False, separators=(",", ":"))
-    except ValueError:
-        return json.dumps(_finite(value), allow_nan=False, separators=(",", ":"))
-
-
-def _finite(value):
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value
-
-
-def _write_contact_mesh(mesh, out_dir: str) -> None:
-    """Both downloads, each written to a temporary name and renamed (never half a file)."""
-    os.makedirs(out_dir, exist_ok=True)
-    for ext in ("stl", "ply"):
-        final = os.path.join(out_dir, f"contact-mesh.{ext}")
-        tmp = final + ".tmp"
-        with open(tmp, "wb") as fh:
-            fh.write(mesh.export(file_type=ext))
-        os.replace(tmp, final)

@@ -54,7 +54,7 @@ def test_stream_reports_progress_and_ends_with_the_final_status(client):
     for p in progress:
         assert set(p) == PROGRESS_KEYS
         assert p["phase"] in {"load", "contact_set", "feasibility", "search", "optimize",
-                              "regions", "upper_bound"}
+                              "regions", "upper_bound", "artefacts"}
     assert len({(p["phase"], p["iteration"], p["best_quality"]) for p in progress}) == len(progress)
     statuses = [d["status"] for n, d in events if n == "status"]
     assert statuses[-1] == "succeeded" and set(statuses) <= {"queued", "running", "succeeded"}

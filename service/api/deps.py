@@ -72,7 +72,8 @@ class Services:
         db.migrate()
         metrics = ServiceMetrics()
         store = MeshStore(db, settings.blob_dir, Quotas.from_settings(settings))
-        queue = JobQueue(db, settings.queue_limit, Quotas.from_settings(settings))
+        queue = JobQueue(db, settings.queue_limit, Quotas.from_settings(settings),
+                         inline_max=settings.result_inline_max_bytes)
         dispatcher = make_executor(settings, queue, store, metrics)
         services = cls(settings, db, store, queue, dispatcher, metrics,
                        anyio.CapacityLimiter(max(1, settings.workers)), lock_fd)

@@ -2,8 +2,11 @@
 
 Job bodies are written by hand rather than through the pydantic models: a succeeded job's
 ``result`` is stored as JSON text and is spliced into the body unchanged, so polling a job
-costs a row read, not a decode and re-encode of a large result. The pydantic models in
-:mod:`service.models` still document exactly these shapes in OpenAPI.
+costs a row read, not a decode and re-encode of a result. Only results up to the
+``result_inline_max_bytes`` setting are spliced; a larger one is never read by a poll: the
+body says ``result: null`` with ``result_bytes`` and ``result_url``, and
+``GET /v1/jobs/{id}/result`` serves the worker's ``result.json`` as a file. The pydantic
+models in :mod:`service.models` still document exactly these shapes in OpenAPI.
 """
 
 from __future__ import annotations
@@ -91,9 +94,16 @@ def job_summary(job: JobRecord) -> dict:
     }
 
 
-def job_body(job: JobRecord) -> bytes:
-    """The full job body as JSON bytes, the stored result text spliced in unchanged."""
-    head = json.dumps(job_summary(job), separators=(",", ":"))
+def job_body(job: JobRecord, url: str | None = None) -> bytes:
+    """The full job body as JSON bytes, the stored result text spliced in unchanged.
+
+    ``url`` is the job's URL; a succeeded job's ``result_url`` is ``<url>/result``.
+    """
+    summary = job_summary(job)
+    succeeded = job.status is JobStatus.succeeded
+    summary["result_bytes"] = job.result_bytes if succeeded else None
+    summary["result_url"] = f"{url}/result" if succeeded and url is not None else None
+    head = json.dumps(summary, separators=(",", ":"))
     return (head[:-1] + ',"result":' + (job.result_json or "null") + "}").encode()
 
 
@@ -126,7 +136,8 @@ def job_response(request: Request, job: JobRecord, status_code: int = 200,
                  extra_headers: dict | None = None) -> JSONBytes:
     headers = job_headers(request, job)
     headers.update(extra_headers or {})
-    return JSONBytes(job_body(job), status_code=status_code, headers=headers)
+    return JSONBytes(job_body(job, headers["Location"]), status_code=status_code,
+                     headers=headers)
 
 
 def encode_cursor(seq: int) -> str:

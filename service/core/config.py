@@ -79,6 +79,12 @@ class Settings(BaseSettings):
         Deepest nesting of arrays and objects accepted in a JSON body.
     max_form_fields : int
         Most parts in a multipart upload.
+    result_inline_max_bytes : int
+        Largest result (bytes of JSON) that ``GET /v1/jobs/{id}`` embeds as ``result``, and
+        that is kept in the job store. A larger one stays in the job's folder only: the job
+        then carries ``result: null``, ``result_bytes`` and ``result_url``
+        (``GET /v1/jobs/{id}/result``, which serves every result whatever its size). Applies
+        to jobs finishing after it is set.
     worker_memory_bytes : int
         Address-space limit (``RLIMIT_AS``) of each worker process; ``0`` for none.
     db_busy_timeout_s : float
@@ -154,6 +160,7 @@ class Settings(BaseSettings):
     max_json_bytes: int = Field(default=1024 * 1024, ge=1024)
     max_json_depth: int = Field(default=32, ge=2, le=500)
     max_form_fields: int = Field(default=8, ge=1, le=1000)
+    result_inline_max_bytes: int = Field(default=1024 * 1024, ge=0)
     worker_memory_bytes: int = Field(default=0, ge=0)
     db_busy_timeout_s: float = Field(default=10.0, gt=0)
     housekeeping_s: float = Field(default=60.0, gt=0)

@@ -67,6 +67,10 @@ PROBLEM_TYPES: dict[str, ProblemType] = {
                     "The same file was uploaded before with other declared units."),
         ProblemType("job-finished", 409, "Job already finished",
                     "Only queued or running jobs can be cancelled."),
+        ProblemType("artefact-missing", 404, "Artefact missing",
+                    "The job succeeded, but this download is not in its folder: the job "
+                    "finished before the service's workers wrote every download, or its "
+                    "folder was removed. Submit the job again to get it; 'artefact' names it."),
         ProblemType("result-not-available", 409, "Result not available",
                     "The job has not succeeded, so it has no result files."),
         ProblemType("payload-too-large", 413, "Payload too large",

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 from ..core.problems import problem_body
 from ..jobs import ClaimedJob, JobStatus
+from .attempt import result_fields
 from .base import Executor
 from .dask_task import cancel_event_name, progress_variable_name, run_attempt
 
@@ -149,6 +150,7 @@ class DaskExecutor(Executor):
         future = self.client.submit(
             run_attempt, job.id, job.attempt, str(self.store.blob_path(job.mesh_id)),
             job.params, str(self.settings.jobs_dir / job.id), self.settings.max_triangles,
+            self.settings.result_inline_max_bytes,
             key=f"fixture-job-{job.id}-{job.attempt}", pure=False, retries=0)
         future.add_done_callback(lambda _: self._wake.set())  # react at once, not next step
         now = time.monotonic()
@@ -178,7 +180,7 @@ class DaskExecutor(Executor):
         if future.status == "finished":
             kind, payload = future.result()
             if kind == "result":
-                self._end(attempt, JobStatus.succeeded, "succeeded", result_json=payload)
+                self._end(attempt, JobStatus.succeeded, "succeeded", **result_fields(payload))
             elif kind == "error":
                 self._end(attempt, JobStatus.failed, "failed", error=payload)
             else:

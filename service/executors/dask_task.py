@@ -1,8 +1,9 @@
 """What runs on a Dask worker: one attempt of one job, as one task.
 
 The task gets the STL as a path on the shared data volume (never the bytes through the API
-process), solves, writes the contact meshes next to the other replicas' job outputs and
-returns ``("result", json_text)``, ``("error", problem)`` or ``("cancelled", None)``.
+process) and runs :func:`service.executors.attempt.run_solve`, as the local executor's
+workers do: it solves, writes every artefact into the job's folder on that volume and
+returns ``("result", payload)``, ``("error", problem)`` or ``("cancelled", None)``.
 
 Progress goes to a Dask ``Variable`` named for the attempt, which the API replica that holds
 the attempt reads. Cancel is cooperative: a helper thread of the task long-polls a Dask
@@ -35,17 +36,13 @@ def progress_variable_name(job_id: str, attempt: int) -> str:
 
 
 def run_attempt(job_id: str, attempt: int, blob_path: str, params: dict, out_dir: str,
-                max_triangles: int) -> tuple[str, object]:
+                max_triangles: int, inline_max: int = 1 << 20) -> tuple[str, object]:
     """Solve one attempt on this Dask worker; see the module docstring."""
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     from distributed import Event, Variable, get_worker
 
-    import fixture_core as fc
-
-    from ..core.logs import log_worker_exception
-    from ..core.problems import problem_body, problem_from_fixture_error
-    from ..worker import _to_json, _write_contact_mesh, solver_kwargs
+    from .attempt import run_solve
 
     try:
         worker = get_worker().address
@@ -100,29 +97,20 @@ def run_attempt(job_id: str, attempt: int, blob_path: str, params: dict, out_dir
         record("load", 0, None)
         publish()
         watcher.start()
-        part = fc.load_part(blob_path, max_triangles=max_triangles)
-        result = fc.solve(part, progress=progress, **solver_kwargs(params))
-        text = _to_json(result.to_dict())
-        _write_contact_mesh(result.contact_set.to_trimesh(), out_dir)
+        kind, payload = run_solve(job_id, blob_path, params, out_dir,
+                                  max_triangles=max_triangles, inline_max=inline_max,
+                                  progress=progress)
         done.set()
         publish()
-        # One line per attempt that ran to completion (the scale-out tests count them).
-        print(f"fixture-task completed job={job_id} attempt={attempt} worker={worker}",
-              file=sys.stderr, flush=True)
-        return "result", text
-    except fc.SolveCancelled:
-        print(f"fixture-task cancelled job={job_id} attempt={attempt} worker={worker}",
-              file=sys.stderr, flush=True)
-        return "cancelled", None
-    except fc.FixtureError as exc:
-        return "error", problem_from_fixture_error(exc)
-    except MemoryError:
-        return "error", problem_body("out-of-memory",
-                                     "the solver needed more memory than this worker has")
-    except Exception as exc:
-        log_worker_exception(f"unexpected {type(exc).__name__} in the solver", job_id=job_id)
-        return "error", problem_body(
-            "solver-error", f"unexpected {type(exc).__name__} in the solver for job {job_id}")
+        # One line per attempt that ran to completion or was stopped (the scale-out tests
+        # count them).
+        if kind == "cancelled":
+            print(f"fixture-task cancelled job={job_id} attempt={attempt} worker={worker}",
+                  file=sys.stderr, flush=True)
+        elif kind == "result":
+            print(f"fixture-task completed job={job_id} attempt={attempt} worker={worker}",
+                  file=sys.stderr, flush=True)
+        return kind, payload
     finally:
         # Not joined: it may be in a long poll of the cancel event, and ends after it.
         done.set()

@@ -30,6 +30,7 @@ from ..core.problems import problem_body
 from ..jobs import ClaimedJob, JobQueue, JobStatus
 from ..storage import MeshStore
 from ..worker import run_job
+from .attempt import result_fields
 from .base import Executor
 
 __all__ = ["LocalExecutor"]
@@ -189,7 +190,7 @@ class LocalExecutor(Executor):
             name=f"fixture-job-{job.id}",
             args=(writer, job.id, os.fspath(self.store.blob_path(job.mesh_id)), job.params,
                   os.fspath(out_dir), self.settings.max_triangles,
-                  self.settings.worker_memory_bytes),
+                  self.settings.worker_memory_bytes, self.settings.result_inline_max_bytes),
             daemon=True,
         )
         try:
@@ -242,7 +243,7 @@ class LocalExecutor(Executor):
         if attempt.outcome is not None:
             kind, payload = attempt.outcome
             if kind == "result":
-                self._end(attempt, JobStatus.succeeded, "succeeded", result_json=payload)
+                self._end(attempt, JobStatus.succeeded, "succeeded", **result_fields(payload))
             else:
                 self._end(attempt, JobStatus.failed, "failed", error=payload)
             return

@@ -19,7 +19,7 @@ const BASE = ["#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f", "#edc948", 
 const NEUTRAL = [170, 170, 170];
 const FORBIDDEN = [90, 40, 40];
 const PHASES = ["load", "contact_set", "feasibility", "search", "optimize", "regions",
-  "upper_bound"];
+  "upper_bound", "artefacts"];
 
 function hsvToRgb(h, s, v) {
   const i = Math.floor(h * 6), f = h * 6 - i, p = v * (1 - s), q = v * (1 - f * s),
@@ -491,8 +491,13 @@ function fixtureCountText(raw) {
 async function showResult(jobId) {
   try {
     const jobResponse = await api(`/v1/jobs/${jobId}`);
-    const raw = await jobResponse.text();
+    let raw = await jobResponse.text();
     const job = JSON.parse(raw);
+    if (job.result == null && job.result_url) {
+      // Too large to be embedded in the job (result_inline_max_bytes): fetch it as a file.
+      raw = await (await api(`/v1/jobs/${jobId}/result`)).text();
+      job.result = JSON.parse(raw);
+    }
     const meshResponse = await api(`/v1/jobs/${jobId}/contact-mesh.stl`);
     const buffer = await meshResponse.arrayBuffer();
     if (jobId !== state.jobId) return;

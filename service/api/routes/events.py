@@ -34,7 +34,7 @@ Server-sent events (`text/event-stream`) for one job, until it ends:
   `running`, ...).
 - `progress`: `{"phase", "iteration", "best_quality", "updated_at", "worker_pid"}` at the
   start when the job has progress and whenever it changes (phases: load, contact_set,
-  feasibility, search, optimize, regions, upper_bound).
+  feasibility, search, optimize, regions, upper_bound, artefacts).
 - `end`: `{"id", "status", "error", "finished_at"}` once the job is `succeeded`, `failed`
   or `cancelled` (or `status: null` if it was deleted); the server then closes the stream.
   A client should not reconnect after `end`.

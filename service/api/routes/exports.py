@@ -1,111 +1,138 @@
-"""``/v1/jobs/{id}/result.glb``, ``result.ply`` and ``regions.csv``: a result for CAD and PLM.
+"""A succeeded job's downloads: ``result``, ``result.glb``, ``result.ply``, ``regions.csv``, ...
 
-The files are built on request by :mod:`fixture_core.export` from the job's stored result and
-its contact mesh (``contact-mesh.stl`` in the job's folder, triangle k = candidate k).
+Every one is a file the worker wrote into the job's folder when the attempt ended
+(:mod:`service.store.artefacts`, built by :mod:`service.executors.attempt`); the handlers
+here only check the job and hand the file to :class:`FileResponse`, which streams it with
+``Content-Length``, ``ETag``, ``Last-Modified`` and ``Range`` support. Nothing here parses a
+mesh, builds an export or parses a result, so a download costs the API process a file read
+whatever the job's size, and a client that hangs up costs nothing more. The files do not
+depend on the uploaded mesh: deleting it leaves them in place.
+
+Jobs that finished before workers wrote these files have only their contact meshes and the
+result in the job store: ``/result`` then serves the stored text, and the other downloads
+answer ``404 artefact-missing`` (submit the job again to get them).
 """
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 from fastapi import APIRouter
-from fastapi.responses import Response
-
-import fixture_core as fc
-from fixture_core import export
+from fastapi.responses import FileResponse, Response
 
 from ...core.problems import ProblemError
 from ...jobs import JobRecord, JobStatus
+from ...store.artefacts import ARTEFACTS, artefact_path
 from ..deps import Services, ServicesDep
 from ..errors import problem_responses
 
 router = APIRouter(prefix="/v1/jobs", tags=["exports"])
 
 
-def _succeeded(services: Services, job_id: str) -> tuple[JobRecord, Path]:
-    """The job and its contact mesh file; 404 unknown job, 409 not succeeded."""
+def succeeded_job(services: Services, job_id: str) -> JobRecord:
+    """The job; 404 unknown job, 409 not succeeded."""
     job = services.queue.require(job_id)
     if job.status is not JobStatus.succeeded:
         raise ProblemError("result-not-available",
                            f"job {job_id} is {job.status.value}, not succeeded",
                            job_id=job_id, job_status=job.status.value)
-    path = services.settings.jobs_dir / job_id / "contact-mesh.stl"
-    if not path.is_file() or job.result_json is None:
-        raise ProblemError("not-found", f"the contact mesh of job {job_id} is missing")
-    return job, path
+    return job
 
 
-def _load(services: Services, job_id: str):
-    """The job, its result dict and its contact-mesh triangles (file order)."""
-    job, path = _succeeded(services, job_id)
-    return job, json.loads(job.result_json), fc.parse_stl(path.read_bytes())
+def serve_artefact(services: Services, job_id: str, name: str, *,
+                   attachment: bool = True) -> FileResponse:
+    """The artefact ``name`` of a succeeded job as a file response (404 when missing)."""
+    succeeded_job(services, job_id)
+    path = artefact_path(services.settings.jobs_dir, job_id, name)
+    if not path.is_file():
+        raise ProblemError("artefact-missing",
+                           f"job {job_id} has no {name}: it finished before the service's "
+                           f"workers wrote every download, or its folder was removed; "
+                           f"submit the job again to get it",
+                           job_id=job_id, artefact=name)
+    return FileResponse(path, media_type=ARTEFACTS[name].media_type,
+                        filename=f"{job_id}-{name}" if attachment else None)
 
 
-def _download(media_type: str, what: str) -> dict:
+def download_doc(name: str) -> dict:
+    """The OpenAPI ``responses`` of a download of artefact ``name``."""
+    artefact = ARTEFACTS[name]
+    media_type = artefact.media_type.split(";")[0]
     return {200: {"content": {media_type: {"schema": {"type": "string", "format": "binary"}}},
-                  "description": what},
-            **problem_responses("job-not-found", "result-not-available")}
+                  "description": artefact.description},
+            206: {"description": "The requested byte range (Range: bytes=...)"},
+            **problem_responses("job-not-found", "result-not-available", "artefact-missing")}
 
 
-def _attachment(job_id: str, name: str) -> dict:
-    return {"Content-Disposition": f'attachment; filename="{job_id}-{name}"'}
+@router.get(
+    "/{job_id}/result",
+    operation_id="getJobResult",
+    name="getJobResult",
+    response_class=FileResponse,
+    responses={**download_doc("result.json"),
+               200: {"content": {"application/json": {
+                   "schema": {"$ref": "#/components/schemas/FixtureResult"}}},
+                   "description": ARTEFACTS["result.json"].description}},
+)
+def job_result(job_id: str, services: ServicesDep) -> Response:
+    """The result of a succeeded job as a file, whatever its size (``result_url`` of a job).
+
+    ``GET /v1/jobs/{id}`` embeds only results up to ``result_inline_max_bytes``; this one
+    always answers, with ``ETag`` and ``Range`` support.
+    """
+    job = succeeded_job(services, job_id)
+    path = artefact_path(services.settings.jobs_dir, job_id, "result.json")
+    if path.is_file():
+        return FileResponse(path, media_type="application/json")
+    # A job finished before the worker wrote result.json: its result is in the job store.
+    text = services.queue.stored_result(job.id)
+    if text is None:
+        raise ProblemError("artefact-missing", f"job {job_id} has no stored result",
+                           job_id=job_id, artefact="result.json")
+    return Response(text, media_type="application/json")
 
 
 @router.get(
     "/{job_id}/result.glb",
     operation_id="downloadResultGlb",
     name="downloadResultGlb",
-    response_class=Response,
-    responses=_download("model/gltf-binary",
-                        "Binary glTF: node contact_mesh (triangle k = candidate k, vertex "
-                        "colours per triangle: each region in its contact's colour, grey "
-                        "elsewhere), nodes contact_<i> (sphere at the point) and "
-                        "contact_<i>_arrow (tip at the point, along the inward normal)"),
+    response_class=FileResponse,
+    responses=download_doc("result.glb"),
 )
-def result_glb(job_id: str, services: ServicesDep) -> Response:
+def result_glb(job_id: str, services: ServicesDep) -> FileResponse:
     """The fixture as glTF 2.0 (GLB) for CAD and PLM viewers: regions coloured, contacts marked."""
-    _, result, tris = _load(services, job_id)
-    return Response(export.to_glb(result, tris), media_type="model/gltf-binary",
-                    headers=_attachment(job_id, "result.glb"))
+    return serve_artefact(services, job_id, "result.glb")
 
 
 @router.get(
     "/{job_id}/result.ply",
     operation_id="downloadResultPly",
     name="downloadResultPly",
-    response_class=Response,
-    responses=_download("application/ply",
-                        "Binary PLY of the contact mesh with per-face RGBA (triangle k = "
-                        "candidate k)"),
+    response_class=FileResponse,
+    responses=download_doc("result.ply"),
 )
-def result_ply(job_id: str, services: ServicesDep) -> Response:
+def result_ply(job_id: str, services: ServicesDep) -> FileResponse:
     """The contact mesh coloured by region (each contact's colour; grey outside the regions)."""
-    _, result, tris = _load(services, job_id)
-    return Response(export.to_ply(result, tris), media_type="application/ply",
-                    headers=_attachment(job_id, "result.ply"))
+    return serve_artefact(services, job_id, "result.ply")
 
 
 @router.get(
     "/{job_id}/regions.csv",
     operation_id="downloadRegionsCsv",
     name="downloadRegionsCsv",
-    response_class=Response,
-    responses=_download("text/csv",
-                        "Header contact,candidate,face,x,y,z; one row per region candidate "
-                        "(face: the uploaded file's triangle holding it; x, y, z: its "
-                        "centroid)"),
+    response_class=FileResponse,
+    responses=download_doc("regions.csv"),
 )
-def regions_csv(job_id: str, services: ServicesDep) -> Response:
+def regions_csv(job_id: str, services: ServicesDep) -> FileResponse:
     """Every candidate of every independent contact region, one CSV row each."""
-    job, result, tris = _load(services, job_id)
-    file_triangles = None
-    if any(len(r["faces"]) > 1 for r in result["icr"]["regions"]):
-        blob = services.store.blob_path(job.mesh_id)
-        if not blob.is_file():
-            raise ProblemError("not-found", f"the mesh {job.mesh_id} of job {job_id} was "
-                                            f"deleted: its faces are needed for the CSV")
-        file_triangles = fc.parse_stl(blob.read_bytes())
-    text = export.regions_csv(result, tris, file_triangles=file_triangles)
-    return Response(text, media_type="text/csv; charset=utf-8",
-                    headers=_attachment(job_id, "regions.csv"))
+    return serve_artefact(services, job_id, "regions.csv")
+
+
+@router.get(
+    "/{job_id}/source-faces.csv",
+    operation_id="downloadSourceFacesCsv",
+    name="downloadSourceFacesCsv",
+    response_class=FileResponse,
+    responses=download_doc("source-faces.csv"),
+)
+def source_faces_csv(job_id: str, services: ServicesDep) -> FileResponse:
+    """The uploaded file's face of every candidate (contact-mesh triangle), in order."""
+    return serve_artefact(services, job_id, "source-faces.csv")

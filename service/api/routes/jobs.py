@@ -7,14 +7,14 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import FileResponse, JSONResponse
 
-from ...core.problems import ProblemError, field_error, validation_problem
+from ...core.problems import field_error, validation_problem
 from ...jobs import JobRecord, JobStatus
 from ...models import Job, JobCreate, JobList, JobSettings
 from ...validation import request_hash, resolve_job
 from ..deps import QueueDep, Services, ServicesDep
 from ..errors import problem_responses
-from ..files import HeldFileResponse
 from ..views import decode_cursor, encode_cursor, job_response, job_summary
+from .exports import download_doc, serve_artefact
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
@@ -112,7 +112,11 @@ def list_jobs(
                **problem_responses("job-not-found")},
 )
 async def get_job(job_id: str, request: Request):
-    """Status, progress, timestamps, and ``result`` (succeeded) or ``error`` (failed)."""
+    """Status, progress, timestamps, and ``result`` (succeeded) or ``error`` (failed).
+
+    A result larger than the ``result_inline_max_bytes`` setting (1 MiB by default) is not
+    embedded (``result: null``): fetch ``result_url``. ``result_bytes`` gives its size.
+    """
     # The polling hot path runs on the event loop, not in the thread pool: a WAL read never
     # waits for a writer and a primary-key lookup takes microseconds, while the thread hop
     # was about half the cost of a request under 50 concurrent pollers (bench_service.py).
@@ -136,37 +140,16 @@ def cancel_job(job_id: str, request: Request, services: ServicesDep):
     return job_response(request, job)
 
 
-def _contact_mesh(services: Services, job_id: str, ext: str, media_type: str) -> FileResponse:
-    job = services.queue.require(job_id)
-    if job.status is not JobStatus.succeeded:
-        raise ProblemError("result-not-available",
-                           f"job {job_id} is {job.status.value}, not succeeded",
-                           job_id=job_id, job_status=job.status.value)
-    path = services.settings.jobs_dir / job_id / f"contact-mesh.{ext}"
-    missing = ProblemError("not-found", f"the contact mesh of job {job_id} is missing")
-    return HeldFileResponse(path, missing, media_type=media_type,
-                            filename=f"{job_id}-contact-mesh.{ext}")
-
-
-_MESH_NOTE = "Triangle k is candidate k of the job's result"
-
-
-def _mesh_download(media_type: str) -> dict:
-    return {200: {"content": {media_type: {"schema": {"type": "string", "format": "binary"}}},
-                  "description": _MESH_NOTE},
-            **problem_responses("job-not-found", "result-not-available")}
-
-
 @router.get(
     "/{job_id}/contact-mesh.stl",
     operation_id="downloadContactMeshStl",
     name="downloadContactMeshStl",
     response_class=FileResponse,
-    responses=_mesh_download("model/stl"),
+    responses=download_doc("contact-mesh.stl"),
 )
 def contact_mesh_stl(job_id: str, services: ServicesDep) -> FileResponse:
     """The refined contact mesh as binary STL, for colouring regions by candidate."""
-    return _contact_mesh(services, job_id, "stl", "model/stl")
+    return serve_artefact(services, job_id, "contact-mesh.stl")
 
 
 @router.get(
@@ -174,8 +157,8 @@ def contact_mesh_stl(job_id: str, services: ServicesDep) -> FileResponse:
     operation_id="downloadContactMeshPly",
     name="downloadContactMeshPly",
     response_class=FileResponse,
-    responses=_mesh_download("application/ply"),
+    responses=download_doc("contact-mesh.ply"),
 )
 def contact_mesh_ply(job_id: str, services: ServicesDep) -> FileResponse:
     """The refined contact mesh as binary PLY (same triangles and order as the STL)."""
-    return _contact_mesh(services, job_id, "ply", "application/ply")
+    return serve_artefact(services, job_id, "contact-mesh.ply")
