@@ -15,7 +15,10 @@ answer ``404 artefact-missing`` (submit the job again to get them).
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+import os
+from pathlib import Path
+
+from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, Response
 
 from ...core.problems import ProblemError
@@ -37,19 +40,32 @@ def succeeded_job(services: Services, job_id: str) -> JobRecord:
     return job
 
 
-def serve_artefact(services: Services, job_id: str, name: str, *,
-                   attachment: bool = True) -> FileResponse:
+def _file(request: Request, path: Path, media_type: str, filename: str | None) -> Response:
+    """``path`` as a file response, or ``304`` when ``If-None-Match`` names its ETag."""
+    st = os.stat(path)  # FileNotFoundError: the caller's 404
+    response = FileResponse(path, media_type=media_type, filename=filename, stat_result=st)
+    etag = response.headers["etag"]
+    if_none_match = request.headers.get("if-none-match")
+    if if_none_match and (if_none_match.strip() == "*"
+                          or etag in (t.strip().removeprefix("W/")
+                                      for t in if_none_match.split(","))):
+        return Response(status_code=304, headers={
+            "ETag": etag, "Last-Modified": response.headers["last-modified"]})
+    return response
+
+
+def serve_artefact(request: Request, services: Services, job_id: str, name: str) -> Response:
     """The artefact ``name`` of a succeeded job as a file response (404 when missing)."""
     succeeded_job(services, job_id)
     path = artefact_path(services.settings.jobs_dir, job_id, name)
-    if not path.is_file():
+    try:
+        return _file(request, path, ARTEFACTS[name].media_type, f"{job_id}-{name}")
+    except FileNotFoundError:
         raise ProblemError("artefact-missing",
                            f"job {job_id} has no {name}: it finished before the service's "
                            f"workers wrote every download, or its folder was removed; "
                            f"submit the job again to get it",
-                           job_id=job_id, artefact=name)
-    return FileResponse(path, media_type=ARTEFACTS[name].media_type,
-                        filename=f"{job_id}-{name}" if attachment else None)
+                           job_id=job_id, artefact=name) from None
 
 
 def download_doc(name: str) -> dict:
@@ -59,6 +75,7 @@ def download_doc(name: str) -> dict:
     return {200: {"content": {media_type: {"schema": {"type": "string", "format": "binary"}}},
                   "description": artefact.description},
             206: {"description": "The requested byte range (Range: bytes=...)"},
+            304: {"description": "Not modified (If-None-Match names the current ETag)"},
             **problem_responses("job-not-found", "result-not-available", "artefact-missing")}
 
 
@@ -72,7 +89,7 @@ def download_doc(name: str) -> dict:
                    "schema": {"$ref": "#/components/schemas/FixtureResult"}}},
                    "description": ARTEFACTS["result.json"].description}},
 )
-def job_result(job_id: str, services: ServicesDep) -> Response:
+def job_result(job_id: str, request: Request, services: ServicesDep) -> Response:
     """The result of a succeeded job as a file, whatever its size (``result_url`` of a job).
 
     ``GET /v1/jobs/{id}`` embeds only results up to ``result_inline_max_bytes``; this one
@@ -80,8 +97,10 @@ def job_result(job_id: str, services: ServicesDep) -> Response:
     """
     job = succeeded_job(services, job_id)
     path = artefact_path(services.settings.jobs_dir, job_id, "result.json")
-    if path.is_file():
-        return FileResponse(path, media_type="application/json")
+    try:
+        return _file(request, path, "application/json", None)
+    except FileNotFoundError:
+        pass
     # A job finished before the worker wrote result.json: its result is in the job store.
     text = services.queue.stored_result(job.id)
     if text is None:
@@ -97,9 +116,9 @@ def job_result(job_id: str, services: ServicesDep) -> Response:
     response_class=FileResponse,
     responses=download_doc("result.glb"),
 )
-def result_glb(job_id: str, services: ServicesDep) -> FileResponse:
+def result_glb(job_id: str, request: Request, services: ServicesDep) -> Response:
     """The fixture as glTF 2.0 (GLB) for CAD and PLM viewers: regions coloured, contacts marked."""
-    return serve_artefact(services, job_id, "result.glb")
+    return serve_artefact(request, services, job_id, "result.glb")
 
 
 @router.get(
@@ -109,9 +128,9 @@ def result_glb(job_id: str, services: ServicesDep) -> FileResponse:
     response_class=FileResponse,
     responses=download_doc("result.ply"),
 )
-def result_ply(job_id: str, services: ServicesDep) -> FileResponse:
+def result_ply(job_id: str, request: Request, services: ServicesDep) -> Response:
     """The contact mesh coloured by region (each contact's colour; grey outside the regions)."""
-    return serve_artefact(services, job_id, "result.ply")
+    return serve_artefact(request, services, job_id, "result.ply")
 
 
 @router.get(
@@ -121,9 +140,9 @@ def result_ply(job_id: str, services: ServicesDep) -> FileResponse:
     response_class=FileResponse,
     responses=download_doc("regions.csv"),
 )
-def regions_csv(job_id: str, services: ServicesDep) -> FileResponse:
+def regions_csv(job_id: str, request: Request, services: ServicesDep) -> Response:
     """Every candidate of every independent contact region, one CSV row each."""
-    return serve_artefact(services, job_id, "regions.csv")
+    return serve_artefact(request, services, job_id, "regions.csv")
 
 
 @router.get(
@@ -133,6 +152,6 @@ def regions_csv(job_id: str, services: ServicesDep) -> FileResponse:
     response_class=FileResponse,
     responses=download_doc("source-faces.csv"),
 )
-def source_faces_csv(job_id: str, services: ServicesDep) -> FileResponse:
+def source_faces_csv(job_id: str, request: Request, services: ServicesDep) -> Response:
     """The uploaded file's face of every candidate (contact-mesh triangle), in order."""
-    return serve_artefact(services, job_id, "source-faces.csv")
+    return serve_artefact(request, services, job_id, "source-faces.csv")

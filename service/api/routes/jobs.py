@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, JSONResponse, Response
 
 from ...core.problems import field_error, validation_problem
 from ...jobs import JobRecord, JobStatus
@@ -147,9 +147,9 @@ def cancel_job(job_id: str, request: Request, services: ServicesDep):
     response_class=FileResponse,
     responses=download_doc("contact-mesh.stl"),
 )
-def contact_mesh_stl(job_id: str, services: ServicesDep) -> FileResponse:
+def contact_mesh_stl(job_id: str, request: Request, services: ServicesDep) -> Response:
     """The refined contact mesh as binary STL, for colouring regions by candidate."""
-    return serve_artefact(services, job_id, "contact-mesh.stl")
+    return serve_artefact(request, services, job_id, "contact-mesh.stl")
 
 
 @router.get(
@@ -159,6 +159,6 @@ def contact_mesh_stl(job_id: str, services: ServicesDep) -> FileResponse:
     response_class=FileResponse,
     responses=download_doc("contact-mesh.ply"),
 )
-def contact_mesh_ply(job_id: str, services: ServicesDep) -> FileResponse:
+def contact_mesh_ply(job_id: str, request: Request, services: ServicesDep) -> Response:
     """The refined contact mesh as binary PLY (same triangles and order as the STL)."""
-    return serve_artefact(services, job_id, "contact-mesh.ply")
+    return serve_artefact(request, services, job_id, "contact-mesh.ply")
