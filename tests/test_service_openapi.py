@@ -32,6 +32,9 @@ OPERATIONS = {
     ("get", "/v1/jobs/{job_id}/result.glb"): "downloadResultGlb",
     ("get", "/v1/jobs/{job_id}/result.ply"): "downloadResultPly",
     ("get", "/v1/jobs/{job_id}/regions.csv"): "downloadRegionsCsv",
+    # issue 11: every download is a worker's file; large results by URL
+    ("get", "/v1/jobs/{job_id}/result"): "getJobResult",
+    ("get", "/v1/jobs/{job_id}/source-faces.csv"): "downloadSourceFacesCsv",
 }
 
 
@@ -54,7 +57,7 @@ def test_every_response_has_a_documented_body():
     for path, item in spec["paths"].items():
         for method, op in item.items():
             for status, response in op["responses"].items():
-                if status == "204":
+                if status in ("204", "304"):  # no body, by definition (RFC 9110)
                     assert "content" not in response
                     continue
                 content = response.get("content")
@@ -69,6 +72,6 @@ def test_job_body_schema_names_the_issue_fields():
     schemas = json.loads(openapi_text())["components"]["schemas"]
     assert set(schemas["Job"]["properties"]) == {
         "id", "mesh_id", "params", "status", "progress", "created_at", "started_at",
-        "finished_at", "attempts", "error", "result"}
+        "finished_at", "attempts", "error", "result", "result_bytes", "result_url"}
     assert schemas["JobStatus"]["enum"] == ["queued", "running", "succeeded", "failed",
                                             "cancelled"]

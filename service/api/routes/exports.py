@@ -71,10 +71,11 @@ def serve_artefact(request: Request, services: Services, job_id: str, name: str)
 def download_doc(name: str) -> dict:
     """The OpenAPI ``responses`` of a download of artefact ``name``."""
     artefact = ARTEFACTS[name]
-    media_type = artefact.media_type.split(";")[0]
-    return {200: {"content": {media_type: {"schema": {"type": "string", "format": "binary"}}},
-                  "description": artefact.description},
-            206: {"description": "The requested byte range (Range: bytes=...)"},
+    binary = {artefact.media_type.split(";")[0]: {"schema": {"type": "string",
+                                                             "format": "binary"}}}
+    return {200: {"content": binary, "description": artefact.description},
+            206: {"content": binary,
+                  "description": "The requested byte range (Range: bytes=...)"},
             304: {"description": "Not modified (If-None-Match names the current ETag)"},
             **problem_responses("job-not-found", "result-not-available", "artefact-missing")}
 
