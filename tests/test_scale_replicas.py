@@ -145,8 +145,11 @@ def test_jobs_submitted_to_one_replica_are_polled_on_the_other(replicas, mesh_id
             assert job["status"] == "succeeded", job
             assert job["attempts"] == 1
             assert job["result"]["fixture"]
-            # The contact mesh was written by a Dask worker into the shared data directory.
-            assert ca.get(f"/v1/jobs/{job_id}/contact-mesh.stl").status_code == 200
+            # Every download was written by a Dask worker into the shared data directory.
+            for name in ("contact-mesh.stl", "result.glb", "regions.csv", "source-faces.csv"):
+                assert ca.get(f"/v1/jobs/{job_id}/{name}").status_code == 200, name
+            served = cb.get(job["result_url"])
+            assert served.status_code == 200 and served.json() == job["result"]
         listed = {j["id"] for j in cb.get("/v1/jobs", params={"limit": 100}).json()["items"]}
         assert set(jobs) <= listed
 
