@@ -380,3 +380,29 @@ def test_a_failed_job_shows_its_problem(page, tmp_path):
     assert "form closure" in message.inner_text().lower()
     assert page.state()["markers"] == 0
     assert not page.errors, page.errors
+
+
+def test_a_result_too_large_to_embed_is_fetched_by_its_url(browser_context, tmp_path,
+                                                          part_file):
+    """Past result_inline_max_bytes the job says result: null; the page reads result_url."""
+    from tests.service_support.api import submit, upload_id
+    from tests.service_support.server import ServiceProcess
+
+    small = ServiceProcess(tmp_path / "data", workers=1, result_inline_max_bytes=1024).start()
+    tab = Page(browser_context, small.base_url)
+    try:
+        with small.client() as c:
+            mesh_id = upload_id(c, part_file.read_bytes())
+            job = wait_job(c, submit(c, mesh_id, target_candidates=2000, restarts=1,
+                                     upper_bound=False)["id"])
+            assert job["status"] == "succeeded" and job["result"] is None
+            job["result"] = c.get(job["result_url"]).json()
+        tab.goto(f"/v1/jobs/{job['id']}/view")
+        tab.wait("window.fixtureState.jobStatus === 'succeeded' && "
+                 "window.fixtureState.markers > 0")
+        assert_result_shown(tab.state(), job)
+        assert any(u.endswith(f"/v1/jobs/{job['id']}/result") for u in tab.requests)
+        assert not tab.errors, tab.errors
+    finally:
+        tab.close()
+        small.stop()
