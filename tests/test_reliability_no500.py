@@ -127,6 +127,8 @@ def _route_requests(mesh_id: str, job_id: str) -> dict:
         ("GET", "/v1/jobs/{job_id}/result.glb"): (f"{job}/result.glb", {}),
         ("GET", "/v1/jobs/{job_id}/result.ply"): (f"{job}/result.ply", {}),
         ("GET", "/v1/jobs/{job_id}/regions.csv"): (f"{job}/regions.csv", {}),
+        ("GET", "/v1/jobs/{job_id}/source-faces.csv"): (f"{job}/source-faces.csv", {}),
+        ("GET", "/v1/jobs/{job_id}/result"): (f"{job}/result", {}),
         ("GET", "/v1/jobs/{job_id}/events"): (f"{job}/events", {}),
         ("GET", "/v1/jobs/{job_id}/view"): (f"{job}/view", {}),
         ("POST", "/v1/solve"): ("/v1/solve", raw),

@@ -61,7 +61,7 @@ def test_a_large_result_is_not_embedded_and_is_served_by_url(service, client, so
     job, _ = solved
     assert job["result_bytes"] > INLINE_MAX  # the premise: a "large" result here
     assert job["result"] is None
-    assert job["result_url"] == f"{service.base_url}/v1/jobs/{job['id']}/result"
+    assert job["result_url"] == f"/v1/jobs/{job['id']}/result"  # relative, like Location
     response = client.get(job["result_url"])
     assert response.status_code == 200, response.text
     assert response.headers["content-type"] == "application/json"

@@ -43,6 +43,10 @@ class HeldFileResponse(FileResponse):
             raise missing from None
         super().__init__(path, stat_result=os.fstat(self._file.fileno()), **kwargs)
 
+    def close(self) -> None:
+        """Let go of the file without sending it (the handler answers something else)."""
+        self._file.close()
+
     @asynccontextmanager
     async def _open_file(self):
         # Every send path of FileResponse reads through this: hand it the held descriptor.

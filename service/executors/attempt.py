@@ -24,14 +24,13 @@ from __future__ import annotations
 
 import math
 import os
-import sys
-import traceback
 
 import numpy as np
 
 import fixture_core as fc
 from fixture_core import export
 
+from ..core.logs import log_worker_exception
 from ..core.problems import problem_body, problem_from_fixture_error
 from ..store.artefacts import write_atomic
 
@@ -161,7 +160,8 @@ def run_solve(job_id: str, blob_path: str, params: dict, out_dir: str, *, max_tr
     except MemoryError:
         return "error", out_of_memory(memory_limit)
     except Exception as exc:
-        # The traceback goes to the server log (stderr is inherited), never to the client.
-        traceback.print_exc(file=sys.stderr)
+        # The traceback goes to the server log (one JSON line on the inherited stderr),
+        # never to the client.
+        log_worker_exception(f"unexpected {type(exc).__name__} in the solver", job_id=job_id)
         return "error", problem_body(
             "solver-error", f"unexpected {type(exc).__name__} in the solver for job {job_id}")

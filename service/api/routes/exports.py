@@ -15,7 +15,6 @@ answer ``404 artefact-missing`` (submit the job again to get them).
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from fastapi import APIRouter, Request
@@ -26,6 +25,7 @@ from ...jobs import JobRecord, JobStatus
 from ...store.artefacts import ARTEFACTS, artefact_path
 from ..deps import Services, ServicesDep
 from ..errors import problem_responses
+from ..files import HeldFileResponse
 
 router = APIRouter(prefix="/v1/jobs", tags=["exports"])
 
@@ -40,15 +40,27 @@ def succeeded_job(services: Services, job_id: str) -> JobRecord:
     return job
 
 
-def _file(request: Request, path: Path, media_type: str, filename: str | None) -> Response:
-    """``path`` as a file response, or ``304`` when ``If-None-Match`` names its ETag."""
-    st = os.stat(path)  # FileNotFoundError: the caller's 404
-    response = FileResponse(path, media_type=media_type, filename=filename, stat_result=st)
+def _missing(job_id: str, name: str) -> ProblemError:
+    return ProblemError("artefact-missing",
+                        f"job {job_id} has no {name}: it finished before the service's "
+                        f"workers wrote every download, or its folder was removed; submit "
+                        f"the job again to get it", job_id=job_id, artefact=name)
+
+
+def _file(request: Request, path: Path, missing: ProblemError, media_type: str,
+          filename: str | None) -> Response:
+    """``path`` held open as a file response, or ``304`` when ``If-None-Match`` names its ETag.
+
+    Held open (:class:`HeldFileResponse`) from here on: retention removing the job's folder
+    during a download neither cuts it nor makes it a 500.
+    """
+    response = HeldFileResponse(path, missing, media_type=media_type, filename=filename)
     etag = response.headers["etag"]
     if_none_match = request.headers.get("if-none-match")
     if if_none_match and (if_none_match.strip() == "*"
                           or etag in (t.strip().removeprefix("W/")
                                       for t in if_none_match.split(","))):
+        response.close()
         return Response(status_code=304, headers={
             "ETag": etag, "Last-Modified": response.headers["last-modified"]})
     return response
@@ -58,14 +70,8 @@ def serve_artefact(request: Request, services: Services, job_id: str, name: str)
     """The artefact ``name`` of a succeeded job as a file response (404 when missing)."""
     succeeded_job(services, job_id)
     path = artefact_path(services.settings.jobs_dir, job_id, name)
-    try:
-        return _file(request, path, ARTEFACTS[name].media_type, f"{job_id}-{name}")
-    except FileNotFoundError:
-        raise ProblemError("artefact-missing",
-                           f"job {job_id} has no {name}: it finished before the service's "
-                           f"workers wrote every download, or its folder was removed; "
-                           f"submit the job again to get it",
-                           job_id=job_id, artefact=name) from None
+    return _file(request, path, _missing(job_id, name), ARTEFACTS[name].media_type,
+                 f"{job_id}-{name}")
 
 
 def download_doc(name: str) -> dict:
@@ -77,7 +83,8 @@ def download_doc(name: str) -> dict:
             206: {"content": binary,
                   "description": "The requested byte range (Range: bytes=...)"},
             304: {"description": "Not modified (If-None-Match names the current ETag)"},
-            **problem_responses("job-not-found", "result-not-available", "artefact-missing")}
+            **problem_responses("job-not-found", "result-not-available", "artefact-missing",
+                                "bad-range", "range-not-satisfiable")}
 
 
 @router.get(
@@ -99,14 +106,13 @@ def job_result(job_id: str, request: Request, services: ServicesDep) -> Response
     job = succeeded_job(services, job_id)
     path = artefact_path(services.settings.jobs_dir, job_id, "result.json")
     try:
-        return _file(request, path, "application/json", None)
-    except FileNotFoundError:
+        return _file(request, path, _missing(job_id, "result.json"), "application/json", None)
+    except ProblemError:
         pass
     # A job finished before the worker wrote result.json: its result is in the job store.
     text = services.queue.stored_result(job.id)
     if text is None:
-        raise ProblemError("artefact-missing", f"job {job_id} has no stored result",
-                           job_id=job_id, artefact="result.json")
+        raise _missing(job_id, "result.json")
     return Response(text, media_type="application/json")
 
 
