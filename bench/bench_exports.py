@@ -9,20 +9,25 @@ and the API serves files, so this records:
 - the API process's RSS (``/proc/<pid>/status``, sampled every 10 ms) idle, then while five
   clients download ``regions.csv`` at once and a sixth hangs up after its first megabyte;
   target: peak under 300 MB above idle;
-- ``/healthz`` latency (p50, p99, max) alone, then while eight clients poll
-  ``GET /v1/jobs/{id}`` of the job and each fetches its ``result_url`` once; target p99 50 ms.
+- ``/healthz`` latency (p50, p99, max) alone, while eight clients poll ``GET /v1/jobs/{id}``
+  of the job (target p99 50 ms), and while eight clients each download its ``result_url``
+  twice.
 
 It starts a real service (``python -m service``, two workers) on a temporary data directory.
 Solving the full job takes minutes on a quiet 2-core machine; ``--candidates`` makes it
 smaller (the figures then say so).
 
 Usage: .venv/bin/python bench/bench_exports.py [--candidates 100000] [--contacts 64]
-       [--polls 40] [--health 200]
+       [--polls 40] [--health 200] [--data-dir DIR]
+
+With ``--data-dir`` the solved job is kept, and a second run measures without solving again
+("solve_s" is then the time to find it).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import statistics
 import sys
@@ -110,19 +115,26 @@ def main() -> None:
     parser.add_argument("--contacts", type=int, default=64)
     parser.add_argument("--polls", type=int, default=40, help="polls per poller")
     parser.add_argument("--health", type=int, default=200, help="/healthz requests per phase")
+    parser.add_argument("--data-dir", type=Path, default=None,
+                        help="keep the service's data here: a rerun with the same job "
+                             "parameters finds the job solved (Idempotency-Key)")
     args = parser.parse_args()
     job_params = {"target_candidates": args.candidates, "contacts": args.contacts,
                   "alpha": 0.01, "restarts": 1, "kicks": 0, "upper_bound": False,
                   "time_limit_s": 3600}
     with tempfile.TemporaryDirectory() as tmp:
-        server = ServiceProcess(Path(tmp) / "data", log_level="warning").start()
+        data_dir = args.data_dir or Path(tmp) / "data"
+        server = ServiceProcess(data_dir, log_level="warning").start()
         try:
             base = server.base_url
             api_pid = server.proc.pid
             with server.client(timeout=600) as c:
                 mesh_id = upload_id(c, binary_stl(box_triangles((30.0, 20.0, 10.0))))
                 t0 = time.monotonic()
-                job = wait_job(c, submit(c, mesh_id, **job_params)["id"], timeout=7200)
+                digest = hashlib.sha256(json.dumps(job_params, sort_keys=True).encode())
+                key = {"Idempotency-Key": f"bench-exports-{digest.hexdigest()[:32]}"}
+                job = wait_job(c, submit(c, mesh_id, headers=key, **job_params)["id"],
+                               timeout=7200)
                 solve_s = time.monotonic() - t0
                 assert job["status"] == "succeeded", job["error"]
                 csv_path = f"/v1/jobs/{job['id']}/regions.csv"
@@ -155,17 +167,29 @@ def main() -> None:
                         for _ in range(args.polls):
                             body = pc.get(f"/v1/jobs/{job['id']}").json()
                             assert body["status"] == "succeeded"
-                        pc.get(body["result_url"]).raise_for_status()
                 except Exception as exc:
                     poll_errors.append(exc)
 
-            pollers = [threading.Thread(target=poller) for _ in range(8)]
-            for t in pollers:
-                t.start()
-            loaded = health_latencies(base, args.health)
-            for t in pollers:
-                t.join()
-            assert not poll_errors, poll_errors[:3]
+            def fetcher() -> None:
+                try:
+                    for _ in range(2):
+                        got = download(base, job["result_url"])
+                        assert got == job["result_bytes"], got
+                except Exception as exc:
+                    poll_errors.append(exc)
+
+            def phase(target) -> list[float]:
+                clients = [threading.Thread(target=target) for _ in range(8)]
+                for t in clients:
+                    t.start()
+                latencies = health_latencies(base, args.health)
+                for t in clients:
+                    t.join()
+                assert not poll_errors, poll_errors[:3]
+                return latencies
+
+            loaded = phase(poller)
+            fetching = phase(fetcher)
         finally:
             server.stop()
     mib = 1 << 20
@@ -180,6 +204,7 @@ def main() -> None:
         "five_downloads_s": round(downloads_s, 1),
         "healthz_alone": summary_ms(alone),
         "healthz_with_8_pollers": summary_ms(loaded),
+        "healthz_with_8_clients_downloading_the_result_twice": summary_ms(fetching),
     }
     print(json.dumps(report, indent=2))
 
