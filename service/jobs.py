@@ -400,6 +400,7 @@ class JobQueue:
         *,
         result_json: str | None = None,
         result_bytes: int | None = None,
+        artefact_bytes: int | None = None,
         error: dict | None = None,
         progress: dict | None = None,
         finished_at: float | None = None,
@@ -408,17 +409,18 @@ class JobQueue:
 
         ``finished_at`` defaults to now; an outcome written late passes when it ended.
         ``result_bytes`` is the size of the job's ``result.json``; ``result_json`` its text
-        when small enough to embed, else ``None``.
+        when small enough to embed, else ``None``; ``artefact_bytes`` the size of every file
+        the worker wrote for it.
         """
         if result_json is not None and result_bytes is None:
             result_bytes = len(result_json.encode())
         with self.db.transaction() as tx:
             cur = tx.execute(
                 "UPDATE jobs SET status = ?, finished_at = ?, result = ?, result_bytes = ?, "
-                "error = ?, progress = COALESCE(?, progress) "
+                "artefact_bytes = ?, error = ?, progress = COALESCE(?, progress) "
                 "WHERE id = ? AND attempts = ? AND status = 'running'",
                 (status.value, time.time() if finished_at is None else finished_at,
-                 result_json, result_bytes,
+                 result_json, result_bytes, artefact_bytes,
                  None if error is None else json.dumps(error),
                  None if progress is None else json.dumps(progress), job_id, attempt),
             )

@@ -47,13 +47,18 @@ def quota_problem(quota: str, limit: int, usage: int, detail: str, retry_after_s
 
 
 def stored_bytes(conn, owner: str) -> int:
-    """Bytes held for ``owner``: each of its meshes' files, and its jobs' result texts."""
+    """Bytes held for ``owner``: each of its meshes' files, and its jobs' files.
+
+    A job's files are everything its worker wrote (``artefact_bytes``); a job finished
+    before workers wrote them holds its stored result (``result_bytes``). Sizes only: no
+    result column is read.
+    """
     meshes = conn.execute(
         "SELECT COALESCE(SUM(m.bytes), 0) FROM meshes m JOIN mesh_owners o ON o.mesh_id = m.id "
         "WHERE o.owner = ?", (owner,)).fetchone()[0]
     results = conn.execute(
-        "SELECT COALESCE(SUM(LENGTH(result)), 0) FROM jobs WHERE owner = ?",
-        (owner,)).fetchone()[0]
+        "SELECT COALESCE(SUM(COALESCE(artefact_bytes, result_bytes, 0)), 0) FROM jobs "
+        "WHERE owner = ?", (owner,)).fetchone()[0]
     return int(meshes) + int(results)
 
 

@@ -94,6 +94,20 @@ def test_every_download_is_a_file_with_etag_range_and_length(client, solved, nam
 
 
 @pytest.mark.e2e
+def test_the_store_keeps_sizes_not_the_large_result(service, client, solved):
+    """The job's row: no result text (it is past the limit), its size, its files' size."""
+    job, _ = solved
+    on_disk = sum(len(client.get(url_of(job["id"], n)).content) for n in ARTEFACTS)
+    conn = sqlite3.connect(f"file:{service.data_dir / 'fixture.sqlite3'}?mode=ro", uri=True)
+    try:
+        row = conn.execute("SELECT result, result_bytes, artefact_bytes FROM jobs WHERE id = ?",
+                           (job["id"],)).fetchone()
+    finally:
+        conn.close()
+    assert row == (None, job["result_bytes"], on_disk)
+
+
+@pytest.mark.e2e
 def test_source_faces_are_the_file_triangles_holding_each_candidate(client, solved):
     job, data = solved
     file_tris = fc.parse_stl(data)
@@ -179,6 +193,7 @@ def test_a_job_from_before_artefacts(server, tmp_path):
     with conn:
         conn.execute("UPDATE jobs SET result = ? WHERE id = ?", (text, job["id"]))
         conn.execute("ALTER TABLE jobs DROP COLUMN result_bytes")
+        conn.execute("ALTER TABLE jobs DROP COLUMN artefact_bytes")
         conn.execute("UPDATE meta SET value = '3' WHERE key = 'schema_version'")
     conn.close()
     second = server(data_dir)

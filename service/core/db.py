@@ -115,6 +115,9 @@ MIGRATIONS: list[list[str]] = [
     [
         "ALTER TABLE jobs ADD COLUMN result_bytes INTEGER",
         "UPDATE jobs SET result_bytes = {result_octets} WHERE result IS NOT NULL",
+        # Every file the worker wrote for the job (result.json and the downloads): what the
+        # job holds on disk, for the tenant's storage quota.
+        "ALTER TABLE jobs ADD COLUMN artefact_bytes INTEGER",
     ],
 ]
 

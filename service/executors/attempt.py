@@ -88,8 +88,9 @@ def write_artefacts(result: fc.FixtureResult, out_dir: str, inline_max: int) -> 
     Returns
     -------
     dict
-        ``result_bytes`` (size of ``result.json``) and ``result_json`` (its text, or
-        ``None`` when larger than ``inline_max``).
+        ``result_bytes`` (size of ``result.json``), ``result_json`` (its text, or ``None``
+        when larger than ``inline_max``) and ``artefact_bytes`` (all files together, for the
+        tenant's storage quota).
     """
     doc = result.to_dict()
     text = to_json(doc)
@@ -100,22 +101,27 @@ def write_artefacts(result: fc.FixtureResult, out_dir: str, inline_max: int) -> 
     out = os.fspath(out_dir)
     # Each file is built just before it is written, so that only one is in memory at a time.
     # result.json goes last: its presence says the set is complete.
-    write_atomic(os.path.join(out, "contact-mesh.stl"), mesh.export(file_type="stl"))
-    write_atomic(os.path.join(out, "contact-mesh.ply"), mesh.export(file_type="ply"))
-    write_atomic(os.path.join(out, "result.glb"), export.to_glb(doc, tris))
-    write_atomic(os.path.join(out, "result.ply"), export.to_ply(doc, mesh))
-    write_atomic(os.path.join(out, "regions.csv"),
-                 export.regions_csv_chunks(doc, tris, source_face=source_face))
-    write_atomic(os.path.join(out, "source-faces.csv"), _source_faces_chunks(source_face))
+    written = 0
+    for name, content in (
+        ("contact-mesh.stl", lambda: mesh.export(file_type="stl")),
+        ("contact-mesh.ply", lambda: mesh.export(file_type="ply")),
+        ("result.glb", lambda: export.to_glb(doc, tris)),
+        ("result.ply", lambda: export.to_ply(doc, mesh)),
+        ("regions.csv", lambda: export.regions_csv_chunks(doc, tris, source_face=source_face)),
+        ("source-faces.csv", lambda: _source_faces_chunks(source_face)),
+    ):
+        written += write_atomic(os.path.join(out, name), content())
     size = write_atomic(os.path.join(out, "result.json"), text)
-    return {"result_bytes": size, "result_json": text if size <= inline_max else None}
+    return {"result_bytes": size, "result_json": text if size <= inline_max else None,
+            "artefact_bytes": written + size}
 
 
 def result_fields(payload) -> dict:
     """:meth:`JobQueue.finish` keywords from a ``("result", payload)`` outcome."""
     if isinstance(payload, str):  # a worker of the previous release: the JSON text itself
         return {"result_json": payload, "result_bytes": len(payload.encode())}
-    return {"result_json": payload["result_json"], "result_bytes": int(payload["result_bytes"])}
+    return {"result_json": payload["result_json"], "result_bytes": int(payload["result_bytes"]),
+            "artefact_bytes": payload.get("artefact_bytes")}
 
 
 def out_of_memory(limit_bytes: int) -> dict:
