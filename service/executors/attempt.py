@@ -16,8 +16,11 @@ export or parses a result. A result larger than ``inline_max`` bytes does not tr
 all (not through the pipe, not through Dask): the executor records its size and the API
 serves ``result.json`` from the job's folder.
 
-Solves are deterministic (seeded), so two attempts of one job write the same files; each file
-is replaced whole (:func:`service.store.write_atomic`), never half-written.
+Each file is replaced whole (:func:`service.store.write_atomic`), never half-written. Solves
+are seeded, so two attempts of one job (a Dask attempt that outlived its lease, say) write
+the same fixture, regions and meshes; only the timings in ``stats`` may differ, so a
+superseded attempt finishing last can leave a ``result.json`` a few bytes off the job's
+``result_bytes`` (every download still carries its own file's ``Content-Length``).
 """
 
 from __future__ import annotations
