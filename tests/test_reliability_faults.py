@@ -177,6 +177,33 @@ def test_full_disk_is_not_ready_refuses_jobs_and_still_deletes(server, tmpfs40):
         assert wait_job(c, submit(c, kept, **FAST, seed=5)["id"])["status"] == "succeeded"
 
 
+def test_full_disk_during_a_job_requeues_it_and_wedges_nothing(server, tmpfs40):
+    """The disk fills while a job solves: its files cannot be written, so the attempt is an
+    infrastructure failure and the job goes back to the queue (never failed); the
+    dispatcher goes on (a cancel is carried out) and the job succeeds once space is back."""
+    svc = server(tmpfs40 / "data", workers=1, disk_reserve_bytes=RESERVE)
+    with svc.client() as c:
+        mesh_id = upload_id(c, BOX_STL)
+        job = submit(c, mesh_id, **MEDIUM)
+        behind = submit(c, mesh_id, **FAST)
+        wait_working(c, job["id"])
+        filler = fill(tmpfs40)
+        # The attempt ends (its worker slot is free) without failing the job. (The server log
+        # is on the full disk too, so the gauge says it, not the log.)
+        wait_until(lambda: c.get("/metrics").text,
+                   lambda text: "fixture_workers_busy 0" in text, timeout=600)
+        assert get_job(c, job["id"])["status"] in ("queued", "running")
+        cancelled = c.post(f"/v1/jobs/{behind['id']}:cancel")
+        assert cancelled.status_code == 200, cancelled.text
+        assert get_job(c, behind["id"])["status"] == "cancelled"
+        assert c.get("/healthz").status_code == 200
+        filler.unlink()
+        done = wait_job(c, job["id"])
+        assert done["status"] == "succeeded", done
+        assert done["attempts"] >= 2
+        assert c.get(f"/v1/jobs/{job['id']}/regions.csv").status_code == 200
+
+
 def test_read_only_data_dir_is_503_and_recovers(server, tmp_path):
     """The data directory turns read-only under the running service.
 

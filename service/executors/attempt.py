@@ -8,7 +8,9 @@ sending it:
 
 - ``("result", payload)`` with ``payload`` from :func:`write_artefacts`;
 - ``("error", problem)`` (a problem object, as a failed job's ``error``);
-- ``("cancelled", None)`` when the progress callback asked the solver to stop.
+- ``("cancelled", None)`` when the progress callback asked the solver to stop;
+- ``("infrastructure", problem)`` when the job's folder could not be written (a full or
+  read-only data folder): not the job's fault, so the executor queues it again.
 
 Every artefact a client can download (:data:`service.store.ARTEFACTS`) is written here, in
 the worker, before the result is reported: the API process never parses a mesh, builds an
@@ -25,6 +27,7 @@ superseded attempt finishing last can leave a ``result.json`` a few bytes off th
 
 from __future__ import annotations
 
+import errno
 import math
 import os
 
@@ -33,6 +36,7 @@ import numpy as np
 import fixture_core as fc
 from fixture_core import export
 
+from ..core.disk import is_unwritable
 from ..core.logs import log_worker_exception
 from ..core.problems import problem_body, problem_from_fixture_error
 from ..store.artefacts import write_atomic
@@ -168,9 +172,20 @@ def run_solve(job_id: str, blob_path: str, params: dict, out_dir: str, *, max_tr
         return "error", problem_from_fixture_error(exc)
     except MemoryError:
         return "error", out_of_memory(memory_limit)
+    except OSError as exc:
+        if is_unwritable(exc):
+            reason = errno.errorcode.get(exc.errno, str(exc.errno))
+            return "infrastructure", problem_body(
+                "storage-unavailable", f"the files of job {job_id} could not be written "
+                f"({reason}): the data folder is full or read-only", errno=reason)
+        return "error", _unexpected(job_id, exc)
     except Exception as exc:
-        # The traceback goes to the server log (one JSON line on the inherited stderr),
-        # never to the client.
-        log_worker_exception(f"unexpected {type(exc).__name__} in the solver", job_id=job_id)
-        return "error", problem_body(
-            "solver-error", f"unexpected {type(exc).__name__} in the solver for job {job_id}")
+        return "error", _unexpected(job_id, exc)
+
+
+def _unexpected(job_id: str, exc: BaseException) -> dict:
+    # The traceback goes to the server log (one JSON line on the inherited stderr), never
+    # to the client.
+    log_worker_exception(f"unexpected {type(exc).__name__} in the solver", job_id=job_id)
+    return problem_body(
+        "solver-error", f"unexpected {type(exc).__name__} in the solver for job {job_id}")

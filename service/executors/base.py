@@ -45,6 +45,10 @@ RENEW_FRACTION = 1 / 3
 
 #: Least time between two log lines about one job-store outage.
 OUTAGE_LOG_S = 10.0
+#: How often outcomes kept during an outage are tried again.
+UNWRITTEN_RETRY_S = 2.0
+#: No new attempt starts for this long after one failed on a full or read-only data folder.
+INFRA_BACKOFF_S = 10.0
 
 
 def _store_outage(exc: BaseException) -> bool:
@@ -89,6 +93,12 @@ class Executor:
         #: Ended attempts whose outcome could not be written (the job store was down),
         #: oldest first: ``(job, status, progress, fields)``, written again at each step.
         self._unwritten: list[tuple] = []
+        self._next_unwritten_try = 0.0
+        #: Attempts to put back in the queue whose release the store refused.
+        self._unreleased: list = []
+        self._next_tolerant_log = 0.0
+        #: No attempt starts before this (monotonic): a failed start, a full data folder.
+        self._start_backoff_until = 0.0
 
     # -- the interface ----------------------------------------------------------------------
     def start(self) -> None:
@@ -122,8 +132,9 @@ class Executor:
         """Lease renewal and housekeeping, when they are due (called from each step)."""
         if now >= self._next_renew:
             self._next_renew = now + self.settings.lease_s * RENEW_FRACTION
-            self.queue.renew([(a.job.id, a.job.attempt) for a in self._running.values()],
-                             self.settings.lease_s)
+            self._tolerant("renewing leases", self.queue.renew,
+                           [(a.job.id, a.job.attempt) for a in self._running.values()],
+                           self.settings.lease_s)
         if now >= self._next_housekeeping:
             self._next_housekeeping = now + self.settings.housekeeping_s
             self._housekeeping()
@@ -191,14 +202,70 @@ class Executor:
             return None
 
     def _write_unwritten(self) -> None:
-        while self._unwritten:
-            job, status, progress, fields = self._unwritten[0]
-            written = self.queue.finish(job.id, job.attempt, status, progress=progress,
-                                        **fields)  # raises again while the store is down
-            self._unwritten.pop(0)
+        """Write kept outcomes, each on its own: one that still fails stays for later.
+
+        Never raises: while the store (or its disk) refuses writes, cancels, time limits and
+        the rest of the loop go on, and the outcomes are tried again every few seconds.
+        """
+        if not (self._unwritten or self._unreleased) or time.monotonic() < self._next_unwritten_try:
+            return
+        unreleased, self._unreleased = self._unreleased, []
+        for job in unreleased:
+            try:
+                self.queue.release(job.id, job.attempt)
+                log.info("job %s attempt %d queued again after the outage", job.id,
+                         job.attempt)
+            except Exception as exc:
+                if not _store_outage(exc):
+                    raise
+                self._unreleased.append(job)
+        kept = []
+        for item in self._unwritten:
+            job, status, progress, fields = item
+            try:
+                written = self.queue.finish(job.id, job.attempt, status, progress=progress,
+                                            **fields)
+            except Exception as exc:
+                if not _store_outage(exc):
+                    log.exception("job %s attempt %d: writing its outcome failed", job.id,
+                                  job.attempt)
+                kept.append(item)
+                continue
             log.info("job %s attempt %d: outcome %s written after the outage%s", job.id,
                      job.attempt, status.value,
                      "" if written else " (the attempt was superseded meanwhile: dropped)")
+        self._unwritten = kept
+        if kept or self._unreleased:
+            self._next_unwritten_try = time.monotonic() + UNWRITTEN_RETRY_S
+
+    def _tolerant(self, what: str, action, *args, **kwargs):
+        """Run a job-store write; on an outage (a full disk too) log it now and then, and
+        return ``None`` instead of raising, so that one refused write stops nothing else."""
+        try:
+            return action(*args, **kwargs)
+        except Exception as exc:
+            if not _store_outage(exc):
+                raise
+            now = time.monotonic()
+            if now >= self._next_tolerant_log:
+                self._next_tolerant_log = now + OUTAGE_LOG_S
+                log.error("%s: %s failed, the job store is unavailable (going on): %s: %s",
+                          self.kind, what, type(exc).__name__,
+                          str(exc).strip().splitlines()[0] if str(exc).strip() else "")
+            return None
+
+    def _requeue_infrastructure(self, job, problem: dict) -> None:
+        """An attempt that failed for the service's own reason (a full or read-only data
+        folder): the job goes back to the queue, and no attempt starts for a while."""
+        log.warning("job %s attempt %d: %s; queued again", job.id, job.attempt,
+                    problem.get("detail", "infrastructure failure"))
+        self._start_backoff_until = time.monotonic() + INFRA_BACKOFF_S
+        try:
+            self.queue.release(job.id, job.attempt)
+        except Exception as exc:
+            if not _store_outage(exc):
+                raise
+            self._unreleased.append(job)  # the store refused it too: tried again later
 
     def _recover(self) -> None:
         """Re-queue (or fail) interrupted attempts.

@@ -133,7 +133,10 @@ class DaskExecutor(Executor):
             # The whole store's running jobs: other replicas fill the same cluster.
             if self.queue.running_count() >= self._nthreads:
                 return
-            job = self.queue.claim_next(self.runner, self.settings.lease_s)
+            if time.monotonic() < self._start_backoff_until:
+                return
+            job = self._tolerant("claiming a job", self.queue.claim_next, self.runner,
+                                 self.settings.lease_s)
             if job is None:
                 return
             try:
@@ -171,7 +174,8 @@ class DaskExecutor(Executor):
         progress = attempt.progress
         if progress is None or progress is attempt.flushed:
             return
-        self.queue.update_progress(attempt.job.id, attempt.job.attempt, progress)
+        self._tolerant("writing progress", self.queue.update_progress, attempt.job.id,
+                       attempt.job.attempt, progress)
         attempt.flushed, attempt.flushed_at = progress, now
 
     def _complete(self, attempt: _DaskAttempt) -> None:
@@ -183,6 +187,9 @@ class DaskExecutor(Executor):
                 self._end(attempt, JobStatus.succeeded, "succeeded", **result_fields(payload))
             elif kind == "error":
                 self._end(attempt, JobStatus.failed, "failed", error=payload)
+            elif kind == "infrastructure":
+                self._running.pop(job.id, None)
+                self._requeue_infrastructure(job, payload)
             else:
                 self._end(attempt, JobStatus.cancelled, "cancelled")
                 # Stopped, but not by a cancel of the job (which would have ended the

@@ -171,7 +171,8 @@ class LocalExecutor(Executor):
         if time.monotonic() < self._start_backoff_until:
             return
         while len(self._running) < self.capacity and not self._stopping.is_set():
-            job = self.queue.claim_next(self.runner, self.settings.lease_s)
+            job = self._tolerant("claiming a job", self.queue.claim_next, self.runner,
+                                 self.settings.lease_s)
             if job is None:
                 return
             try:
@@ -223,7 +224,9 @@ class LocalExecutor(Executor):
                 continue
             new_phase = attempt.flushed is None or progress["phase"] != attempt.flushed["phase"]
             if new_phase or now - attempt.flushed_at >= PROGRESS_FLUSH_S:
-                self.queue.update_progress(attempt.job.id, attempt.job.attempt, progress)
+                # A refused progress write (a full disk) is skipped: the next one may pass.
+                self._tolerant("writing progress", self.queue.update_progress,
+                               attempt.job.id, attempt.job.attempt, progress)
                 attempt.flushed, attempt.flushed_at = progress, now
 
     def _end(self, attempt: _Attempt, status: JobStatus, outcome_label: str, **kwargs) -> None:
@@ -244,6 +247,10 @@ class LocalExecutor(Executor):
             kind, payload = attempt.outcome
             if kind == "result":
                 self._end(attempt, JobStatus.succeeded, "succeeded", **result_fields(payload))
+            elif kind == "infrastructure":
+                self._running.pop(attempt.job.id, None)
+                attempt.conn.close()
+                self._requeue_infrastructure(attempt.job, payload)
             else:
                 self._end(attempt, JobStatus.failed, "failed", error=payload)
             return

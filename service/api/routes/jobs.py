@@ -157,8 +157,11 @@ def delete_job(job_id: str, services: ServicesDep) -> Response:
     responses=problem_responses("job-not-found", "job-finished"),
 )
 def cancel_job(job_id: str, request: Request, services: ServicesDep):
-    """Cancel a queued job, or stop a running one (its worker process is killed)."""
-    job, was_running = services.queue.cancel(job_id)
+    """Cancel a queued job, or stop a running one (its worker process is killed).
+
+    Works on a full disk: the service gives up its reserve file for it.
+    """
+    job, was_running = services.reserve.freeing(services.queue.cancel, job_id)
     if was_running:
         services.dispatcher.cancel(job_id)
     return job_response(request, job)
