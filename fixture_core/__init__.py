@@ -9,11 +9,13 @@ from .errors import (
     FixtureError,
     InvalidMeshError,
     InvalidParameterError,
+    LimitExceededError,
     MultipleBodiesError,
     NoFormClosureError,
     SnapError,
     SolveCancelled,
 )
+from .params import JobEstimate, JobLimits, PartMeasure, check_job, validate_params
 from .part import Part, load_part
 from .quality import hull_quality, quality, simplex_quality
 from .result import FixtureResult
@@ -29,16 +31,22 @@ __all__ = [
     "InvalidMeshError",
     "InvalidParameterError",
     "MultipleBodiesError",
+    "JobEstimate",
+    "JobLimits",
+    "LimitExceededError",
     "NoFormClosureError",
     "Part",
+    "PartMeasure",
     "SnapError",
     "SolveCancelled",
     "Tolerances",
     "build_contact_set",
+    "check_job",
     "hull_quality",
     "load_part",
     "parse_stl",
     "quality",
     "simplex_quality",
     "solve",
+    "validate_params",
 ]

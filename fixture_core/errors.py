@@ -12,6 +12,7 @@ __all__ = [
     "InvalidMeshError",
     "InvalidParameterError",
     "MultipleBodiesError",
+    "LimitExceededError",
     "NoFormClosureError",
     "SnapError",
     "SolveCancelled",
@@ -71,6 +72,24 @@ class MultipleBodiesError(FixtureError):
         super().__init__(message, count=count, bodies=bodies, parameter="body", **details)
         self.count = count
         self.bodies = bodies
+
+
+class LimitExceededError(InvalidParameterError):
+    """A job is predicted to cost more than a limit allows (``fixture_core.params``).
+
+    ``limit`` names the limit, ``limit_value`` is its value and ``predicted`` the job's
+    predicted value; ``parameter`` is the one to change.
+    """
+
+    code = "limit-exceeded"
+
+    def __init__(self, message: str, limit: str, limit_value, predicted, parameter: str,
+                 **details):
+        super().__init__(message, parameter=parameter, limit=limit, limit_value=limit_value,
+                         predicted=predicted, **details)
+        self.limit = limit
+        self.limit_value = limit_value
+        self.predicted = predicted
 
 
 class SnapError(InvalidParameterError):

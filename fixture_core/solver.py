@@ -6,26 +6,25 @@ Contact set -> infeasibility certificate -> ``restarts`` x (Algorithm 1 -> Algor
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 
-from .bodies import BODY_MODES, bodies_warning, select_body
+from .bodies import bodies_warning, select_body
 from .constraints import allowed_candidates, refine_for_forbidden, resolve_fixed
 from .contacts import build_contact_set, refine_around
 from .errors import InvalidParameterError, NoFormClosureError, SolveCancelled
 from .feasibility import infeasibility_certificate, weakest_twist
 from .optimize import (
-    METHODS,
     iterated_local_search,
     optimize_exact,
     optimize_hull,
     optimize_paper,
 )
+from .params import MAX_CONTACTS, validate_params
 from .part import load_part
 from .quality import quality as exact_quality
-from .regions import ZONES, contact_regions
+from .regions import contact_regions
 from .result import ICR, Contact, Fixture, FixtureResult, Frame, Region
 from .search import initial_fixture
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
@@ -34,86 +33,11 @@ from .wrench import TriangleWrenches, default_torque_scale, twist_of_singular_ve
 
 __all__ = ["solve", "validate_params", "MAX_CONTACTS"]
 
-MAX_CONTACTS = 64
 #: Most rounds of splitting the triangles around contacts whose own triangle exceeds its zone.
 REGION_REFINE_ROUNDS = 3
 #: Above twice this many allowed candidates, each start first works on a random sample.
 COARSE_CANDIDATES = 50_000
 _OPTIMIZERS = {"exact": optimize_exact, "paper": optimize_paper}
-
-
-def _int(name, value, lo, hi):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise InvalidParameterError(f"{name} must be an integer, got {value!r}", parameter=name)
-    if not lo <= value <= hi:
-        raise InvalidParameterError(f"{name} must be in [{lo}, {hi}], got {value}", parameter=name)
-    return int(value)
-
-
-def _float(name, value, lo=-math.inf, hi=math.inf, open_lo=False, open_hi=False, optional=False):
-    if value is None and optional:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InvalidParameterError(f"{name} must be a number, got {value!r}", parameter=name)
-    v = float(value)
-    bad = (not math.isfinite(v)) or v < lo or v > hi or (open_lo and v == lo) or (open_hi and v == hi)
-    if bad:
-        lb, rb = ("(" if open_lo else "["), (")" if open_hi else "]")
-        raise InvalidParameterError(f"{name} must be in {lb}{lo}, {hi}{rb}, got {value!r}", parameter=name)
-    return v
-
-
-def validate_params(
-    contacts=7, alpha=0.75, restarts=5, kicks=20, alternatives=0, seed=0, method="exact",
-    min_distance=0.0, torque_scale=None, target_candidates=20_000, max_edge=None,
-    min_quality=0.05, zones="proven", fixed=(), body=None, bodies="one", **_ignored,
-) -> dict:
-    """Check the scalar parameters of :func:`solve` without a mesh; return them normalised.
-
-    Raises
-    ------
-    InvalidParameterError
-        Naming the parameter and the offending value.
-    """
-    out = {
-        "contacts": _int("contacts", contacts, 7, MAX_CONTACTS),
-        "alpha": _float("alpha", alpha, 0.0, 1.0, open_lo=True, open_hi=True),
-        "restarts": _int("restarts", restarts, 1, 1000),
-        "kicks": _int("kicks", kicks, 0, 10_000),
-        "alternatives": _int("alternatives", alternatives, 0, 100),
-        "seed": _int("seed", seed, 0, 2**63 - 1),
-        "min_distance": _float("min_distance", min_distance, 0.0),
-        "torque_scale": _float("torque_scale", torque_scale, 0.0, open_lo=True, optional=True),
-        "target_candidates": _int("target_candidates", target_candidates, 1, 10_000_000),
-        # inf means "do not refine": the input triangles are the candidates.
-        "max_edge": max_edge if max_edge == math.inf else
-        _float("max_edge", max_edge, 0.0, open_lo=True, optional=True),
-        "min_quality": _float("min_quality", min_quality, 0.0),
-    }
-    if method not in METHODS:
-        raise InvalidParameterError(f"method must be one of {list(METHODS)}, got {method!r}", parameter="method")
-    if zones not in ZONES:
-        raise InvalidParameterError(f"zones must be one of {list(ZONES)}, got {zones!r}", parameter="zones")
-    if fixed is not None and len(fixed) >= out["contacts"]:
-        raise InvalidParameterError(
-            f"{len(fixed)} fixed contacts leave nothing to place: there must be fewer than "
-            f"contacts={out['contacts']}",
-            parameter="fixed",
-        )
-    if fixed is not None and len(fixed) > 6:
-        raise InvalidParameterError(f"at most 6 contacts can be fixed, got {len(fixed)}", parameter="fixed")
-    if bodies not in BODY_MODES:
-        raise InvalidParameterError(f"bodies must be one of {list(BODY_MODES)}, got {bodies!r}",
-                                    parameter="bodies")
-    if body is not None:
-        out["body"] = _int("body", body, 0, 2**31 - 1)
-        if bodies == "rigid":
-            raise InvalidParameterError(
-                f"body={body} solves one body, bodies='rigid' all of them: pass one of the two",
-                parameter="body")
-    out["method"], out["zones"] = method, zones
-    out["body"], out["bodies"] = out.get("body"), bodies
-    return out
 
 
 class _Clock:
