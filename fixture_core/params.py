@@ -40,7 +40,8 @@ from .regions import ZONES
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = [
-    "ALTERNATIVES", "BODY", "BODY_MODES", "CONTACTS", "FIXED", "KICKS", "MAX_CONTACTS", "MAX_FIXED",
+    "ALTERNATIVES", "BODY", "BODY_MODES", "CONTACTS", "FIXED", "KICKS", "MAX_CONTACTS",
+    "MAX_FIXED", "METHODS", "ZONES",
     "MIN_DIRECTION_NORM", "RESTARTS", "SEED", "TARGET_CANDIDATES", "JobEstimate", "JobLimits",
     "PartMeasure", "check_job", "predict_candidates", "surface_distance", "validate_params",
 ]

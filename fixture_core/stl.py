@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import InvalidMeshError
 
-__all__ = ["parse_stl", "MAX_COORDINATE"]
+__all__ = ["iter_triangles", "parse_stl", "MAX_COORDINATE"]
 
 #: Coordinates beyond this magnitude overflow areas and cross products in float64.
 MAX_COORDINATE = 1e12
@@ -114,6 +114,35 @@ def parse_stl(data: bytes, max_triangles: int | None = None) -> np.ndarray:
         held=held,
         bytes=size,
     )
+
+
+def iter_triangles(data, chunk: int = 65_536, max_triangles: int | None = None):
+    """The triangles of an STL that :func:`parse_stl` accepted, in file order, in chunks.
+
+    A binary file is read ``chunk`` records at a time, so a memory-mapped file costs one
+    chunk of memory (about 5 MB at the default) however large it is; an ASCII file is parsed
+    whole.
+
+    Parameters
+    ----------
+    data : bytes-like
+        The whole file (``bytes`` or an ``mmap``).
+    chunk : int
+
+    Yields
+    ------
+    (m, 3, 3) float64
+    """
+    size = len(data)
+    if size >= _BINARY_HEADER:
+        count = int(np.frombuffer(data, "<u4", 1, 80)[0])
+        if _BINARY_HEADER + _BINARY_RECORD * count == size and count > 0:
+            _check_count(count, max_triangles)
+            records = np.frombuffer(data, _RECORD_DTYPE, count, _BINARY_HEADER)
+            for start in range(0, count, chunk):
+                yield records["vertices"][start:start + chunk].astype(np.float64)
+            return
+    yield parse_stl(bytes(data), max_triangles)
 
 
 def _looks_textual(chunk: bytes) -> bool:

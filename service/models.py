@@ -16,10 +16,13 @@ from pydantic import (
     Discriminator,
     Field,
     FiniteFloat,
+    StrictBool,
     StrictInt,
     Tag,
     model_validator,
 )
+
+from fixture_core import params as P
 
 from .jobs import JobStatus
 
@@ -29,10 +32,10 @@ __all__ = [
     "Units", "error_location",
 ]
 
-#: Largest contact count (fixture_core.solver.MAX_CONTACTS) and fixed contacts (6: a
-#: fixture needs at least one movable contact beyond a rank-6 set).
-MAX_CONTACTS = 64
-MAX_FIXED = 6
+#: Every range below is read from fixture_core.params, the one place a parameter's limits
+#: are written (tests/test_service_limits.py checks the OpenAPI document against it).
+MAX_CONTACTS = P.MAX_CONTACTS
+MAX_FIXED = P.MAX_FIXED
 
 Units = Literal["um", "mm", "cm", "m", "in", "ft"]
 MeshId = Annotated[str, Field(pattern=r"^[0-9a-f]{64}$", description="SHA-256 of the STL bytes")]
@@ -77,8 +80,9 @@ class Cone(_Strict):
 
     @model_validator(mode="after")
     def _nonzero(self):
-        if not any(self.direction):
-            raise ValueError("direction must not be the zero vector")
+        if not P.direction_ok(self.direction):
+            raise ValueError(f"direction must be at least {P.MIN_DIRECTION_NORM:g} long "
+                             f"(the zero vector, or too short to normalise)")
         return self
 
 
@@ -131,33 +135,40 @@ FixedItem = Annotated[
 class JobSettings(_Strict):
     """Solver parameters of a job (``fixture_core.solve``) and its time limit."""
 
-    contacts: Annotated[StrictInt, Field(ge=7, le=MAX_CONTACTS)] = 7
+    contacts: Annotated[StrictInt, Field(ge=P.CONTACTS[0], le=P.CONTACTS[1])] = 7
     fixed: list[FixedItem] = Field(
         default_factory=list, max_length=MAX_FIXED,
-        description="Contacts fixed beforehand: face indices, {face} or {point}",
+        description="Contacts fixed beforehand: face indices, {face} or {point} (a point "
+                    "must lie within the snap tolerance, 2% of the part size, of the surface)",
     )
     forbidden: Forbidden | None = None
-    min_distance: Annotated[FiniteFloat, Field(ge=0)] = 0.0
+    min_distance: Annotated[FiniteFloat, Field(
+        ge=0, description="Least distance between contacts; at most the part size")] = 0.0
     alpha: Annotated[FiniteFloat, Field(gt=0, lt=1, description="ICR quality ratio")] = 0.75
-    restarts: Annotated[StrictInt, Field(ge=1, le=100)] = 5
+    restarts: Annotated[StrictInt, Field(ge=P.RESTARTS[0], le=P.RESTARTS[1])] = 5
     kicks: Annotated[StrictInt, Field(
-        ge=0, le=200, description="Iterated-local-search rounds on the best start (0: none)")] = 20
-    alternatives: Annotated[StrictInt, Field(ge=0, le=50)] = 0
-    seed: Annotated[StrictInt, Field(ge=0, le=2**63 - 1)] = 0
-    method: Literal["exact", "paper"] = "exact"
-    torque_scale: Annotated[FiniteFloat, Field(gt=0)] | None = None
-    target_candidates: Annotated[StrictInt, Field(ge=7, le=1_000_000)] = 20_000
-    max_edge: Annotated[FiniteFloat, Field(gt=0)] | None = None
-    upper_bound: bool = True
+        ge=P.KICKS[0], le=P.KICKS[1],
+        description="Iterated-local-search rounds on the best start (0: none)")] = 20
+    alternatives: Annotated[StrictInt, Field(ge=P.ALTERNATIVES[0], le=P.ALTERNATIVES[1])] = 0
+    seed: Annotated[StrictInt, Field(ge=P.SEED[0], le=P.SEED[1])] = 0
+    method: Literal[P.METHODS] = "exact"
+    torque_scale: Annotated[FiniteFloat, Field(
+        gt=0, description="Within 0.001-1000 x the part size")] | None = None
+    target_candidates: Annotated[StrictInt, Field(
+        ge=P.TARGET_CANDIDATES[0], le=P.TARGET_CANDIDATES[1],
+        description="Also bounded by the predicted job size (job_max_candidates, ...)")] = 20_000
+    max_edge: Annotated[FiniteFloat, Field(
+        gt=0, description="At least job_min_max_edge_rel x the part size")] | None = None
+    upper_bound: StrictBool = True
     min_quality: Annotated[FiniteFloat, Field(ge=0)] = 0.05
-    zones: Literal["proven", "paper"] = "proven"
-    body: Annotated[StrictInt, Field(ge=0, le=2**31 - 1)] | None = Field(
+    zones: Literal[P.ZONES] = "proven"
+    body: Annotated[StrictInt, Field(ge=P.BODY[0], le=P.BODY[1])] | None = Field(
         default=None,
         description="Solve this body of a file with several (index in the mesh's "
                     "body_details, largest first: by volume when every body is closed, else "
                     "by area); the other bodies' faces are forbidden and the wrenches are "
                     "about this body's centre of mass")
-    bodies: Literal["one", "rigid"] = Field(
+    bodies: Literal[P.BODY_MODES] = Field(
         default="one",
         description="'one': a file with several bodies is refused (422 multiple-bodies, "
                     "listing them) unless body is given; 'rigid': all bodies are fixtured as "

@@ -25,7 +25,7 @@ from .core.security import current_owner
 from .quotas import Quotas, check_stored_bytes
 from .uploads import ReceivedFile
 
-__all__ = ["MeshRecord", "MeshStore", "inspect_stl"]
+__all__ = ["MeshRecord", "MeshStore", "inspect_stl", "mesh_geometry"]
 
 
 @dataclass(frozen=True)
@@ -84,7 +84,54 @@ def inspect_stl(path: Path, max_triangles: int) -> tuple[dict, str]:
     import fixture_core as fc
 
     part = fc.load_part(os.fspath(path), max_triangles=max_triangles)
-    return part.summary(), stl_format(path)
+    summary = part.summary()
+    # What fixture_core.check_job needs to predict a job's size without the mesh.
+    summary["measure"] = fc.PartMeasure.of(part).to_dict()
+    return summary, stl_format(path)
+
+
+def mesh_geometry(path: Path, summary: dict, points: list, max_triangles: int | None = None):
+    """A stored mesh's :class:`fixture_core.PartMeasure` and its distances to ``points``.
+
+    Blocking (run it in a worker thread). The measure comes from the summary stored at
+    upload; only meshes stored before it was kept, and jobs with fixed points, read the
+    file, memory-mapped and a chunk of 65,536 triangles at a time (about 5 MB), so that no
+    request holds a whole mesh.
+
+    Returns
+    -------
+    measure : fixture_core.PartMeasure
+    distances : (len(points),) float64
+        Distance from each point to the nearest non-degenerate triangle of the file.
+    """
+    import mmap
+
+    import numpy as np
+
+    import fixture_core as fc
+    from fixture_core.params import surface_distance
+    from fixture_core.stl import iter_triangles
+
+    stored = summary.get("measure")
+    measure = fc.PartMeasure(**stored) if stored else None
+    if measure is not None and not points:
+        return measure, np.zeros(0)
+    with open(path, "rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+        if measure is None:
+            n, area, edge_sq = 0, 0.0, 0.0
+            lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+            for tri in iter_triangles(buf, max_triangles=max_triangles):
+                m = fc.PartMeasure.of_triangles(tri)
+                n, area, edge_sq = n + m.triangles, area + m.area, edge_sq + m.edge_sq
+                pts = tri.reshape(-1, 3)
+                lo, hi = np.minimum(lo, pts.min(0)), np.maximum(hi, pts.max(0))
+            measure = fc.PartMeasure(n, area, edge_sq, float(np.linalg.norm(hi - lo)))
+        if not points:
+            return measure, np.zeros(0)
+        min_area = fc.DEFAULT_TOLERANCES.area(measure.size)
+        distances = surface_distance(np.asarray(points, np.float64),
+                                     iter_triangles(buf, max_triangles=max_triangles), min_area)
+    return measure, distances
 
 
 class MeshStore:

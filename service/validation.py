@@ -10,22 +10,32 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
+from pathlib import Path
 from typing import get_args
 
 from pydantic import ValidationError
 
+import fixture_core as fc
 from fixture_core.bodies import multiple_bodies_error
+from fixture_core.params import fixed_points
 
 from .core.config import Settings
 from .core.problems import field_error, validation_problem
 from .models import FixedFace, FixedPoint, JobSettings, Units, error_location
-from .storage import MeshRecord
+from .storage import MeshRecord, mesh_geometry
 
-__all__ = ["check_units", "parse_settings_json", "request_hash", "resolve_job"]
+__all__ = ["check_size", "check_units", "parse_settings_json", "request_hash", "resolve_job"]
 
 
-def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings) -> dict:
+def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
+                blob_path: Path | None = None) -> dict:
     """Check ``settings_in`` against ``mesh`` and the service; return the stored params.
+
+    Last, :func:`fixture_core.check_job` checks the parameters that depend on the part's
+    size, the fixed points' distances to the surface (read from ``blob_path``), and the
+    job's predicted size against :meth:`Settings.job_limits`: the same call the worker
+    makes before it solves, so that a job is refused here rather than failed there.
 
     Returns
     -------
@@ -39,6 +49,9 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings) 
     fixture_core.MultipleBodiesError
         ``multiple-bodies`` (422): the mesh has several bodies and neither ``body`` nor
         ``bodies="rigid"`` says what to solve; ``bodies`` lists them.
+    fixture_core.InvalidParameterError
+        ``invalid-parameter``, ``snap-too-far`` or ``limit-exceeded`` (422), naming the
+        parameter (and the limit with the predicted value).
     """
     n = mesh.triangles
     errors: list[dict] = []
@@ -100,7 +113,31 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings) 
     if refuse_bodies:
         # Meshes stored before bodies were listed have only the count.
         raise multiple_bodies_error(listed or [], count)
+    check_size(params, mesh, settings, blob_path)
     return params
+
+
+def check_size(params: dict, mesh: MeshRecord, settings: Settings,
+               blob_path: Path | None = None) -> fc.JobEstimate:
+    """:func:`fixture_core.check_job` on a stored mesh; blocking (reads the file for points)."""
+    solve_params = {k: v for k, v in params.items() if k != "time_limit_s"}
+    points = [p for _, p in fixed_points(solve_params.get("fixed"))]
+    if blob_path is not None and (points or not mesh.summary.get("measure")):
+        measure, distances = mesh_geometry(blob_path, mesh.summary, points,
+                                           settings.max_triangles)
+    else:
+        stored = mesh.summary.get("measure")
+        measure, distances = (fc.PartMeasure(**stored) if stored else _bbox_measure(mesh)), None
+    return fc.check_job(solve_params, measure, settings.job_limits(),
+                        fixed_distances=distances if points else None)
+
+
+def _bbox_measure(mesh: MeshRecord) -> fc.PartMeasure:
+    # Only without the file (unit tests on records): the size from the bounding box, and
+    # no refinement beyond the input.
+    box = mesh.summary.get("bounding_box") or {"min": [0, 0, 0], "max": [1, 1, 1]}
+    size = math.dist(box["min"], box["max"])
+    return fc.PartMeasure(mesh.triangles, 0.0, 0.0, size)
 
 
 def request_hash(mesh_id: str, params: dict) -> str:

@@ -76,7 +76,7 @@ def _out_of_memory(limit_bytes: int) -> dict:
 
 
 def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
-            max_triangles: int, memory_limit: int = 0) -> None:
+            max_triangles: int, memory_limit: int = 0, limits: dict | None = None) -> None:
     """Solve one job and send the outcome through ``conn``; the process target.
 
     Parameters
@@ -93,6 +93,9 @@ def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
     max_triangles : int
     memory_limit : int
         Address-space limit in bytes (``RLIMIT_AS``); 0 for none.
+    limits : dict, optional
+        ``fixture_core.JobLimits`` fields, the ones the API checked the job against
+        (default: the core's defaults with ``memory_limit``).
     """
     # Solving is batch work: below the API process in CPU priority, so that polls and
     # uploads are answered promptly even when every core runs a solver.
@@ -120,7 +123,12 @@ def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
         conn.send(("progress", {"phase": "load", "iteration": 0, "best_quality": None,
                                 "worker_pid": pid}))
         part = fc.load_part(blob_path, max_triangles=max_triangles)
-        result = fc.solve(part, progress=progress, **solver_kwargs(params))
+        kwargs = solver_kwargs(params)
+        # The API's check again, on the loaded part: a job queued under other limits, or
+        # submitted past the API, is refused here before it allocates anything job-sized.
+        fc.check_job(kwargs, fc.PartMeasure.of(part),
+                     fc.JobLimits(**limits) if limits else fc.JobLimits(max_memory_bytes=memory_limit))
+        result = fc.solve(part, progress=progress, **kwargs)
         text = _to_json(result.to_dict())
         _write_contact_mesh(result.contact_set.to_trimesh(), out_dir)
         conn.send(("result", text))

@@ -138,7 +138,9 @@ def decode_cursor(cursor: str) -> int:
     try:
         padded = cursor + "=" * (-len(cursor) % 4)
         version, seq = base64.urlsafe_b64decode(padded.encode()).decode().split(":")
-        if version != "v1":
+        # ASCII digits only, and within a database integer (SQLite and PostgreSQL bigint
+        # are 64-bit signed): a larger number overflowed the query into a 500.
+        if version != "v1" or not (seq.isascii() and seq.isdigit()) or int(seq) >= 2**63:
             raise ValueError(version)
         return int(seq)
     except (ValueError, UnicodeDecodeError):

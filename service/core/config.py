@@ -15,11 +15,46 @@ from typing import Annotated, Literal
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-__all__ = ["Settings"]
+from fixture_core import params as fc_params
+
+__all__ = ["INSPECT_BYTES_PER_TRIANGLE", "Settings", "WORKER_MEMORY_SHARE", "machine_memory_bytes"]
 
 
 def _cpu_count() -> int:
     return os.cpu_count() or 1
+
+
+#: Share of the machine's memory that the solver workers may use between them, by default.
+WORKER_MEMORY_SHARE = 0.8
+#: Bytes that ``load_part`` allocates per triangle at its peak (714-957 B measured on
+#: 66k-1.3M triangles, ``bench/bench_job_size.py``): what an upload's inspection costs.
+INSPECT_BYTES_PER_TRIANGLE = 1000
+
+
+def machine_memory_bytes() -> int:
+    """Memory this process may use: ``MemTotal``, or a smaller cgroup limit (containers)."""
+    total = 0
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemTotal:"):
+                    total = int(line.split()[1]) * 1024
+                    break
+    except OSError:
+        pass
+    if not total:
+        try:
+            total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+        except (ValueError, OSError, AttributeError):
+            total = 0
+    for path in ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"):
+        try:
+            text = Path(path).read_text().strip()
+        except OSError:
+            continue
+        if text.isdigit() and 0 < int(text) < (total or 2**62):
+            total = int(text)
+    return total
 
 
 class Settings(BaseSettings):
@@ -38,6 +73,12 @@ class Settings(BaseSettings):
         Largest accepted STL file; larger uploads get ``413`` while they are being read.
     max_triangles : int
         Largest accepted triangle count (checked before the triangles are allocated).
+        Default: ``upload_memory_bytes`` divided by what inspecting a triangle costs
+        (:data:`INSPECT_BYTES_PER_TRIANGLE`, 1000 bytes), so that an upload's inspection in
+        the API process stays within its budget.
+    upload_memory_bytes : int
+        Memory the inspection of one upload may allocate in the API process (up to
+        ``workers`` uploads are inspected at once); sets the default of ``max_triangles``.
     queue_limit : int
         Queued (not yet running) jobs beyond which submissions get ``503``.
     job_time_default_s, job_time_max_s : float
@@ -80,7 +121,22 @@ class Settings(BaseSettings):
     max_form_fields : int
         Most parts in a multipart upload.
     worker_memory_bytes : int
-        Address-space limit (``RLIMIT_AS``) of each worker process; ``0`` for none.
+        Address-space limit (``RLIMIT_AS``) of each worker process; a job that needs more
+        fails as ``out-of-memory``. Default: :data:`WORKER_MEMORY_SHARE` (0.8) of the
+        machine's memory (``MemTotal``, or the cgroup limit when lower) divided by
+        ``workers``. ``0`` for none (not recommended: one job can take the machine).
+    job_max_candidates : int
+        Jobs whose predicted contact mesh has more triangles are refused (``422
+        limit-exceeded``) before they are accepted (``fixture_core.params.check_job``).
+    job_max_result_bytes : int
+        Jobs whose predicted result (at worst: every region holds every candidate) is
+        larger are refused before they are accepted.
+    job_max_memory_bytes : int or None
+        Jobs whose predicted worker memory is larger are refused before they are accepted.
+        Default: ``worker_memory_bytes`` (so a job the worker could not hold is refused up
+        front instead of failing as ``out-of-memory``); ``0`` for no check.
+    job_min_max_edge_rel : float
+        ``max_edge`` must be at least this times the part size (bounding-box diagonal).
     db_busy_timeout_s : float
         How long a database write waits for another writer before answering ``503``.
     housekeeping_s : float
@@ -135,7 +191,8 @@ class Settings(BaseSettings):
     port: int = Field(default=8000, ge=0, le=65535)
     workers: int = Field(default_factory=_cpu_count, ge=1, le=256)
     max_upload_bytes: int = Field(default=100 * 1024 * 1024, ge=84)
-    max_triangles: int = Field(default=2_000_000, ge=1)
+    max_triangles: int = Field(default=None, ge=1)
+    upload_memory_bytes: int = Field(default=1024 * 1024 * 1024, ge=1024 * 1024)
     queue_limit: int = Field(default=1000, ge=1)
     job_time_default_s: float = Field(default=600.0, gt=0)
     job_time_max_s: float = Field(default=3600.0, gt=0)
@@ -154,7 +211,13 @@ class Settings(BaseSettings):
     max_json_bytes: int = Field(default=1024 * 1024, ge=1024)
     max_json_depth: int = Field(default=32, ge=2, le=500)
     max_form_fields: int = Field(default=8, ge=1, le=1000)
-    worker_memory_bytes: int = Field(default=0, ge=0)
+    worker_memory_bytes: int = Field(default=None, ge=0)
+    job_max_candidates: int = Field(default=fc_params.DEFAULT_LIMITS.max_candidates, ge=7)
+    job_max_result_bytes: int = Field(default=fc_params.DEFAULT_LIMITS.max_result_bytes,
+                                      ge=64 * 1024)
+    job_max_memory_bytes: int | None = Field(default=None, ge=0)
+    job_min_max_edge_rel: float = Field(default=fc_params.DEFAULT_LIMITS.min_max_edge_rel,
+                                        gt=0, lt=1)
     db_busy_timeout_s: float = Field(default=10.0, gt=0)
     housekeeping_s: float = Field(default=60.0, gt=0)
     lease_s: float = Field(default=30.0, ge=1.0)
@@ -210,6 +273,42 @@ class Settings(BaseSettings):
     @property
     def uses_postgres(self) -> bool:
         return bool(self.database_url)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _derived_defaults(cls, data):
+        # Defaults that depend on other settings (workers) and on the machine; an explicit
+        # value, from the environment or the constructor, always wins.
+        if not isinstance(data, dict):
+            return data
+        data = dict(data)
+        if data.get("worker_memory_bytes") in (None, ""):
+            workers = data.get("workers")
+            try:
+                workers = max(1, int(workers)) if workers not in (None, "") else _cpu_count()
+            except (TypeError, ValueError):
+                workers = _cpu_count()  # the field's own validation reports it
+            data["worker_memory_bytes"] = int(WORKER_MEMORY_SHARE * machine_memory_bytes()
+                                              / workers)
+        if data.get("max_triangles") in (None, ""):
+            budget = data.get("upload_memory_bytes")
+            try:
+                budget = int(budget) if budget not in (None, "") else 1024**3
+            except (TypeError, ValueError):
+                budget = 1024**3
+            data["max_triangles"] = max(1, budget // INSPECT_BYTES_PER_TRIANGLE)
+        return data
+
+    def job_limits(self) -> fc_params.JobLimits:
+        """The limits every job is checked against, in the API and again in the worker."""
+        memory = (self.worker_memory_bytes if self.job_max_memory_bytes is None
+                  else self.job_max_memory_bytes)
+        return fc_params.JobLimits(
+            max_candidates=self.job_max_candidates,
+            max_result_bytes=self.job_max_result_bytes,
+            max_memory_bytes=memory,
+            min_max_edge_rel=self.job_min_max_edge_rel,
+        )
 
     @model_validator(mode="after")
     def _check_times(self):

@@ -91,6 +91,11 @@ PROBLEM_TYPES: dict[str, ProblemType] = {
                     "rigid assembly."),
         ProblemType("snap-too-far", 422, "Fixed point too far from the surface",
                     "A fixed contact given as a point lies too far from the part's surface."),
+        ProblemType("limit-exceeded", 422, "Job over a limit",
+                    "The job is predicted (before it runs) to exceed one of the service's "
+                    "job limits; 'limit' names it, 'limit_value' is its value and "
+                    "'predicted' the job's predicted value; 'parameter' is the one to "
+                    "change."),
         ProblemType("no-form-closure", 422, "No form closure",
                     "No form-closure fixture exists with the allowed contacts; 'certificate' "
                     "is a twist that every allowed contact fails to resist."),

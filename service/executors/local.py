@@ -21,7 +21,7 @@ import multiprocessing
 import os
 import signal
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from multiprocessing.connection import Connection, wait
 
 from ..core.config import Settings
@@ -190,6 +190,7 @@ class LocalExecutor(Executor):
             args=(writer, job.id, os.fspath(self.store.blob_path(job.mesh_id)), job.params,
                   os.fspath(out_dir), self.settings.max_triangles,
                   self.settings.worker_memory_bytes),
+            kwargs={"limits": asdict(self.settings.job_limits())},
             daemon=True,
         )
         try:

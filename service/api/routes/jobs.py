@@ -41,7 +41,8 @@ def submit_job(services: Services, mesh_id: str, job_settings: JobSettings,
     mesh = services.store.get(mesh_id)
     if mesh is None:
         raise validation_problem([field_error(["mesh_id"], f"no mesh with id {mesh_id}")])
-    params = resolve_job(job_settings, mesh, services.settings)
+    params = resolve_job(job_settings, mesh, services.settings,
+                         services.store.blob_path(mesh_id))
     job, created = services.queue.submit(
         mesh_id, params, params["time_limit_s"], idempotency_key,
         request_hash(mesh_id, params) if idempotency_key is not None else None,
@@ -59,12 +60,18 @@ def submit_job(services: Services, mesh_id: str, job_settings: JobSettings,
     status_code=202,
     response_model=Job,
     responses={202: _ACCEPTED,
-               **problem_responses("validation-error", "multiple-bodies", "idempotency-key-reused",
-                                  "queue-full")},
+               **problem_responses("validation-error", "invalid-parameter", "snap-too-far",
+                                   "limit-exceeded", "multiple-bodies",
+                                   "idempotency-key-reused", "queue-full")},
 )
 def create_job(body: JobCreate, request: Request, services: ServicesDep,
                idempotency_key: IdempotencyKey = None) -> JSONResponse:
     """Queue a solver job on an uploaded mesh; every field is checked before acceptance.
+
+    That includes the job's predicted size: a job whose contact mesh, result or worker
+    memory is predicted past the service's limits is refused with ``422 limit-exceeded``,
+    naming the limit (``limit``, ``limit_value``) and the prediction (``predicted``); a
+    fixed point too far from the surface is ``422 snap-too-far``.
 
     A retry with the same ``Idempotency-Key`` and body returns the first job (with
     ``Idempotent-Replayed: true``); the same key with another body is a 422.

@@ -59,6 +59,7 @@ _SOLVE_BODY = {
         **problem_responses("bad-request", "mesh-units-conflict", "payload-too-large",
                             "unsupported-media-type", "invalid-mesh", "validation-error",
                             "multiple-bodies",
+                            "invalid-parameter", "snap-too-far", "limit-exceeded",
                             "idempotency-key-reused", "queue-full"),
     },
 )
