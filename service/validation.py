@@ -128,8 +128,19 @@ def check_size(params: dict, mesh: MeshRecord, settings: Settings,
     else:
         stored = mesh.summary.get("measure")
         measure, distances = (fc.PartMeasure(**stored) if stored else _bbox_measure(mesh)), None
-    return fc.check_job(solve_params, measure, settings.job_limits(),
-                        fixed_distances=distances if points else None)
+    try:
+        return fc.check_job(solve_params, measure, settings.job_limits(),
+                            fixed_distances=distances if points else None)
+    except fc.LimitExceededError as exc:
+        # The problem names the service setting too, for the operator who may raise it.
+        exc.details["setting"] = _SETTING_OF_LIMIT.get(exc.limit)
+        raise
+
+
+#: The service setting behind each fixture_core.JobLimits field.
+_SETTING_OF_LIMIT = {"max_candidates": "job_max_candidates",
+                     "max_result_bytes": "job_max_result_bytes",
+                     "max_memory_bytes": "job_max_memory_bytes"}
 
 
 def _bbox_measure(mesh: MeshRecord) -> fc.PartMeasure:
