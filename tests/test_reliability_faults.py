@@ -56,7 +56,10 @@ def test_worker_over_its_memory_limit_fails_cleanly_and_is_freed(server):
     # A worker (numpy, scipy, trimesh loaded) peaks near 390 MB of address space on a small
     # job here and near 480 MB at 200,000 candidates; 1,000,000 candidates need far more.
     limit = 512 * 1024 * 1024
-    svc = server(workers=1, worker_memory_bytes=limit)
+    # By default such a job is refused before it is accepted (its predicted memory is over
+    # the worker's limit; tests/test_service_limits.py); with that check off it reaches the
+    # worker, whose address-space limit must still stop it.
+    svc = server(workers=1, worker_memory_bytes=limit, job_max_memory_bytes=0)
     with svc.client() as c:
         mesh_id = upload_id(c, BOX_STL)
         assert wait_job(c, submit(c, mesh_id, **FAST)["id"])["status"] == "succeeded"

@@ -22,7 +22,11 @@ from service.core.config import (
 )
 from service.openapi_export import openapi_text
 from tests.service_support.api import upload, upload_id
-from tests.service_support.fixtures import client_fixture, service_fixture
+from tests.service_support.fixtures import (
+    client_fixture,
+    server_factory_fixture,
+    service_fixture,
+)
 from tests.service_support.hostile import PROBLEM_JSON
 from tests.service_support.stl import binary_stl
 
@@ -33,6 +37,7 @@ UPLOAD_MEMORY = 1024 * 1024
 
 service = service_fixture(workers=1, upload_memory_bytes=UPLOAD_MEMORY)
 client = client_fixture()
+server_factory = server_factory_fixture()
 
 
 @pytest.fixture(scope="module")
@@ -124,6 +129,17 @@ def test_oversized_jobs_are_refused_naming_the_limit(client, box_id, params, lim
     assert _job_count(client) == before
 
 
+def test_a_job_predicted_past_the_worker_memory_is_refused(server_factory):
+    svc = server_factory(workers=1, worker_memory_bytes=512 * 1024 * 1024)
+    with svc.client() as c:
+        mesh_id = upload_id(c, BOX_STL)
+        body = _problem(c.post("/v1/jobs", json={
+            "mesh_id": mesh_id, "target_candidates": 1_000_000, "restarts": 1,
+            "upper_bound": False}), 422, "limit-exceeded")
+    assert body["limit"] == "max_memory_bytes" and body["setting"] == "job_max_memory_bytes"
+    assert body["limit_value"] == 512 * 1024 * 1024 < body["predicted"], body
+
+
 def test_the_reliability_job_is_still_accepted(client, box_id):
     # Issue 11's measurements use a 100,000-candidate, 64-contact job: within every limit.
     response = client.post("/v1/jobs", json={
@@ -179,3 +195,26 @@ def test_worker_memory_default_follows_the_machine_and_the_workers():
     explicit = Settings(max_triangles=200, upload_memory_bytes=2**30, _env_file=None)
     assert explicit.max_triangles == 200
     assert Settings(_env_file=None).max_triangles == 2**30 // INSPECT_BYTES_PER_TRIANGLE
+
+
+def test_mesh_geometry_reads_a_stored_file_in_chunks(tmp_path):
+    # A mesh stored before its measure was kept: the measure and the snap distances come
+    # from the file itself, memory-mapped (binary) or parsed (ASCII).
+    from fixture_core import PartMeasure
+    from service.storage import mesh_geometry
+    from tests.service_support.stl import ascii_stl
+
+    tri = trimesh.creation.box(BOX).subdivide().triangles
+    want = PartMeasure.of_triangles(tri)
+    for name, data in (("b.stl", binary_stl(tri)), ("a.stl", ascii_stl(tri))):
+        path = tmp_path / name
+        path.write_bytes(data)
+        measure, dist = mesh_geometry(path, {}, [[0.0, 0.0, 0.0], [15.0, 1.0, 1.0],
+                                                 [20.0, 0.0, 0.0]])
+        assert measure.triangles == want.triangles
+        assert measure.area == pytest.approx(want.area, rel=1e-6)
+        assert measure.edge_sq == pytest.approx(want.edge_sq, rel=1e-6)
+        # Box geometry: the centre is 5 from the nearest face, the others 0 and 5 outside.
+        assert dist == pytest.approx([5.0, 0.0, 5.0], abs=1e-5)
+        stored, none = mesh_geometry(path, {"measure": want.to_dict()}, [])
+        assert stored == want and len(none) == 0
