@@ -73,7 +73,7 @@ CANDIDATES_PER_EDGE_SQ = 0.453
 #: Python lists and the JSON text: 111-159 B per candidate and contact at alpha 0.01, where
 #: half the candidates were members of every region). Measured with ``bench/
 #: bench_job_size.py`` on 18k-164k candidates and 7-64 contacts: the prediction is
-#: 1.0-1.6x the measured peak.
+#: 1.2-2.4x the measured peak (it assumes every region holds every candidate).
 MEMORY_BASE_BYTES = 300 * 2**20
 MEMORY_PER_TRIANGLE = 1000
 MEMORY_PER_CANDIDATE = 1024
