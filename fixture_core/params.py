@@ -309,14 +309,31 @@ def surface_distance(points: np.ndarray, chunks: Iterable[np.ndarray],
     best = np.full(len(pts), np.inf)
     for chunk in chunks:
         tri = np.asarray(chunk, np.float64)
-        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        tri = tri[area > min_area]
+        if min_area > 0:
+            cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            tri = tri[0.5 * np.sqrt(_sq(cross)) > min_area]
         if not len(tri):
             continue
+        a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+        # Elementwise over the three corners: reductions along an axis of 3 are slow.
+        lo, hi = np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
         for j, p in enumerate(pts):
-            near = closest_point(tri, np.broadcast_to(p, (len(tri), 3)))
-            best[j] = min(best[j], float(np.linalg.norm(near - p, axis=1).min()))
+            # Exact triangle distances only where a triangle's box is no farther than the
+            # nearest corner seen: a few triangles near the point instead of all of them.
+            corner = min(float(np.min(_sq(a - p))), float(np.min(_sq(b - p))),
+                         float(np.min(_sq(c - p))))
+            bound = min(best[j], math.sqrt(corner))
+            gap = np.maximum(np.maximum(lo - p, p - hi), 0.0)
+            near_tri = tri[_sq(gap) <= bound * bound * (1 + 1e-9) + 1e-300]
+            if len(near_tri):  # none: an earlier chunk was nearer than all of this one
+                near = closest_point(near_tri, np.broadcast_to(p, (len(near_tri), 3)))
+                best[j] = min(best[j], float(np.sqrt(np.min(_sq(near - p)))))
     return best
+
+
+def _sq(v: np.ndarray) -> np.ndarray:
+    """Squared lengths of the rows of an (m, 3) array."""
+    return v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1] + v[:, 2] * v[:, 2]
 
 
 def fixed_points(fixed) -> list[tuple[int, list]]:

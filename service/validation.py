@@ -3,7 +3,9 @@
 The pydantic models check each field alone. What remains depends on the mesh (face indices
 are bounded by the file's triangle count, stored at upload) or on the settings (the time
 limit), and all of it is checked here, so that a bad job is a ``422`` naming the field
-instead of a job that fails in a worker later.
+instead of a job that fails in a worker later. Last comes :func:`fixture_core.check_job`
+(the part-relative ranges, snapping, and the predicted size against the job limits), the
+same check the worker repeats before it solves.
 """
 
 from __future__ import annotations
