@@ -40,8 +40,8 @@ from .regions import ZONES
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = [
-    "ALTERNATIVES", "BODY", "BODY_MODES", "CONTACTS", "FIXED", "KICKS", "MAX_CONTACTS",
-    "MAX_FIXED", "METHODS", "ZONES",
+    "ALPHA", "ALTERNATIVES", "BODY", "CONE_ANGLE_DEG", "BODY_MODES", "CONTACTS", "FIXED", "KICKS", "MAX_CONTACTS",
+    "MAX_FIXED", "MAX_FORBIDDEN_FACES", "MAX_FORBIDDEN_SHAPES", "METHODS", "ZONES",
     "MIN_DIRECTION_NORM", "RESTARTS", "SEED", "TARGET_CANDIDATES", "JobEstimate", "JobLimits",
     "PartMeasure", "check_job", "predict_candidates", "surface_distance", "validate_params",
 ]
@@ -56,11 +56,18 @@ SEED = (0, 2**63 - 1)
 #: Index of the body to solve in a file of several (``bodies="one"``).
 BODY = (0, 2**31 - 1)
 TARGET_CANDIDATES = (7, 10_000_000)
+#: ``alpha``, the ICR quality ratio: the open interval (0, 1).
+ALPHA = (0.0, 1.0)
+#: An approach cone's half-angle in degrees: (0, 180].
+CONE_ANGLE_DEG = (0.0, 180.0)
 #: Contacts fixed beforehand: at most 6 (a fixture needs a movable contact beyond a rank-6
 #: set), and always fewer than ``contacts``.
 FIXED = (0, 6)
 MAX_CONTACTS = CONTACTS[1]
 MAX_FIXED = FIXED[1]
+#: Most entries of ``forbidden.faces``, and of each of its shape lists (boxes, spheres, cones).
+MAX_FORBIDDEN_FACES = 10_000_000
+MAX_FORBIDDEN_SHAPES = 1000
 #: An approach cone's direction must be at least this long (its square must not underflow
 #: when it is normalised: ``[1e-320, 0, 0]`` has length 0 in float64).
 MIN_DIRECTION_NORM = 1e-12
@@ -220,7 +227,7 @@ def validate_params(
     """
     out = {
         "contacts": _int("contacts", contacts, CONTACTS),
-        "alpha": _float("alpha", alpha, 0.0, 1.0, open_lo=True, open_hi=True),
+        "alpha": _float("alpha", alpha, *ALPHA, open_lo=True, open_hi=True),
         "restarts": _int("restarts", restarts, RESTARTS),
         "kicks": _int("kicks", kicks, KICKS),
         "alternatives": _int("alternatives", alternatives, ALTERNATIVES),
@@ -403,7 +410,14 @@ def check_job(params: dict, part: PartMeasure, limits: JobLimits = DEFAULT_LIMIT
             f"torque_scale must be within [{lo:g}, {hi:g}] x the part size "
             f"([{lo * size:.6g}, {hi * size:.6g}]), got {L!r}", parameter="torque_scale",
             limit="torque_scale_rel", limit_value=[lo * size, hi * size])
-    for i, cone in enumerate((params.get("forbidden") or {}).get("cones") or []):
+    forbidden = params.get("forbidden") or {}
+    for kind, most in (("faces", MAX_FORBIDDEN_FACES), ("boxes", MAX_FORBIDDEN_SHAPES),
+                       ("spheres", MAX_FORBIDDEN_SHAPES), ("cones", MAX_FORBIDDEN_SHAPES)):
+        if len(forbidden.get(kind) or ()) > most:
+            raise InvalidParameterError(
+                f"forbidden.{kind} has {len(forbidden[kind])} entries, more than {most}",
+                parameter=f"forbidden.{kind}")
+    for i, cone in enumerate(forbidden.get("cones") or []):
         direction = cone.get("direction") if isinstance(cone, dict) else None
         try:
             ok = direction_ok(direction)

@@ -76,7 +76,7 @@ class Cone(_Strict):
     """An *allowed* approach cone: contacts only where the inward normal is within the angle."""
 
     direction: Vec3
-    angle_deg: Annotated[FiniteFloat, Field(gt=0, le=180)]
+    angle_deg: Annotated[FiniteFloat, Field(gt=P.CONE_ANGLE_DEG[0], le=P.CONE_ANGLE_DEG[1])]
 
     @model_validator(mode="after")
     def _nonzero(self):
@@ -89,10 +89,10 @@ class Cone(_Strict):
 class Forbidden(_Strict):
     """Where contacts may not go; ``cones``, when given, restrict contacts to those cones."""
 
-    faces: list[FaceIndex] = Field(default_factory=list, max_length=10_000_000)
-    boxes: list[Box] = Field(default_factory=list, max_length=1000)
-    spheres: list[Sphere] = Field(default_factory=list, max_length=1000)
-    cones: list[Cone] = Field(default_factory=list, max_length=1000)
+    faces: list[FaceIndex] = Field(default_factory=list, max_length=P.MAX_FORBIDDEN_FACES)
+    boxes: list[Box] = Field(default_factory=list, max_length=P.MAX_FORBIDDEN_SHAPES)
+    spheres: list[Sphere] = Field(default_factory=list, max_length=P.MAX_FORBIDDEN_SHAPES)
+    cones: list[Cone] = Field(default_factory=list, max_length=P.MAX_FORBIDDEN_SHAPES)
 
 
 def _fixed_kind(value) -> str | None:
@@ -144,7 +144,7 @@ class JobSettings(_Strict):
     forbidden: Forbidden | None = None
     min_distance: Annotated[FiniteFloat, Field(
         ge=0, description="Least distance between contacts; at most the part size")] = 0.0
-    alpha: Annotated[FiniteFloat, Field(gt=0, lt=1, description="ICR quality ratio")] = 0.75
+    alpha: Annotated[FiniteFloat, Field(gt=P.ALPHA[0], lt=P.ALPHA[1], description="ICR quality ratio")] = 0.75
     restarts: Annotated[StrictInt, Field(ge=P.RESTARTS[0], le=P.RESTARTS[1])] = 5
     kicks: Annotated[StrictInt, Field(
         ge=P.KICKS[0], le=P.KICKS[1],

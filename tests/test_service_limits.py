@@ -182,6 +182,14 @@ def test_openapi_limits_equal_fixture_core_params():
     assert schema["method"]["enum"] == list(P.METHODS)
     assert schema["zones"]["enum"] == list(P.ZONES)
     assert schema["upper_bound"]["type"] == "boolean"
+    assert (schema["alpha"]["exclusiveMinimum"], schema["alpha"]["exclusiveMaximum"]) == P.ALPHA
+    cone = json.loads(openapi_text())["components"]["schemas"]["Cone"]["properties"]
+    assert cone["angle_deg"]["exclusiveMinimum"] == P.CONE_ANGLE_DEG[0]
+    assert cone["angle_deg"]["maximum"] == P.CONE_ANGLE_DEG[1]
+    forbidden = json.loads(openapi_text())["components"]["schemas"]["Forbidden"]["properties"]
+    assert forbidden["faces"]["maxItems"] == P.MAX_FORBIDDEN_FACES
+    for kind in ("boxes", "spheres", "cones"):
+        assert forbidden[kind]["maxItems"] == P.MAX_FORBIDDEN_SHAPES
 
 
 def test_worker_memory_default_follows_the_machine_and_the_workers():
