@@ -35,7 +35,10 @@ BOX_STL = binary_stl(trimesh.creation.box(BOX).triangles)
 #: 1 MiB for inspecting an upload: max_triangles becomes 1048 by default.
 UPLOAD_MEMORY = 1024 * 1024
 
-service = service_fixture(workers=1, upload_memory_bytes=UPLOAD_MEMORY)
+# The predicted-memory limit is pinned (8 GiB) so that the cases below do not depend on the
+# test machine's memory; its machine-derived default is tested on its own.
+service = service_fixture(workers=1, upload_memory_bytes=UPLOAD_MEMORY,
+                          job_max_memory_bytes=8 * 2**30)
 client = client_fixture()
 server_factory = server_factory_fixture()
 
