@@ -58,7 +58,8 @@ def _limit_memory(limit_bytes: int) -> None:
 
 
 def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
-            max_triangles: int, memory_limit: int = 0, inline_max: int = 1 << 20) -> None:
+            max_triangles: int, memory_limit: int = 0, inline_max: int = 1 << 20,
+            limits: dict | None = None) -> None:
     """Solve one job and send the outcome through ``conn``; the process target.
 
     Parameters
@@ -77,6 +78,9 @@ def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
         Address-space limit in bytes (``RLIMIT_AS``); 0 for none.
     inline_max : int
         Results up to this many bytes of JSON also come back through the pipe.
+    limits : dict, optional
+        ``fixture_core.JobLimits`` fields, the ones the API checked the job against
+        (default: the core's defaults with ``memory_limit``).
     """
     # Solving is batch work: below the API process in CPU priority, so that polls and
     # uploads are answered promptly even when every core runs a solver.
@@ -105,6 +109,6 @@ def run_job(conn, job_id: str, blob_path: str, params: dict, out_dir: str,
                                 "worker_pid": pid}))
         conn.send(run_solve(job_id, blob_path, params, out_dir, max_triangles=max_triangles,
                             inline_max=inline_max, progress=progress,
-                            memory_limit=memory_limit))
+                            memory_limit=memory_limit, limits=limits))
     finally:
         conn.close()

@@ -35,6 +35,8 @@ OPERATIONS = {
     # issue 11: every download is a worker's file; large results by URL
     ("get", "/v1/jobs/{job_id}/result"): "getJobResult",
     ("get", "/v1/jobs/{job_id}/source-faces.csv"): "downloadSourceFacesCsv",
+    # issue 11: a tenant frees space (also on a full disk)
+    ("delete", "/v1/jobs/{job_id}"): "deleteJob",
 }
 
 

@@ -107,12 +107,12 @@ class Services:
         m.add_gauge("fixture_workers_busy", "Worker slots running a job",
                     lambda: self.dispatcher.busy)
 
-    def unwritable(self, cached: bool = True) -> str | None:
-        """What keeps the data folder or database from taking writes now, or ``None``.
+    def unwritable(self, cached: bool = True, database: bool = True) -> str | None:
+        """What keeps the data folder (and the database) from taking writes now, or ``None``.
 
         When they take writes and the delete reserve was given up, it is made again.
         """
-        failure = self.probe.failure(cached)
+        failure = self.probe.failure(cached, database)
         if failure is None and self.reserve.size and not self.reserve.held:
             self.reserve.ensure()
         return failure

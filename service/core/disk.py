@@ -68,14 +68,21 @@ class WriteProbe:
         self._at = -float("inf")
         self._failure: str | None = None
 
-    def failure(self, cached: bool = True) -> str | None:
-        """``None`` when writable, else what failed (for a problem's detail)."""
+    def failure(self, cached: bool = True, database: bool = True) -> str | None:
+        """``None`` when writable, else what failed (for a problem's detail).
+
+        ``database=False`` probes the folder only (and is what is cached): a submission's
+        own database write reports a locked or failing database more precisely.
+        """
         with self._lock:
-            if cached and time.monotonic() - self._at < self.ttl_s:
-                return self._failure
-        failure = self._probe()
-        with self._lock:
-            self._at, self._failure = time.monotonic(), failure
+            fresh = cached and time.monotonic() - self._at < self.ttl_s
+            failure = self._failure
+        if not fresh:
+            failure = self._probe()
+            with self._lock:
+                self._at, self._failure = time.monotonic(), failure
+        if failure is None and database:
+            failure = self._probe_database()
         return failure
 
     def _probe(self) -> str | None:
@@ -94,6 +101,9 @@ class WriteProbe:
                 path.unlink()
             except OSError:
                 pass
+        return None
+
+    def _probe_database(self) -> str | None:
         try:
             self.db.check_writable()
         except Exception as exc:  # any failure here means "cannot take writes now"

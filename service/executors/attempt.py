@@ -140,7 +140,8 @@ def out_of_memory(limit_bytes: int) -> dict:
 
 
 def run_solve(job_id: str, blob_path: str, params: dict, out_dir: str, *, max_triangles: int,
-              inline_max: int, progress, memory_limit: int = 0) -> tuple[str, object]:
+              inline_max: int, progress, memory_limit: int = 0,
+              limits: dict | None = None) -> tuple[str, object]:
     """Load the mesh, solve, write the artefacts; the attempt's outcome (module docstring).
 
     Parameters
@@ -160,10 +161,18 @@ def run_solve(job_id: str, blob_path: str, params: dict, out_dir: str, *, max_tr
         True stops the solve (``("cancelled", None)``).
     memory_limit : int
         The worker's address-space limit, named in an ``out-of-memory`` problem (0: none).
+    limits : dict, optional
+        ``fixture_core.JobLimits`` fields, the ones the API checked the job against
+        (default: the core's defaults with ``memory_limit``).
     """
     try:
         part = fc.load_part(blob_path, max_triangles=max_triangles)
-        result = fc.solve(part, progress=progress, **solver_kwargs(params))
+        kwargs = solver_kwargs(params)
+        # The API's check again, on the loaded part: a job queued under other limits, or
+        # submitted past the API, is refused here before it allocates anything job-sized.
+        fc.check_job(kwargs, fc.PartMeasure.of(part),
+                     fc.JobLimits(**limits) if limits else fc.JobLimits(max_memory_bytes=memory_limit))
+        result = fc.solve(part, progress=progress, **kwargs)
         progress("artefacts", 0, float(result.quality))
         return "result", write_artefacts(result, out_dir, inline_max)
     except fc.SolveCancelled:

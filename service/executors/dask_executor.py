@@ -30,7 +30,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 from ..core.problems import problem_body
 from ..jobs import ClaimedJob, JobStatus
@@ -153,7 +153,7 @@ class DaskExecutor(Executor):
         future = self.client.submit(
             run_attempt, job.id, job.attempt, str(self.store.blob_path(job.mesh_id)),
             job.params, str(self.settings.jobs_dir / job.id), self.settings.max_triangles,
-            self.settings.result_inline_max_bytes,
+            self.settings.result_inline_max_bytes, asdict(self.settings.job_limits()),
             key=f"fixture-job-{job.id}-{job.attempt}", pure=False, retries=0)
         future.add_done_callback(lambda _: self._wake.set())  # react at once, not next step
         now = time.monotonic()

@@ -36,7 +36,8 @@ def progress_variable_name(job_id: str, attempt: int) -> str:
 
 
 def run_attempt(job_id: str, attempt: int, blob_path: str, params: dict, out_dir: str,
-                max_triangles: int, inline_max: int = 1 << 20) -> tuple[str, object]:
+                max_triangles: int, inline_max: int = 1 << 20,
+                limits: dict | None = None) -> tuple[str, object]:
     """Solve one attempt on this Dask worker; see the module docstring."""
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
@@ -99,7 +100,7 @@ def run_attempt(job_id: str, attempt: int, blob_path: str, params: dict, out_dir
         watcher.start()
         kind, payload = run_solve(job_id, blob_path, params, out_dir,
                                   max_triangles=max_triangles, inline_max=inline_max,
-                                  progress=progress)
+                                  progress=progress, limits=limits)
         done.set()
         publish()
         # One line per attempt that ran to completion or was stopped (the scale-out tests
