@@ -16,7 +16,8 @@ from scipy.spatial import ConvexHull, QhullError
 
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
-__all__ = ["Simplex", "simplex", "simplex_quality", "hull_quality", "quality", "unit_hyperplane"]
+__all__ = ["Simplex", "simplex", "simplex_quality", "hull_quality", "quality", "unit_hyperplane",
+           "unit_hyperplane_roots"]
 
 
 @dataclass(frozen=True)
@@ -158,23 +159,20 @@ def quality(W: np.ndarray, tolerances: Tolerances = DEFAULT_TOLERANCES):
     return hull_quality(W, tolerances)
 
 
-def unit_hyperplane(A: np.ndarray, rhs: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
-    """Unit normal ``g`` with ``A g = rhs``, five equations in R^6.
+def unit_hyperplane_roots(A: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Both unit normals ``g`` with ``A g = rhs``, five equations in R^6.
 
     The solutions form a line ``g0 + s k`` (``g0`` the minimum-norm one, ``k`` the null
-    direction of ``A``), which meets the unit sphere twice; the one nearer ``reference`` is
-    returned. Used for hyperplanes at a given distance from the origin through given wrenches:
-    section 3.2's ``H'_l`` and section 3.4's zone hyperplanes.
+    direction of ``A``), which meets the unit sphere twice.
 
     Parameters
     ----------
     A : (5, 6) float64
     rhs : (5,) float64
-    reference : (6,) float64
 
     Returns
     -------
-    (6,) float64 or None
+    tuple of two (6,) float64, or None
         None when ``A`` is rank-deficient or no unit solution exists.
     """
     _, sv, vt = np.linalg.svd(A)
@@ -186,5 +184,27 @@ def unit_hyperplane(A: np.ndarray, rhs: np.ndarray, reference: np.ndarray) -> np
     r2 = 1.0 - g0 @ g0
     if r2 < 0:
         return None
-    g1, g2 = g0 + np.sqrt(r2) * k, g0 - np.sqrt(r2) * k
+    return g0 + np.sqrt(r2) * k, g0 - np.sqrt(r2) * k
+
+
+def unit_hyperplane(A: np.ndarray, rhs: np.ndarray, reference: np.ndarray) -> np.ndarray | None:
+    """The root of :func:`unit_hyperplane_roots` nearer ``reference``.
+
+    Used for section 3.2's ``H'_l`` through five wrenches at a given distance from the origin
+    (:func:`fixture_core.optimize.optimize_paper`).
+
+    Parameters
+    ----------
+    A : (5, 6) float64
+    rhs : (5,) float64
+    reference : (6,) float64
+
+    Returns
+    -------
+    (6,) float64 or None
+    """
+    roots = unit_hyperplane_roots(A, rhs)
+    if roots is None:
+        return None
+    g1, g2 = roots
     return g1 if g1 @ reference >= g2 @ reference else g2

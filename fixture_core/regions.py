@@ -22,8 +22,13 @@ rest of that triangle is too is reported per region (``seed_whole``), and where 
 (:func:`fixture_core.contacts.refine_around`) before judging the regions again.
 
 Section 3.4 of the paper enlarges the zones when contacts are fixed, with hyperplanes through
-the fixed wrenches; that construction is available as ``zones="paper"`` but carries no proof
-(see :func:`paper_fixed_normals`), so the default is the proven one.
+the fixed wrenches (:func:`paper_fixed_normals`). Of the two roots of its equations the paper
+keeps the one that leaves the origin and the facet's movable wrenches on different sides; with
+that root the zones contain the proven ones and the guarantee holds (``shared/notes/
+geometry.md``, "Section 3.4's zones"). An earlier version of this module kept the root nearer
+the facet's own normal instead, which is not the paper's rule and is unsafe on a few per cent of
+fixtures. ``zones="paper"`` is the default; :func:`zones_hold` checks each fixture at run time,
+and the proven zones are used, with :data:`PAPER_ZONES_FALLBACK` as the warning, if it fails.
 """
 
 from __future__ import annotations
@@ -35,11 +40,12 @@ import scipy.sparse as sp
 from scipy.spatial import ConvexHull, cKDTree
 
 from .errors import InvalidParameterError
-from .quality import simplex, unit_hyperplane
+from .quality import simplex, unit_hyperplane_roots
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 from .wrench import TriangleWrenches
 
-__all__ = ["Regions", "contact_regions", "grow", "hull_facets", "ZONES"]
+__all__ = ["Regions", "contact_regions", "grow", "hull_facets", "paper_fixed_normals", "zones_hold",
+           "PAPER_ZONES_FALLBACK", "ZONES"]
 
 ZONES = ("proven", "paper")
 
@@ -63,6 +69,11 @@ class Regions:
         Where a finer contact mesh would help: for each contact whose seed is not whole, the
         candidates whose centroids are in its zone, connected to the seed (what the region
         would be if membership were judged at centroids).
+    zones : {"proven", "paper"}
+        The zones used: ``"paper"`` when section 3.4 moved at least one plane, ``"proven"``
+        otherwise (no fixed contacts, ``n > 7``, ``zones="proven"`` asked, or the fallback).
+    warning : str or None
+        :data:`PAPER_ZONES_FALLBACK` when section 3.4's zones failed their run-time check.
     """
 
     alpha: float
@@ -70,6 +81,8 @@ class Regions:
     members: tuple
     seed_whole: tuple = ()
     to_refine: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    zones: str = "proven"
+    warning: str | None = None
 
     @property
     def fixture_count(self) -> int:
@@ -114,9 +127,14 @@ def paper_fixed_normals(Wf: np.ndarray, fixed: np.ndarray, q_r: float, normals: 
 
     For facet ``l`` with fixed wrenches ``F_l`` and movable ``M_l``, the unit normal ``g``
     satisfies ``g . f = q_r`` on ``F_l`` and is orthogonal to the differences of ``M_l`` (five
-    linear equations), ``|g| = 1``; of the two solutions the one nearest the facet's own normal
-    is kept (with no fixed wrench it is that normal). The paper gives no proof that these
-    zones keep the guarantee, and the tests only sample it.
+    linear equations), ``|g| = 1``. Of the two roots the paper keeps the one that leaves the
+    origin and the facet's movable wrenches on different sides: ``g . w_j > q_r`` for a movable
+    ``w_j`` of the facet (the same value for all of them, as ``g`` is orthogonal to their
+    differences). Each such ``g`` is a positive combination of ``e_l`` and the normals of the
+    facets opposite the fixed contacts, so the zones contain the proven ones, and with
+    :func:`zones_hold` the guarantee of the module docstring follows
+    (``shared/notes/geometry.md``, "Section 3.4's zones"). A facet with no fixed wrench, or
+    none movable, or whose equations have no such root, keeps its proven plane.
 
     Parameters
     ----------
@@ -139,10 +157,56 @@ def paper_fixed_normals(Wf: np.ndarray, fixed: np.ndarray, q_r: float, normals: 
             continue
         rows = [Wf[i] for i in fx] + [Wf[i] - Wf[mv[0]] for i in mv[1:]]
         rhs = [q_r] * len(fx) + [0.0] * (len(mv) - 1)
-        g = unit_hyperplane(np.array(rows), np.array(rhs), normals[facet])
-        if g is not None:  # else the fixed wrenches are within q_r: keep the proven plane
-            out[facet] = g
+        roots = unit_hyperplane_roots(np.array(rows), np.array(rhs))
+        if roots is None:  # the fixed wrenches are within q_r: keep the proven plane
+            continue
+        beyond = [g for g in roots if g @ Wf[mv[0]] > q_r]
+        if beyond:
+            # Both roots qualify only in degenerate cases; the one nearer e_l is then kept.
+            out[facet] = max(beyond, key=lambda g: g @ normals[facet])
     return out
+
+
+def zones_hold(Wf: np.ndarray, movable: np.ndarray, q_r: float, normals: np.ndarray,
+               incidence: np.ndarray, tolerances: Tolerances = DEFAULT_TOLERANCES) -> bool:
+    """Run-time check of section 3.4's zones: what the guarantee needs of ``normals``.
+
+    Each movable contact's own wrench must lie in its own zone (``g_l . w_j >= q_r`` for every
+    facet ``l`` at ``w_j``), and the normals must positively span R^6 (seven of them: the one
+    null vector of ``normals^T`` has all entries of one sign), so that every direction is a
+    non-negative combination of the normals at some vertex. Fixed wrenches lie on their planes
+    by construction (or beyond them, on a proven plane).
+
+    Parameters
+    ----------
+    Wf : (7, 6) float64
+    movable : (7,) bool
+    q_r : float
+    normals : (7, 6) float64
+    incidence : (7, 7) bool
+
+    Returns
+    -------
+    bool
+    """
+    slack = tolerances.barycentric * max(1.0, float(np.abs(Wf).max()))
+    gw = Wf @ normals.T  # (7, F)
+    for j in np.flatnonzero(movable):
+        if np.any(gw[j, incidence[j]] < q_r - slack):
+            return False
+    _, sv, vt = np.linalg.svd(normals.T)  # (6, 7): one null direction when it spans R^6
+    if sv[-1] <= 1e-9 * sv[0]:
+        return False
+    lam = vt[-1]
+    lam = lam if lam.sum() > 0 else -lam
+    return bool(lam.min() > 1e-9 * np.abs(lam).max())
+
+
+#: The one text of the warning given when section 3.4's zones fail their run-time check.
+PAPER_ZONES_FALLBACK = (
+    "section 3.4's zones failed their run-time check (a contact's own wrench outside its own "
+    "zone, or zone normals that do not span wrench space), so the proven zones were used"
+)
 
 
 def grow(adjacency: sp.csr_array, mask: np.ndarray, seed: int) -> np.ndarray:
@@ -190,7 +254,7 @@ def contact_regions(
     alpha: float,
     points: np.ndarray | None = None,
     min_distance: float = 0.0,
-    zones: str = "proven",
+    zones: str = "paper",
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     triangles: TriangleWrenches | None = None,
 ) -> Regions:
@@ -217,6 +281,8 @@ def contact_regions(
         Any two contacts drawn from different regions stay at least this far apart: regions
         are trimmed where they come closer (the seeds are kept).
     zones : {"proven", "paper"}
+        ``"paper"``: section 3.4's zones when contacts are fixed (checked at run time, with
+        the proven ones as the fallback); ``"proven"``: the hyperplanes parallel to the facets.
     triangles : TriangleWrenches, optional
         The candidates' triangles. When given, a candidate joins a region only if its three
         corners are in the zone, so that every point of its triangle is, and ``min_distance``
@@ -234,8 +300,13 @@ def contact_regions(
     normals, distance, inc = hull_facets(contacts, tolerances)
     q = float(distance.min())
     q_r = alpha * q
+    used, warning = "proven", None
     if zones == "paper" and len(contacts) == 7 and (~movable).any():
-        normals = paper_fixed_normals(contacts, ~movable, q_r, normals)
+        moved = paper_fixed_normals(contacts, ~movable, q_r, normals)
+        if not zones_hold(contacts, movable, q_r, moved, inc, tolerances):
+            warning = PAPER_ZONES_FALLBACK
+        elif not np.array_equal(moved, normals):
+            normals, used = moved, "paper"
     ok = (W @ normals.T) >= q_r  # (N, F): beyond the zone hyperplane of each facet
     members = []
     masks = []
@@ -271,7 +342,7 @@ def contact_regions(
         members = _separate(members, masks, adjacency, points, candidate_of, min_distance,
                             radii)
     to_refine = np.unique(np.concatenate(refine)) if refine else np.zeros(0, np.int64)
-    return Regions(float(alpha), q_r, tuple(members), tuple(seed_whole), to_refine)
+    return Regions(float(alpha), q_r, tuple(members), tuple(seed_whole), to_refine, used, warning)
 
 
 def _separate(members, masks, adjacency, points, seeds, min_distance, radii=None):

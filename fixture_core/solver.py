@@ -66,7 +66,7 @@ def _float(name, value, lo=-math.inf, hi=math.inf, open_lo=False, open_hi=False,
 def validate_params(
     contacts=7, alpha=0.75, restarts=5, kicks=20, alternatives=0, seed=0, method="exact",
     min_distance=0.0, torque_scale=None, target_candidates=20_000, max_edge=None,
-    min_quality=0.05, zones="proven", fixed=(), body=None, bodies="one", **_ignored,
+    min_quality=0.05, zones="paper", fixed=(), body=None, bodies="one", **_ignored,
 ) -> dict:
     """Check the scalar parameters of :func:`solve` without a mesh; return them normalised.
 
@@ -150,7 +150,7 @@ def solve(
     max_edge: float | None = None,
     upper_bound: bool = True,
     min_quality: float = 0.05,
-    zones: str = "proven",
+    zones: str = "paper",
     body: int | None = None,
     bodies: str = "one",
     progress=None,
@@ -191,8 +191,10 @@ def solve(
         Solve section 2.3's upper limit.
     min_quality : float
         Below this best quality the part is reported as nearly symmetric.
-    zones : {"proven", "paper"}
-        ICR zones with fixed contacts (see :mod:`fixture_core.regions`).
+    zones : {"paper", "proven"}
+        ICR zones with fixed contacts: section 3.4's (checked at run time, the proven ones as
+        the fallback) or the proven ones (see :mod:`fixture_core.regions`). ``icr.zones``
+        says which were used.
     body : int, optional
         Solve this body of a file with several (index in ``part.body_table``, largest
         first): its faces keep their file indices, the other bodies' faces are forbidden,
@@ -436,7 +438,7 @@ def solve(
         inside = np.bincount(cs.source_face[whole], minlength=part.file_triangles)[faces]
         region_items.append(Region(j, members, faces, faces[inside == total], seed_whole))
     icr = ICR(regions.alpha, regions.min_quality, tuple(region_items), regions.fixture_count,
-              params["zones"])
+              regions.zones)
     clock.lap("regions")
 
     ub, ub_info = None, None
@@ -465,6 +467,8 @@ def solve(
     elif part.bodies > 1:
         warnings.append(f"the file's {part.bodies} bodies were fixtured as one rigid assembly "
                         f"(bodies='rigid')")
+    if regions.warning:
+        warnings.append(regions.warning)
     if fixture.quality < params["min_quality"]:
         warnings.append(
             f"nearly symmetric: the best quality {fixture.quality:.4g} is below min_quality "

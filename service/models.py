@@ -150,7 +150,10 @@ class JobSettings(_Strict):
     max_edge: Annotated[FiniteFloat, Field(gt=0)] | None = None
     upper_bound: bool = True
     min_quality: Annotated[FiniteFloat, Field(ge=0)] = 0.05
-    zones: Literal["proven", "paper"] = "proven"
+    zones: Literal["proven", "paper"] = Field(
+        default="paper",
+        description="ICR zones with fixed contacts: section 3.4's (default; checked at run time, "
+        "the proven ones as the fallback) or the proven ones. icr.zones says which were used")
     body: Annotated[StrictInt, Field(ge=0, le=2**31 - 1)] | None = Field(
         default=None,
         description="Solve this body of a file with several (index in the mesh's "
@@ -280,7 +283,8 @@ class ICR(BaseModel):
     min_quality: float
     regions: list[Region]
     fixture_count: int
-    zones: str
+    zones: str = Field(description='The zones used: "paper" (section 3.4, contacts fixed) or '
+                       '"proven" (no fixed contacts, more than 7 contacts, asked, or the fallback)')
 
 
 class Frame(BaseModel):
