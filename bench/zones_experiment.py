@@ -3,9 +3,11 @@
 For random form-closure 7-simplices in wrench space with 1-3 vertices fixed, sample points in
 the zone of every movable vertex (Gaussian around it, kept if inside the zone) and score
 random combinations in closed form. ``proven`` zones (hyperplanes parallel to the facets at
-``alpha Q``) must never fall below ``alpha Q``; ``paper`` zones (section 3.4: through the fixed
-wrenches) have no proof. Regions on a real part are connected subsets of these zones, so a
-violation here shows the construction is unsafe in general, not that a given part fails.
+``alpha Q``) and ``paper`` zones (section 3.4: through the fixed wrenches, the root that puts
+the facet's movable wrenches beyond the plane, as the paper says) both have a proof
+(``shared/notes/geometry.md``) and must never fall below ``alpha Q``. ``nearer-normal`` is the
+root this project used before (nearer the facet's own normal): not the paper's rule, and it
+does fall below. Regions on a real part are connected subsets of these zones.
 
 Usage: .venv/bin/python bench/zones_experiment.py [--trials 400] [--seed 1]
 """
@@ -20,8 +22,24 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fixture_core.quality import simplex, simplex_quality  # noqa: E402
+from fixture_core.quality import simplex, simplex_quality, unit_hyperplane  # noqa: E402
 from fixture_core.regions import paper_fixed_normals  # noqa: E402
+
+
+def nearer_normal_root(Wf, fixed, q_r, normals):
+    """The former rule: of the two roots, the one nearer the facet's own normal."""
+    out = normals.copy()
+    for facet in range(7):
+        fx = [i for i in range(7) if i != facet and fixed[i]]
+        mv = [i for i in range(7) if i != facet and not fixed[i]]
+        if not fx or not mv:
+            continue
+        rows = [Wf[i] for i in fx] + [Wf[i] - Wf[mv[0]] for i in mv[1:]]
+        rhs = [q_r] * len(fx) + [0.0] * (len(mv) - 1)
+        g = unit_hyperplane(np.array(rows), np.array(rhs), normals[facet])
+        if g is not None:
+            out[facet] = g
+    return out
 
 
 def run(zones: str, trials: int, seed: int, alpha: float = 0.5, combos: int = 4000):
@@ -40,6 +58,8 @@ def run(zones: str, trials: int, seed: int, alpha: float = 0.5, combos: int = 40
         normals = s.outward_normals()
         if zones == "paper":
             normals = paper_fixed_normals(W, fixed, q_r, normals)
+        elif zones == "nearer-normal":
+            normals = nearer_normal_root(W, fixed, q_r, normals)
         sample = np.repeat(W[None], combos, 0)
         usable = True
         for j in np.flatnonzero(~fixed):
@@ -67,7 +87,7 @@ def main():
     args = ap.parse_args()
     print("| zones | simplices sampled | with a combination below alpha*Q | worst min quality / (alpha Q) |")
     print("|---|---|---|---|")
-    for zones in ("proven", "paper"):
+    for zones in ("proven", "paper", "nearer-normal"):
         tried, violated, worst = run(zones, args.trials, args.seed)
         print(f"| {zones} | {tried} | {violated} | {worst:.3f} |")
 

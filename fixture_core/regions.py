@@ -37,10 +37,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial import ConvexHull
 
 from .errors import InvalidParameterError
 from .quality import simplex, unit_hyperplane_roots
+from .spacing import separate, spacing_warning
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 from .wrench import TriangleWrenches
 
@@ -63,17 +64,23 @@ class Regions:
         Candidate indices of each movable contact's region (seed first); ``None`` for a fixed
         contact.
     seed_whole : tuple of bool or None
-        Per contact: whether the seed's whole triangle is in the zone (``None`` for a fixed
-        contact, or when no corners were given). Every other member always is.
+        Per contact: whether the seed's whole triangle belongs to the region: it is in the
+        zone and keeps ``min_distance`` from the other regions and contacts (``None`` for a
+        fixed contact, or when no corners were given). Every other member always does; where
+        the seed does not, only the contact point on it is promised.
     to_refine : (m,) int64
-        Where a finer contact mesh would help: for each contact whose seed is not whole, the
-        candidates whose centroids are in its zone, connected to the seed (what the region
-        would be if membership were judged at centroids).
+        Where a finer contact mesh would help: for each contact whose seed is not in its
+        zone, the candidates whose centroids are in the zone, connected to the seed (what the
+        region would be if membership were judged at centroids); and each seed trimmed for
+        ``min_distance``.
     zones : {"proven", "paper"}
         The zones used: ``"paper"`` when section 3.4 moved at least one plane, ``"proven"``
         otherwise (no fixed contacts, ``n > 7``, ``zones="proven"`` asked, or the fallback).
-    warning : str or None
-        :data:`PAPER_ZONES_FALLBACK` when section 3.4's zones failed their run-time check.
+    warnings : tuple of str
+        :data:`PAPER_ZONES_FALLBACK` when section 3.4's zones failed their run-time check;
+        :func:`spacing_warning` when seeds were trimmed to keep ``min_distance``.
+    seed_in_zone : tuple of bool or None
+        ``seed_whole`` as judged by the zone alone (before any trimming for spacing).
     """
 
     alpha: float
@@ -82,7 +89,8 @@ class Regions:
     seed_whole: tuple = ()
     to_refine: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     zones: str = "proven"
-    warning: str | None = None
+    warnings: tuple = ()
+    seed_in_zone: tuple = ()
 
     @property
     def fixture_count(self) -> int:
@@ -257,6 +265,7 @@ def contact_regions(
     zones: str = "paper",
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     triangles: TriangleWrenches | None = None,
+    contact_points: np.ndarray | None = None,
 ) -> Regions:
     """Independent contact regions of a form-closure fixture.
 
@@ -276,13 +285,18 @@ def contact_regions(
     alpha : float
         In (0, 1).
     points : (N, 3) float64, optional
-        Needed with ``min_distance``.
+        Candidate points (triangle centroids); needed with ``min_distance``.
     min_distance : float
-        Any two contacts drawn from different regions stay at least this far apart: regions
-        are trimmed where they come closer (the seeds are kept).
+        Any two points of different regions (with ``triangles``: any points of their
+        triangles, by exact triangle distance) stay at least this far apart, and at least this
+        far from the other contacts: regions are trimmed where they come closer, and a seed
+        triangle that does is trimmed to its contact point (:mod:`fixture_core.spacing`).
     zones : {"proven", "paper"}
         ``"paper"``: section 3.4's zones when contacts are fixed (checked at run time, with
         the proven ones as the fallback); ``"proven"``: the hyperplanes parallel to the facets.
+    contact_points : (n, 3) float64, optional
+        Every contact's point, fixed ones included, so that regions keep ``min_distance``
+        from fixed contacts too; default the seeds' centroids (fixed contacts then ignored).
     triangles : TriangleWrenches, optional
         The candidates' triangles. When given, a candidate joins a region only if its three
         corners are in the zone, so that every point of its triangle is, and ``min_distance``
@@ -337,50 +351,26 @@ def contact_regions(
             seed_whole.append(None)
         masks.append(mask)
         members.append(grow(adjacency, mask, seed))
+    seed_in_zone = tuple(seed_whole)
+    warnings = [] if warning is None else [warning]
     if min_distance > 0 and points is not None:
-        radii = None if triangles is None else triangles.radii(np.arange(len(points)))
-        members = _separate(members, masks, adjacency, points, candidate_of, min_distance,
-                            radii)
+        if contact_points is None:  # fixed contacts unknown (NaN): ignored
+            contact_points = np.full((len(contacts), 3), np.nan)
+            contact_points[movable] = points[np.asarray(candidate_of)[movable]]
+        if triangles is None:
+            def corners(idx):
+                return np.repeat(points[idx][:, None], 3, axis=1)
+        else:
+            def corners(idx):
+                return triangles.vertices[triangles.faces[idx]]
+        members, whole, trimmed = separate(
+            members, masks, adjacency, corners, contact_points, candidate_of,
+            [bool(w) for w in seed_whole], min_distance, grow)
+        if triangles is not None:
+            seed_whole = whole
+        if trimmed:
+            refine.append(np.asarray([candidate_of[j] for j in trimmed], np.int64))
+            warnings.append(spacing_warning(trimmed, min_distance))
     to_refine = np.unique(np.concatenate(refine)) if refine else np.zeros(0, np.int64)
-    return Regions(float(alpha), q_r, tuple(members), tuple(seed_whole), to_refine, used, warning)
-
-
-def _separate(members, masks, adjacency, points, seeds, min_distance, radii=None):
-    """Trim regions until no two candidates of different regions are closer than ``min_distance``.
-
-    With ``radii`` ((N,) centroid-to-corner distances) two triangles count as closer when
-    their centroids are nearer than ``min_distance`` plus both radii: any two points of them
-    are then at least ``min_distance`` apart otherwise.
-    """
-    members = list(members)
-    r_max = 0.0 if radii is None else float(radii.max(initial=0.0))
-    for _ in range(64):
-        live = [j for j, m in enumerate(members) if m is not None]
-        conflict = False
-        for a_pos, a in enumerate(live):
-            for b in live[a_pos + 1:]:
-                ta = cKDTree(points[members[a]])
-                pairs = ta.query_ball_point(points[members[b]], min_distance + 2 * r_max - 1e-12)
-                if radii is not None:
-                    pa, pb = points[members[a]], points[members[b]]
-                    ra, rb = radii[members[a]], radii[members[b]]
-                    pairs = [
-                        [i for i in p if np.linalg.norm(pa[i] - pb[k]) - ra[i] - rb[k]
-                         < min_distance - 1e-12]
-                        for k, p in enumerate(pairs)
-                    ]
-                hit_b = np.array([len(p) > 0 for p in pairs])
-                if not hit_b.any():
-                    continue
-                conflict = True
-                hit_a = np.unique(np.concatenate([np.asarray(p, np.int64) for p in pairs if p]))
-                # Drop the conflicting candidates of both sides except the seeds, then keep
-                # only what stays connected to each seed.
-                for j, bad in ((a, members[a][hit_a]), (b, members[b][hit_b])):
-                    bad = bad[bad != seeds[j]]
-                    masks[j] = masks[j].copy()
-                    masks[j][bad] = False
-                    members[j] = grow(adjacency, masks[j], int(seeds[j]))
-        if not conflict:
-            break
-    return tuple(members)
+    return Regions(float(alpha), q_r, tuple(members), tuple(seed_whole), to_refine, used,
+                   tuple(warnings), seed_in_zone)

@@ -41,6 +41,10 @@ class InitialFixture:
     restarts: int
 
 
+#: With ``min_distance``, times the exploration labels may be cleared when they run out.
+MAX_SWEEPS = 8
+
+
 def far_enough(points: np.ndarray, chosen: np.ndarray, candidates: np.ndarray, min_distance: float) -> np.ndarray:
     """Mask of ``candidates`` at least ``min_distance`` from every point in ``chosen``.
 
@@ -116,12 +120,30 @@ def initial_fixture(
             S = np.r_[fixed, pool[pick]]
             if pairwise_ok(points, S, min_distance):
                 return S
-        return np.r_[fixed, pool[rng.choice(avail, free, replace=False)]]
+        # Crowded by min_distance: pick one at a time among those far enough from the chosen
+        # (never a set that breaks it: no later step would repair it).
+        ok = far_enough(points, fixed, pool[avail], min_distance)
+        S = list(fixed)
+        while len(S) < 6:
+            choices = np.flatnonzero(ok)
+            if not len(choices):
+                return None
+            c = int(pool[avail[rng.choice(choices)]])
+            S.append(c)
+            ok &= far_enough(points, np.array([c]), pool[avail], min_distance)
+        return np.array(S, np.int64)
 
     S = fresh_set()
+    sweeps = 0
     for it in range(1, max_iterations + 1):
         if progress is not None and it % 16 == 0 and progress("search", it, None):
             raise SolveCancelled("stopped during the search of an initial fixture")
+        if S is None and min_distance > 0 and sweeps < MAX_SWEEPS:
+            # The labels say which sets cannot close, not which can be spaced: with
+            # min_distance they can run out before a spaced fixture is found. Start over.
+            sweeps += 1
+            explored[:] = False
+            S = fresh_set()
         if S is None:
             break
         M = W[S]
@@ -134,7 +156,17 @@ def initial_fixture(
             if not len(avail):
                 break
             S = S.copy()
-            S[len(fixed) + rng.integers(free)] = pool[rng.choice(avail)]
+            pick = pool[rng.choice(avail)]
+            slot = len(fixed) + rng.integers(free)
+            rest = np.delete(S, slot)
+            if not far_enough(points, rest, np.array([pick]), min_distance)[0]:
+                far = np.flatnonzero(far_enough(points, rest, pool[avail], min_distance))
+                if not len(far):
+                    restarts += 1
+                    S = fresh_set()
+                    continue
+                pick = pool[avail[rng.choice(far)]]
+            S[slot] = pick
             continue
         mu = Wp @ np.linalg.inv(M)  # (P, 6): x = S^T mu
         in_s = np.isin(pool, S)

@@ -252,6 +252,13 @@ def solve(
         raise InvalidParameterError(
             f"fixed contacts on forbidden faces {clash}", parameter="fixed", faces=clash
         )
+    gaps = np.linalg.norm(fx.points[:, None] - fx.points[None], axis=2)
+    gaps[np.eye(len(fx), dtype=bool)] = np.inf
+    if len(fx) > 1 and gaps.min() < params["min_distance"]:
+        i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+        raise InvalidParameterError(
+            f"fixed contacts {int(min(i, j))} and {int(max(i, j))} are {gaps[i, j]:.6g} apart, "
+            f"less than min_distance {params['min_distance']:.6g}", parameter="fixed")
     N, k, n = len(cs), len(fx), params["contacts"]
     P = np.vstack([cs.points, fx.points]) if k else cs.points
     pool = np.flatnonzero(allowed)
@@ -392,6 +399,7 @@ def solve(
             Wc, W[contacts], movable, np.where(movable, contacts, -1), allowed, cs.adjacency,
             params["alpha"], cs.points, params["min_distance"], params["zones"], tolerances,
             TriangleWrenches(cs.vertices, cs.faces, cs.normals, center, L),
+            np.vstack([cs.points, fx.points])[contacts],
         )
 
     regions = regions_of(best_idx)
@@ -467,8 +475,7 @@ def solve(
     elif part.bodies > 1:
         warnings.append(f"the file's {part.bodies} bodies were fixtured as one rigid assembly "
                         f"(bodies='rigid')")
-    if regions.warning:
-        warnings.append(regions.warning)
+    warnings.extend(regions.warnings)
     if fixture.quality < params["min_quality"]:
         warnings.append(
             f"nearly symmetric: the best quality {fixture.quality:.4g} is below min_quality "
@@ -476,7 +483,7 @@ def solve(
             f"(strength {strength:.3g}), so this fixture holds it only through small "
             f"deviations of the surface (e.g. tessellation facets)"
         )
-    partial = [r.contact for r in region_items if not r.seed_whole]
+    partial = [r.contact for r in region_items if not regions.seed_in_zone[r.contact]]
     if partial:
         warnings.append(
             f"regions of contacts {partial}: the contact's own triangle is larger than its "
