@@ -195,7 +195,8 @@ def test_fixed_contacts_never_move_and_get_no_region(box_part, box_triangles):
 
 
 def test_paper_zones_with_fixed_contacts_sampled(box_part, box_triangles):
-    """Section 3.4's enlarged zones: no proof, so sampled here (and larger than the proven ones)."""
+    """Section 3.4's enlarged zones (the default): sampled, and larger than the proven ones
+    (tests/test_zones_paper.py checks them in wrench space and on more parts)."""
     fixed = [{"point": [-1.0, -0.5, -0.5]}, {"point": [1.0, 0.5, -0.5]}]
     kw = dict(fixed=fixed, restarts=2, target_candidates=1000, upper_bound=False, alpha=0.5)
     proven = fc.solve(box_part, zones="proven", **kw)
