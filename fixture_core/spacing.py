@@ -41,8 +41,12 @@ def _spheres(tri):
     return centre, np.sqrt(((tri - centre[:, None]) ** 2).sum(-1)).max(axis=1)
 
 
+#: Candidate pairs screened per block: bounds the memory of :func:`close_pairs`.
+_PAIR_BLOCK = 1_000_000
+
+
 def close_pairs(ta: np.ndarray, tb: np.ndarray, min_distance: float):
-    """Pairs of triangles nearer than ``min_distance``.
+    """Pairs of triangles nearer than ``min_distance``, in blocks of bounded size.
 
     Parameters
     ----------
@@ -51,26 +55,36 @@ def close_pairs(ta: np.ndarray, tb: np.ndarray, min_distance: float):
         Triangles; a point is a triangle with three equal corners.
     min_distance : float
 
-    Returns
-    -------
+    Yields
+    ------
     ia, ib : (m,) int64
-        Index pairs with ``triangle_distance(ta[ia], tb[ib]) < min_distance``.
+        Index pairs with ``triangle_distance(ta[ia], tb[ib]) < min_distance``, one block of
+        ``tb`` at a time.
     """
     ca, ra = _spheres(ta)
     cb, rb = _spheres(tb)
     tree = cKDTree(ca)
     # Bounding spheres farther apart than min_distance cannot hold nearer points.
-    lists = tree.query_ball_point(cb, min_distance + rb + ra.max(initial=0.0))
-    counts = np.fromiter((len(x) for x in lists), np.int64, len(lists))
-    if not counts.sum():
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    ia = np.concatenate([np.asarray(x, np.int64) for x in lists if x])
-    ib = np.repeat(np.arange(len(tb)), counts)
-    gap = np.linalg.norm(ca[ia] - cb[ib], axis=1) - ra[ia] - rb[ib]
-    keep = gap < min_distance
-    ia, ib = ia[keep], ib[keep]
-    near = triangle_distance(ta[ia], tb[ib]) < min_distance
-    return ia[near], ib[near]
+    radius = min_distance + rb + ra.max(initial=0.0)
+    counts = tree.query_ball_point(cb, radius, return_length=True)
+    ends = np.cumsum(counts)
+    start = 0
+    while start < len(tb):
+        # As many of tb as keep the candidate pairs near _PAIR_BLOCK (at least one).
+        base = ends[start - 1] if start else 0
+        stop = max(start + 1, int(np.searchsorted(ends, base + _PAIR_BLOCK, side="right")))
+        lists = tree.query_ball_point(cb[start:stop], radius[start:stop])
+        n = counts[start:stop]
+        start, first = stop, start
+        if not n.sum():
+            continue
+        ia = np.concatenate([np.asarray(x, np.int64) for x in lists if x])
+        ib = first + np.repeat(np.arange(len(n)), n)
+        gap = np.linalg.norm(ca[ia] - cb[ib], axis=1) - ra[ia] - rb[ib]
+        keep = gap < min_distance
+        ia, ib = ia[keep], ib[keep]
+        near = triangle_distance(ta[ia], tb[ib]) < min_distance
+        yield ia[near], ib[near]
 
 
 def separate(members, masks, adjacency, corners, contact_points, seeds, seed_whole, min_distance,
@@ -159,22 +173,25 @@ def separate(members, masks, adjacency, corners, contact_points, seeds, seed_who
         for b in others:
             if b in live:
                 continue
-            ia, _ = close_pairs(geometry(a), point(b), min_distance)
-            _drop(a, members, masks, seeds, ia[ia != 0], adjacency, grow)
+            hit = np.zeros(len(members[a]), bool)
+            for ia, _ in close_pairs(geometry(a), point(b), min_distance):
+                hit[ia] = True
+            _drop(a, members, masks, seeds, np.flatnonzero(hit), adjacency, grow)
 
     # 3. Regions against each other: each conflicting pair loses one triangle (never a seed:
     # after step 1 no two seeds conflict).
     for pos, a in enumerate(live):
         for b in live[pos + 1:]:
             ta, tb = geometry(a), geometry(b)
-            ia, ib = close_pairs(ta, tb, min_distance)
-            if not len(ia):
-                continue
-            far_a = np.linalg.norm(ta[ia].mean(1) - points[a], axis=1)
-            far_b = np.linalg.norm(tb[ib].mean(1) - points[b], axis=1)
-            drop_a = (ib == 0) | ((ia != 0) & (far_a >= far_b))
-            _drop(a, members, masks, seeds, ia[drop_a], adjacency, grow)
-            _drop(b, members, masks, seeds, ib[~drop_a], adjacency, grow)
+            far_a = np.linalg.norm(ta.mean(1) - points[a], axis=1)
+            far_b = np.linalg.norm(tb.mean(1) - points[b], axis=1)
+            hit_a, hit_b = np.zeros(len(ta), bool), np.zeros(len(tb), bool)
+            for ia, ib in close_pairs(ta, tb, min_distance):
+                drop_a = (ib == 0) | ((ia != 0) & (far_a[ia] >= far_b[ib]))
+                hit_a[ia[drop_a]] = True
+                hit_b[ib[~drop_a]] = True
+            _drop(a, members, masks, seeds, np.flatnonzero(hit_a), adjacency, grow)
+            _drop(b, members, masks, seeds, np.flatnonzero(hit_b), adjacency, grow)
     return tuple(members), seed_whole, sorted(set(trimmed))
 
 

@@ -71,6 +71,26 @@ def test_triangle_distance_matches_the_qp():
     assert (want < 1e-12).sum() > 50  # crossing and touching pairs were among them
 
 
+def test_close_pairs_in_small_blocks_find_every_close_pair(monkeypatch):
+    """The screened, blocked pair search of the separation against all pairs by the QP."""
+    import fixture_core.spacing as spacing
+
+    monkeypatch.setattr(spacing, "_PAIR_BLOCK", 37)
+    rng = np.random.default_rng(5)
+    ta = rng.uniform(0, 10, size=(120, 1, 3)) + rng.normal(size=(120, 3, 3))
+    tb = rng.uniform(0, 10, size=(90, 1, 3)) + rng.normal(size=(90, 3, 3)) * [4.0, 0.1, 0.1]
+    tb[:10] = tb[:10, :1]  # points
+    md = 1.5
+    got = set()
+    for ia, ib in spacing.close_pairs(ta, tb, md):
+        got |= set(zip(ia.tolist(), ib.tolist(), strict=True))
+    ia, ib = np.meshgrid(np.arange(len(ta)), np.arange(len(tb)), indexing="ij")
+    d = qp_triangle_distance(ta[ia.ravel()], tb[ib.ravel()])
+    want = {(int(i), int(j)) for i, j, x in zip(ia.ravel(), ib.ravel(), d, strict=True) if x < md}
+    assert got == want
+    assert len(want) > 100
+
+
 # --- Solved parts -----------------------------------------------------------------------
 
 def region_geometry(result):
