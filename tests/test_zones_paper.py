@@ -249,3 +249,26 @@ def test_paper_regions_contain_proven_ones(case, request):
 def test_no_fixed_contacts_report_proven(box_part):
     r = fc.solve(box_part, restarts=1, kicks=0, target_candidates=1000, upper_bound=False)
     assert r.icr.zones == "proven"
+
+
+def test_failed_check_falls_back_to_proven_zones(box_part, monkeypatch):
+    """If section 3.4's planes ever fail the run-time check, the proven zones are used and a
+    warning says so (forced here with a plane that leaves a contact outside its own zone)."""
+    import fixture_core.regions as regions
+
+    real = regions.paper_fixed_normals
+
+    def broken(Wf, fixed, q_r, normals):
+        out = real(Wf, fixed, q_r, normals)
+        out[int(np.flatnonzero(~fixed)[0])] *= -1.0
+        return out
+
+    fixed = [{"point": [-1.0, -0.5, -0.5]}, {"point": [1.0, 0.5, -0.5]}]
+    kw = dict(fixed=fixed, restarts=1, kicks=0, target_candidates=1000, upper_bound=False,
+              alpha=0.5)
+    proven = fc.solve(box_part, zones="proven", **kw)
+    monkeypatch.setattr(regions, "paper_fixed_normals", broken)
+    r = fc.solve(box_part, **kw)
+    assert r.icr.zones == "proven"
+    assert PAPER_ZONES_FALLBACK in r.warnings
+    assert r.to_dict()["icr"] == proven.to_dict()["icr"]
