@@ -216,7 +216,7 @@ def _float(name, value, lo=-math.inf, hi=math.inf, open_lo=False, open_hi=False,
 def validate_params(
     contacts=7, alpha=0.75, restarts=5, kicks=20, alternatives=0, seed=0, method="exact",
     min_distance=0.0, torque_scale=None, target_candidates=20_000, max_edge=None,
-    min_quality=0.05, zones="proven", fixed=(), body=None, bodies="one", **_ignored,
+    min_quality=0.05, zones="paper", fixed=(), body=None, bodies="one", **_ignored,
 ) -> dict:
     """Check the scalar parameters of :func:`solve` without a mesh; return them normalised.
 

@@ -22,8 +22,13 @@ rest of that triangle is too is reported per region (``seed_whole``), and where 
 (:func:`fixture_core.contacts.refine_around`) before judging the regions again.
 
 Section 3.4 of the paper enlarges the zones when contacts are fixed, with hyperplanes through
-the fixed wrenches; that construction is available as ``zones="paper"`` but carries no proof
-(see :func:`paper_fixed_normals`), so the default is the proven one.
+the fixed wrenches (:func:`paper_fixed_normals`). Of the two roots of its equations the paper
+keeps the one that leaves the origin and the facet's movable wrenches on different sides; with
+that root the zones contain the proven ones and the guarantee holds (``shared/notes/
+geometry.md``, "Section 3.4's zones"). An earlier version of this module kept the root nearer
+the facet's own normal instead, which is not the paper's rule and is unsafe on a few per cent of
+fixtures. ``zones="paper"`` is the default; :func:`zones_hold` checks each fixture at run time,
+and the proven zones are used, with :data:`PAPER_ZONES_FALLBACK` as the warning, if it fails.
 """
 
 from __future__ import annotations
@@ -32,14 +37,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial import ConvexHull
 
 from .errors import InvalidParameterError
-from .quality import simplex, unit_hyperplane
+from .quality import simplex, unit_hyperplane_roots
+from .spacing import separate, spacing_warning
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 from .wrench import TriangleWrenches
 
-__all__ = ["Regions", "contact_regions", "grow", "hull_facets", "ZONES"]
+__all__ = ["Regions", "contact_regions", "grow", "hull_facets", "paper_fixed_normals", "zones_hold",
+           "PAPER_ZONES_FALLBACK", "ZONES"]
 
 ZONES = ("proven", "paper")
 
@@ -57,12 +64,23 @@ class Regions:
         Candidate indices of each movable contact's region (seed first); ``None`` for a fixed
         contact.
     seed_whole : tuple of bool or None
-        Per contact: whether the seed's whole triangle is in the zone (``None`` for a fixed
-        contact, or when no corners were given). Every other member always is.
+        Per contact: whether the seed's whole triangle belongs to the region: it is in the
+        zone and keeps ``min_distance`` from the other regions and contacts (``None`` for a
+        fixed contact, or when no corners were given). Every other member always does; where
+        the seed does not, only the contact point on it is promised.
     to_refine : (m,) int64
-        Where a finer contact mesh would help: for each contact whose seed is not whole, the
-        candidates whose centroids are in its zone, connected to the seed (what the region
-        would be if membership were judged at centroids).
+        Where a finer contact mesh would help: for each contact whose seed is not in its
+        zone, the candidates whose centroids are in the zone, connected to the seed (what the
+        region would be if membership were judged at centroids); and each seed trimmed for
+        ``min_distance``.
+    zones : {"proven", "paper"}
+        The zones used: ``"paper"`` when section 3.4 moved at least one plane, ``"proven"``
+        otherwise (no fixed contacts, ``n > 7``, ``zones="proven"`` asked, or the fallback).
+    warnings : tuple of str
+        :data:`PAPER_ZONES_FALLBACK` when section 3.4's zones failed their run-time check;
+        :func:`spacing_warning` when seeds were trimmed to keep ``min_distance``.
+    seed_in_zone : tuple of bool or None
+        ``seed_whole`` as judged by the zone alone (before any trimming for spacing).
     """
 
     alpha: float
@@ -70,6 +88,9 @@ class Regions:
     members: tuple
     seed_whole: tuple = ()
     to_refine: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    zones: str = "proven"
+    warnings: tuple = ()
+    seed_in_zone: tuple = ()
 
     @property
     def fixture_count(self) -> int:
@@ -114,9 +135,14 @@ def paper_fixed_normals(Wf: np.ndarray, fixed: np.ndarray, q_r: float, normals: 
 
     For facet ``l`` with fixed wrenches ``F_l`` and movable ``M_l``, the unit normal ``g``
     satisfies ``g . f = q_r`` on ``F_l`` and is orthogonal to the differences of ``M_l`` (five
-    linear equations), ``|g| = 1``; of the two solutions the one nearest the facet's own normal
-    is kept (with no fixed wrench it is that normal). The paper gives no proof that these
-    zones keep the guarantee, and the tests only sample it.
+    linear equations), ``|g| = 1``. Of the two roots the paper keeps the one that leaves the
+    origin and the facet's movable wrenches on different sides: ``g . w_j > q_r`` for a movable
+    ``w_j`` of the facet (the same value for all of them, as ``g`` is orthogonal to their
+    differences). Each such ``g`` is a positive combination of ``e_l`` and the normals of the
+    facets opposite the fixed contacts, so the zones contain the proven ones, and with
+    :func:`zones_hold` the guarantee of the module docstring follows
+    (``shared/notes/geometry.md``, "Section 3.4's zones"). A facet with no fixed wrench, or
+    none movable, or whose equations have no such root, keeps its proven plane.
 
     Parameters
     ----------
@@ -139,10 +165,56 @@ def paper_fixed_normals(Wf: np.ndarray, fixed: np.ndarray, q_r: float, normals: 
             continue
         rows = [Wf[i] for i in fx] + [Wf[i] - Wf[mv[0]] for i in mv[1:]]
         rhs = [q_r] * len(fx) + [0.0] * (len(mv) - 1)
-        g = unit_hyperplane(np.array(rows), np.array(rhs), normals[facet])
-        if g is not None:  # else the fixed wrenches are within q_r: keep the proven plane
-            out[facet] = g
+        roots = unit_hyperplane_roots(np.array(rows), np.array(rhs))
+        if roots is None:  # the fixed wrenches are within q_r: keep the proven plane
+            continue
+        beyond = [g for g in roots if g @ Wf[mv[0]] > q_r]
+        if beyond:
+            # Both roots qualify only in degenerate cases; the one nearer e_l is then kept.
+            out[facet] = max(beyond, key=lambda g: g @ normals[facet])
     return out
+
+
+def zones_hold(Wf: np.ndarray, movable: np.ndarray, q_r: float, normals: np.ndarray,
+               incidence: np.ndarray, tolerances: Tolerances = DEFAULT_TOLERANCES) -> bool:
+    """Run-time check of section 3.4's zones: what the guarantee needs of ``normals``.
+
+    Each movable contact's own wrench must lie in its own zone (``g_l . w_j >= q_r`` for every
+    facet ``l`` at ``w_j``), and the normals must positively span R^6 (seven of them: the one
+    null vector of ``normals^T`` has all entries of one sign), so that every direction is a
+    non-negative combination of the normals at some vertex. Fixed wrenches lie on their planes
+    by construction (or beyond them, on a proven plane).
+
+    Parameters
+    ----------
+    Wf : (7, 6) float64
+    movable : (7,) bool
+    q_r : float
+    normals : (7, 6) float64
+    incidence : (7, 7) bool
+
+    Returns
+    -------
+    bool
+    """
+    slack = tolerances.barycentric * max(1.0, float(np.abs(Wf).max()))
+    gw = Wf @ normals.T  # (7, F)
+    for j in np.flatnonzero(movable):
+        if np.any(gw[j, incidence[j]] < q_r - slack):
+            return False
+    _, sv, vt = np.linalg.svd(normals.T)  # (6, 7): one null direction when it spans R^6
+    if sv[-1] <= 1e-9 * sv[0]:
+        return False
+    lam = vt[-1]
+    lam = lam if lam.sum() > 0 else -lam
+    return bool(lam.min() > 1e-9 * np.abs(lam).max())
+
+
+#: The one text of the warning given when section 3.4's zones fail their run-time check.
+PAPER_ZONES_FALLBACK = (
+    "section 3.4's zones failed their run-time check (a contact's own wrench outside its own "
+    "zone, or zone normals that do not span wrench space), so the proven zones were used"
+)
 
 
 def grow(adjacency: sp.csr_array, mask: np.ndarray, seed: int) -> np.ndarray:
@@ -190,9 +262,10 @@ def contact_regions(
     alpha: float,
     points: np.ndarray | None = None,
     min_distance: float = 0.0,
-    zones: str = "proven",
+    zones: str = "paper",
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     triangles: TriangleWrenches | None = None,
+    contact_points: np.ndarray | None = None,
 ) -> Regions:
     """Independent contact regions of a form-closure fixture.
 
@@ -212,11 +285,18 @@ def contact_regions(
     alpha : float
         In (0, 1).
     points : (N, 3) float64, optional
-        Needed with ``min_distance``.
+        Candidate points (triangle centroids); needed with ``min_distance``.
     min_distance : float
-        Any two contacts drawn from different regions stay at least this far apart: regions
-        are trimmed where they come closer (the seeds are kept).
+        Any two points of different regions (with ``triangles``: any points of their
+        triangles, by exact triangle distance) stay at least this far apart, and at least this
+        far from the other contacts: regions are trimmed where they come closer, and a seed
+        triangle that does is trimmed to its contact point (:mod:`fixture_core.spacing`).
     zones : {"proven", "paper"}
+        ``"paper"``: section 3.4's zones when contacts are fixed (checked at run time, with
+        the proven ones as the fallback); ``"proven"``: the hyperplanes parallel to the facets.
+    contact_points : (n, 3) float64, optional
+        Every contact's point, fixed ones included, so that regions keep ``min_distance``
+        from fixed contacts too; default the seeds' centroids (fixed contacts then ignored).
     triangles : TriangleWrenches, optional
         The candidates' triangles. When given, a candidate joins a region only if its three
         corners are in the zone, so that every point of its triangle is, and ``min_distance``
@@ -234,8 +314,13 @@ def contact_regions(
     normals, distance, inc = hull_facets(contacts, tolerances)
     q = float(distance.min())
     q_r = alpha * q
+    used, warning = "proven", None
     if zones == "paper" and len(contacts) == 7 and (~movable).any():
-        normals = paper_fixed_normals(contacts, ~movable, q_r, normals)
+        moved = paper_fixed_normals(contacts, ~movable, q_r, normals)
+        if not zones_hold(contacts, movable, q_r, moved, inc, tolerances):
+            warning = PAPER_ZONES_FALLBACK
+        elif not np.array_equal(moved, normals):
+            normals, used = moved, "paper"
     ok = (W @ normals.T) >= q_r  # (N, F): beyond the zone hyperplane of each facet
     members = []
     masks = []
@@ -266,50 +351,26 @@ def contact_regions(
             seed_whole.append(None)
         masks.append(mask)
         members.append(grow(adjacency, mask, seed))
+    seed_in_zone = tuple(seed_whole)
+    warnings = [] if warning is None else [warning]
     if min_distance > 0 and points is not None:
-        radii = None if triangles is None else triangles.radii(np.arange(len(points)))
-        members = _separate(members, masks, adjacency, points, candidate_of, min_distance,
-                            radii)
+        if contact_points is None:  # fixed contacts unknown (NaN): ignored
+            contact_points = np.full((len(contacts), 3), np.nan)
+            contact_points[movable] = points[np.asarray(candidate_of)[movable]]
+        if triangles is None:
+            def corners(idx):
+                return np.repeat(points[idx][:, None], 3, axis=1)
+        else:
+            def corners(idx):
+                return triangles.vertices[triangles.faces[idx]]
+        members, whole, trimmed = separate(
+            members, masks, adjacency, corners, contact_points, candidate_of,
+            [bool(w) for w in seed_whole], min_distance, grow)
+        if triangles is not None:
+            seed_whole = whole
+        if trimmed:
+            refine.append(np.asarray([candidate_of[j] for j in trimmed], np.int64))
+            warnings.append(spacing_warning(trimmed, min_distance))
     to_refine = np.unique(np.concatenate(refine)) if refine else np.zeros(0, np.int64)
-    return Regions(float(alpha), q_r, tuple(members), tuple(seed_whole), to_refine)
-
-
-def _separate(members, masks, adjacency, points, seeds, min_distance, radii=None):
-    """Trim regions until no two candidates of different regions are closer than ``min_distance``.
-
-    With ``radii`` ((N,) centroid-to-corner distances) two triangles count as closer when
-    their centroids are nearer than ``min_distance`` plus both radii: any two points of them
-    are then at least ``min_distance`` apart otherwise.
-    """
-    members = list(members)
-    r_max = 0.0 if radii is None else float(radii.max(initial=0.0))
-    for _ in range(64):
-        live = [j for j, m in enumerate(members) if m is not None]
-        conflict = False
-        for a_pos, a in enumerate(live):
-            for b in live[a_pos + 1:]:
-                ta = cKDTree(points[members[a]])
-                pairs = ta.query_ball_point(points[members[b]], min_distance + 2 * r_max - 1e-12)
-                if radii is not None:
-                    pa, pb = points[members[a]], points[members[b]]
-                    ra, rb = radii[members[a]], radii[members[b]]
-                    pairs = [
-                        [i for i in p if np.linalg.norm(pa[i] - pb[k]) - ra[i] - rb[k]
-                         < min_distance - 1e-12]
-                        for k, p in enumerate(pairs)
-                    ]
-                hit_b = np.array([len(p) > 0 for p in pairs])
-                if not hit_b.any():
-                    continue
-                conflict = True
-                hit_a = np.unique(np.concatenate([np.asarray(p, np.int64) for p in pairs if p]))
-                # Drop the conflicting candidates of both sides except the seeds, then keep
-                # only what stays connected to each seed.
-                for j, bad in ((a, members[a][hit_a]), (b, members[b][hit_b])):
-                    bad = bad[bad != seeds[j]]
-                    masks[j] = masks[j].copy()
-                    masks[j][bad] = False
-                    members[j] = grow(adjacency, masks[j], int(seeds[j]))
-        if not conflict:
-            break
-    return tuple(members)
+    return Regions(float(alpha), q_r, tuple(members), tuple(seed_whole), to_refine, used,
+                   tuple(warnings), seed_in_zone)

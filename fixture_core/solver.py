@@ -74,7 +74,7 @@ def solve(
     max_edge: float | None = None,
     upper_bound: bool = True,
     min_quality: float = 0.05,
-    zones: str = "proven",
+    zones: str = "paper",
     body: int | None = None,
     bodies: str = "one",
     progress=None,
@@ -115,8 +115,10 @@ def solve(
         Solve section 2.3's upper limit.
     min_quality : float
         Below this best quality the part is reported as nearly symmetric.
-    zones : {"proven", "paper"}
-        ICR zones with fixed contacts (see :mod:`fixture_core.regions`).
+    zones : {"paper", "proven"}
+        ICR zones with fixed contacts: section 3.4's (checked at run time, the proven ones as
+        the fallback) or the proven ones (see :mod:`fixture_core.regions`). ``icr.zones``
+        says which were used.
     body : int, optional
         Solve this body of a file with several (index in ``part.body_table``, largest
         first): its faces keep their file indices, the other bodies' faces are forbidden,
@@ -174,6 +176,13 @@ def solve(
         raise InvalidParameterError(
             f"fixed contacts on forbidden faces {clash}", parameter="fixed", faces=clash
         )
+    gaps = np.linalg.norm(fx.points[:, None] - fx.points[None], axis=2)
+    gaps[np.eye(len(fx), dtype=bool)] = np.inf
+    if len(fx) > 1 and gaps.min() < params["min_distance"]:
+        i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+        raise InvalidParameterError(
+            f"fixed contacts {int(min(i, j))} and {int(max(i, j))} are {gaps[i, j]:.6g} apart, "
+            f"less than min_distance {params['min_distance']:.6g}", parameter="fixed")
     N, k, n = len(cs), len(fx), params["contacts"]
     P = np.vstack([cs.points, fx.points]) if k else cs.points
     pool = np.flatnonzero(allowed)
@@ -314,6 +323,7 @@ def solve(
             Wc, W[contacts], movable, np.where(movable, contacts, -1), allowed, cs.adjacency,
             params["alpha"], cs.points, params["min_distance"], params["zones"], tolerances,
             TriangleWrenches(cs.vertices, cs.faces, cs.normals, center, L),
+            np.vstack([cs.points, fx.points])[contacts],
         )
 
     regions = regions_of(best_idx)
@@ -360,7 +370,7 @@ def solve(
         inside = np.bincount(cs.source_face[whole], minlength=part.file_triangles)[faces]
         region_items.append(Region(j, members, faces, faces[inside == total], seed_whole))
     icr = ICR(regions.alpha, regions.min_quality, tuple(region_items), regions.fixture_count,
-              params["zones"])
+              regions.zones)
     clock.lap("regions")
 
     ub, ub_info = None, None
@@ -389,6 +399,7 @@ def solve(
     elif part.bodies > 1:
         warnings.append(f"the file's {part.bodies} bodies were fixtured as one rigid assembly "
                         f"(bodies='rigid')")
+    warnings.extend(regions.warnings)
     if fixture.quality < params["min_quality"]:
         warnings.append(
             f"nearly symmetric: the best quality {fixture.quality:.4g} is below min_quality "
@@ -396,7 +407,7 @@ def solve(
             f"(strength {strength:.3g}), so this fixture holds it only through small "
             f"deviations of the surface (e.g. tessellation facets)"
         )
-    partial = [r.contact for r in region_items if not r.seed_whole]
+    partial = [r.contact for r in region_items if not regions.seed_in_zone[r.contact]]
     if partial:
         warnings.append(
             f"regions of contacts {partial}: the contact's own triangle is larger than its "

@@ -161,7 +161,10 @@ class JobSettings(_Strict):
         gt=0, description="At least job_min_max_edge_rel x the part size")] | None = None
     upper_bound: StrictBool = True
     min_quality: Annotated[FiniteFloat, Field(ge=0)] = 0.05
-    zones: Literal[P.ZONES] = "proven"
+    zones: Literal[P.ZONES] = Field(
+        default="paper",
+        description="ICR zones with fixed contacts: section 3.4's (default; checked at run time, "
+        "the proven ones as the fallback) or the proven ones. icr.zones says which were used")
     body: Annotated[StrictInt, Field(ge=P.BODY[0], le=P.BODY[1])] | None = Field(
         default=None,
         description="Solve this body of a file with several (index in the mesh's "
@@ -291,7 +294,8 @@ class ICR(BaseModel):
     min_quality: float
     regions: list[Region]
     fixture_count: int
-    zones: str
+    zones: str = Field(description='The zones used: "paper" (section 3.4, contacts fixed) or '
+                       '"proven" (no fixed contacts, more than 7 contacts, asked, or the fallback)')
 
 
 class Frame(BaseModel):
