@@ -1,4 +1,4 @@
-"""Issue 11's attacks, re-measured against a real server on loopback (for RELIABILITY.md).
+"""Two of issue 11's attacks, re-measured against a real server on loopback (for RELIABILITY.md).
 
     .venv/bin/python bench/bench_hostile.py [--only NAME ...] [--json OUT]
 
@@ -12,9 +12,9 @@ stops it. Scenarios:
   and how many of the attack connections the server had closed 30 s later.
 - ``tenants``: two keys; A queues 300 quick jobs in a burst, then B submits one. Reports how
   long B's job waited to start, against one job's run time.
-- ``exports``: a 100,000-candidate, 64-contact job; five concurrent downloads of each export
-  (``regions.csv``, ``result.glb``, ``result.ply``, the result JSON) while the API process's
-  RSS is sampled; and eight clients polling the job while ``/healthz`` is timed.
+
+The exports of a 25 MB result and pollers against ``/healthz`` are ``bench/bench_exports.py``;
+the full disk is ``tests/test_reliability_faults.py`` (a real tmpfs, filled).
 
 Every loop is bounded in count and time; only loopback addresses are used.
 """
@@ -22,7 +22,6 @@ Every loop is bounded in count and time; only loopback addresses are used.
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
 import os
 import resource
@@ -182,97 +181,7 @@ def _ts(value) -> float:
     return datetime.fromisoformat(value.replace("Z", "+00:00")).timestamp()
 
 
-async def _downloads(base_url: str, url: str, pid: int, n: int = 5):
-    """``n`` concurrent streamed downloads; (status codes, seconds, peak API RSS in MB)."""
-    codes, peak, stop = [], [_rss_mb(pid)], asyncio.Event()
-
-    async def download():
-        async with httpx.AsyncClient(base_url=base_url, timeout=600) as ac:
-            async with ac.stream("GET", url) as resp:
-                codes.append(resp.status_code)
-                async for _ in resp.aiter_bytes():
-                    pass
-
-    async def sample():
-        while not stop.is_set():
-            peak.append(_rss_mb(pid))
-            await asyncio.sleep(0.05)
-
-    sampler = asyncio.create_task(sample())
-    t = time.perf_counter()
-    await asyncio.gather(*(download() for _ in range(n)))
-    seconds = time.perf_counter() - t
-    stop.set()
-    await sampler
-    return sorted(set(codes)), seconds, max(peak)
-
-
-def exports(tmp: Path) -> dict:
-    """Five concurrent downloads of each export of a 25 MB result; pollers vs /healthz."""
-    svc = ServiceProcess(tmp / "exports", workers=1).start()
-    big = {"target_candidates": 100_000, "contacts": 64, "alpha": 0.01, "restarts": 1,
-           "kicks": 0, "upper_bound": False}
-    out = {}
-    with svc.client(timeout=600) as c:
-        mesh = c.post("/v1/meshes", content=_box_stl(), headers={"Content-Type": "model/stl"})
-        r = c.post("/v1/jobs", json={"mesh_id": mesh.json()["id"], **big})
-        out["submit_status"] = r.status_code
-        if r.status_code != 202:
-            out["submit_problem"] = r.json()
-            svc.stop()
-            return out
-        jid = r.json()["id"]
-        deadline = time.monotonic() + 900
-        while time.monotonic() < deadline:
-            job = c.get(f"/v1/jobs/{jid}").json()
-            if job["status"] in ("succeeded", "failed", "cancelled"):
-                break
-            time.sleep(1)
-        out["job_status"] = job["status"]
-        out["result_bytes"] = job.get("result_bytes")
-        idle = _rss_mb(svc.proc.pid)
-        out["api_rss_idle_mb"] = round(idle, 1)
-        for name in ("regions.csv", "result.glb", "result.ply", "result"):
-            codes, seconds, peak = asyncio.run(
-                _downloads(svc.base_url, f"/v1/jobs/{jid}/{name}", svc.proc.pid))
-            out[f"{name}: 5 downloads"] = {"codes": codes, "seconds": round(seconds, 2),
-                                           "peak_rss_above_idle_mb": round(peak - idle, 1)}
-
-        async def polls():
-            stop = asyncio.Event()
-            lat = []
-
-            async def poller():
-                async with httpx.AsyncClient(base_url=svc.base_url, timeout=60) as ac:
-                    for _ in range(40):
-                        if stop.is_set():
-                            return
-                        await ac.get(f"/v1/jobs/{jid}")
-
-            async def health():
-                async with httpx.AsyncClient(base_url=svc.base_url, timeout=60) as ac:
-                    while not stop.is_set():
-                        t = time.perf_counter()
-                        await ac.get("/healthz")
-                        lat.append(1000 * (time.perf_counter() - t))
-                        await asyncio.sleep(0.02)
-
-            h = asyncio.create_task(health())
-            await asyncio.gather(*(poller() for _ in range(8)))
-            stop.set()
-            await h
-            return lat
-
-        lat = asyncio.run(polls())
-        out["healthz_while_8_pollers"] = {"n": len(lat), "p50_ms": round(_p(lat, 50), 1),
-                                          "p99_ms": round(_p(lat, 99), 1),
-                                          "max_ms": round(max(lat), 1)}
-    out["server_500s"] = svc.log_text().count('"status":500')
-    svc.stop()
-    return out
-
-
-SCENARIOS = {"slow": slow, "tenants": tenants, "exports": exports}
+SCENARIOS = {"slow": slow, "tenants": tenants}
 
 
 def main() -> None:
