@@ -16,7 +16,6 @@ from enum import StrEnum
 
 from .core.db import Database
 from .core.problems import ProblemError, field_error, validation_problem
-from .core.security import current_owner
 from .quotas import Quotas, quota_problem
 
 __all__ = ["ACTIVE", "LEASE_S", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
@@ -147,6 +146,8 @@ class JobQueue:
         time_limit_s: float,
         idempotency_key: str | None = None,
         request_hash: str | None = None,
+        *,
+        owner: str,
     ) -> tuple[JobRecord, bool]:
         """Enqueue a job; returns it and whether it was created (``False``: idempotent replay).
 
@@ -156,7 +157,7 @@ class JobQueue:
             ``idempotency-key-reused`` (422), ``validation-error`` (422: the mesh is gone),
             ``queue-full`` (503).
         """
-        owner = current_owner()
+        owner = _owner(owner)
         shown_key = idempotency_key
         if idempotency_key is not None and owner:
             # Keys are per tenant: another tenant's key of the same spelling is another key.
@@ -175,16 +176,13 @@ class JobQueue:
                             job_id=row["id"],
                         )
                     return JobRecord.from_row(row), False
-            if owner is None:
-                held = tx.execute("SELECT 1 FROM meshes WHERE id = ?", (mesh_id,))
-            else:
-                held = tx.execute("SELECT 1 FROM mesh_owners WHERE mesh_id = ? AND owner = ?",
-                                  (mesh_id, owner))
+            held = tx.execute("SELECT 1 FROM mesh_owners WHERE mesh_id = ? AND owner = ?",
+                              (mesh_id, owner))
             if held.fetchone() is None:
                 # Checked again inside the transaction: the mesh may have just been deleted.
                 raise validation_problem([field_error(["mesh_id"], f"no mesh with id {mesh_id}")])
             mine = tx.execute("SELECT COUNT(*) FROM jobs WHERE status = 'queued' AND owner = ?",
-                              (owner or "",)).fetchone()[0]
+                              (owner,)).fetchone()[0]
             if self.quotas.queued_jobs and mine >= self.quotas.queued_jobs:
                 raise quota_problem(
                     "queued_jobs", self.quotas.queued_jobs, mine,
@@ -203,29 +201,29 @@ class JobQueue:
                 "INSERT INTO jobs (id, mesh_id, params, time_limit_s, status, created_at,"
                 " idempotency_key, request_hash, owner) VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?)",
                 (job_id, mesh_id, json.dumps(params), time_limit_s, time.time(),
-                 idempotency_key, request_hash, owner or ""),
+                 idempotency_key, request_hash, owner),
             )
             row = tx.execute(self._one + " WHERE id = ?", (job_id,)).fetchone()
         return JobRecord.from_row(row), True
 
-    def get(self, job_id: str) -> JobRecord | None:
-        """The job, scoped to :func:`current_owner` (another tenant's job is ``None``)."""
-        sql, args = _scoped(self._one + " WHERE id = ?", (job_id,))
+    def get(self, job_id: str, *, owner: str) -> JobRecord | None:
+        """``owner``'s job (another tenant's job is ``None``, as a missing one)."""
+        sql, args = _scoped(self._one + " WHERE id = ?", (job_id,), owner)
         row = self.db.connect().execute(sql, args).fetchone()
         return None if row is None else JobRecord.from_row(row)
 
-    def stored_result(self, job_id: str) -> str | None:
+    def stored_result(self, job_id: str, *, owner: str) -> str | None:
         """The result text kept in the job store, whatever its size (``None``: none kept).
 
         Only for jobs finished before the worker wrote ``result.json``; blocking, so call it
         from a thread, never on the event loop.
         """
-        sql, args = _scoped("SELECT result FROM jobs WHERE id = ?", (job_id,))
+        sql, args = _scoped("SELECT result FROM jobs WHERE id = ?", (job_id,), owner)
         row = self.db.connect().execute(sql, args).fetchone()
         return None if row is None else row["result"]
 
-    def require(self, job_id: str) -> JobRecord:
-        job = self.get(job_id)
+    def require(self, job_id: str, *, owner: str) -> JobRecord:
+        job = self.get(job_id, owner=owner)
         if job is None:
             raise ProblemError("job-not-found", f"no job with id {job_id!r}", job_id=job_id)
         return job
@@ -236,13 +234,11 @@ class JobQueue:
         mesh_id: str | None = None,
         limit: int = 50,
         before_seq: int | None = None,
+        *,
+        owner: str,
     ) -> list[JobRecord]:
-        """Newest first; ``before_seq`` continues a listing (keyset pagination)."""
-        where, args = [], []
-        owner = current_owner()
-        if owner is not None:
-            where.append("owner = ?")
-            args.append(owner)
+        """``owner``'s jobs, newest first; ``before_seq`` continues a listing (keyset)."""
+        where, args = ["owner = ?"], [_owner(owner)]
         if statuses:
             where.append(f"status IN ({','.join('?' * len(statuses))})")
             args.extend(s.value for s in statuses)
@@ -259,7 +255,7 @@ class JobQueue:
         args.append(limit)
         return [JobRecord.from_row(r) for r in self.db.connect().execute(sql, args)]
 
-    def cancel(self, job_id: str) -> tuple[JobRecord, bool]:
+    def cancel(self, job_id: str, *, owner: str) -> tuple[JobRecord, bool]:
         """Cancel a queued or running job; returns it and whether it was running.
 
         Cancelling a cancelled job returns it unchanged; a succeeded or failed one is a 409.
@@ -267,7 +263,7 @@ class JobQueue:
         now = time.time()
         with self.db.transaction() as tx:
             row = tx.execute(*_scoped(f"SELECT {_COLUMNS} FROM jobs WHERE id = ?",
-                                      (job_id,))).fetchone()
+                                      (job_id,), owner)).fetchone()
             if row is None:
                 raise ProblemError("job-not-found", f"no job with id {job_id!r}", job_id=job_id)
             status = JobStatus(row["status"])
@@ -285,7 +281,7 @@ class JobQueue:
             row = tx.execute(f"SELECT {_COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchone()
         return JobRecord.from_row(row), status is JobStatus.running
 
-    def delete(self, job_id: str) -> None:
+    def delete(self, job_id: str, *, owner: str) -> None:
         """Delete the caller's finished job (its row; the caller removes its folder).
 
         Raises
@@ -295,7 +291,7 @@ class JobQueue:
         """
         with self.db.transaction() as tx:
             row = tx.execute(*_scoped("SELECT status FROM jobs WHERE id = ?",
-                                      (job_id,))).fetchone()
+                                      (job_id,), owner)).fetchone()
             if row is None:
                 raise ProblemError("job-not-found", f"no job with id {job_id!r}", job_id=job_id)
             if row["status"] in (JobStatus.queued.value, JobStatus.running.value):
@@ -494,9 +490,14 @@ _COLUMNS = ("seq, id, mesh_id, params, time_limit_s, status, progress, created_a
             "result_bytes")
 
 
-def _scoped(sql: str, args: tuple) -> tuple[str, tuple]:
-    """``sql`` (with a WHERE clause) restricted to the current owner's jobs."""
-    owner = current_owner()
-    if owner is None:
-        return sql, args
-    return sql + " AND owner = ?", (*args, owner)
+def _owner(owner) -> str:
+    """The tenant a store call acts for; there is no "everyone" (``''``: no keys)."""
+    if not isinstance(owner, str):
+        raise TypeError(f"a tenant's job-store call needs owner= (a str, '' without keys), "
+                        f"got {owner!r}")
+    return owner
+
+
+def _scoped(sql: str, args: tuple, owner: str) -> tuple[str, tuple]:
+    """``sql`` (with a WHERE clause) restricted to ``owner``'s jobs."""
+    return sql + " AND owner = ?", (*args, _owner(owner))

@@ -21,7 +21,6 @@ from pathlib import Path
 
 from .core.db import Database
 from .core.problems import ProblemError
-from .core.security import current_owner
 from .quotas import Quotas, check_stored_bytes
 from .uploads import ReceivedFile
 
@@ -155,31 +154,25 @@ class MeshStore:
     def blob_path(self, mesh_id: str) -> Path:
         return self.blob_dir / mesh_id[:2] / f"{mesh_id}.stl"
 
-    def get(self, mesh_id: str) -> MeshRecord | None:
-        """The mesh, as the caller sees it (their declared units, file name and time).
+    def get(self, mesh_id: str, *, owner: str) -> MeshRecord | None:
+        """The mesh, as ``owner`` sees it (their declared units, file name and time).
 
-        Scoped to :func:`current_owner`: another tenant's mesh is ``None``, exactly like one
-        that does not exist.
+        Another tenant's mesh is ``None``, exactly like one that does not exist.
         """
-        owner = current_owner()
-        conn = self.db.connect()
-        if owner is None:
-            row = conn.execute("SELECT * FROM meshes WHERE id = ?", (mesh_id,)).fetchone()
-        else:
-            row = conn.execute(
-                "SELECT m.id, m.bytes, m.triangles, m.format, m.summary, o.units, o.filename,"
-                " o.created_at FROM meshes m JOIN mesh_owners o ON o.mesh_id = m.id "
-                "WHERE m.id = ? AND o.owner = ?", (mesh_id, owner)).fetchone()
+        row = self.db.connect().execute(
+            "SELECT m.id, m.bytes, m.triangles, m.format, m.summary, o.units, o.filename,"
+            " o.created_at FROM meshes m JOIN mesh_owners o ON o.mesh_id = m.id "
+            "WHERE m.id = ? AND o.owner = ?", (mesh_id, _owner(owner))).fetchone()
         return None if row is None else MeshRecord.from_row(row)
 
-    def require(self, mesh_id: str) -> MeshRecord:
-        mesh = self.get(mesh_id)
+    def require(self, mesh_id: str, *, owner: str) -> MeshRecord:
+        mesh = self.get(mesh_id, owner=owner)
         if mesh is None:
             raise ProblemError("mesh-not-found", f"no mesh with id {mesh_id!r}", mesh_id=mesh_id)
         return mesh
 
     def commit(
-        self, upload: ReceivedFile, summary: dict, fmt: str, units: str | None
+        self, upload: ReceivedFile, summary: dict, fmt: str, units: str | None, *, owner: str
     ) -> tuple[MeshRecord, bool]:
         """Store a validated upload; returns the mesh and whether it is new *to the caller*.
 
@@ -193,7 +186,7 @@ class MeshStore:
         before).
         """
         mesh_id = upload.sha256
-        owner = current_owner() or ""
+        owner = _owner(owner)
         with self._lock:
             exists = self.db.connect().execute(
                 "SELECT 1 FROM meshes WHERE id = ?", (mesh_id,)).fetchone() is not None
@@ -273,36 +266,25 @@ class MeshStore:
         ).fetchone()
 
     def _as_owner(self, mesh_id: str, owner: str) -> MeshRecord:
-        token = _owner_scope(owner)
-        try:
-            return self.require(mesh_id)
-        finally:
-            token()
+        return self.require(mesh_id, owner=owner)
 
-    def delete(self, mesh_id: str) -> None:
-        """Delete the caller's mesh; ``409`` while a job of theirs on it is queued or running.
+    def delete(self, mesh_id: str, *, owner: str) -> None:
+        """Delete ``owner``'s mesh; ``409`` while a job of theirs on it is queued or running.
 
         The blob and the mesh row go when no tenant holds the mesh any more.
         """
-        owner = current_owner()
+        owner = _owner(owner)
         with self._lock:
             with self.db.transaction() as tx:
-                if owner is None:
-                    found = tx.execute("SELECT 1 FROM meshes WHERE id = ?", (mesh_id,))
-                else:
-                    found = tx.execute("SELECT 1 FROM mesh_owners WHERE mesh_id = ? AND "
-                                       "owner = ?", (mesh_id, owner))
+                found = tx.execute("SELECT 1 FROM mesh_owners WHERE mesh_id = ? AND "
+                                   "owner = ?", (mesh_id, owner))
                 if found.fetchone() is None:
                     raise ProblemError(
                         "mesh-not-found", f"no mesh with id {mesh_id!r}", mesh_id=mesh_id
                     )
-                sql = ("SELECT id FROM jobs WHERE mesh_id = ? AND status IN "
-                       "('queued', 'running')")
-                args: tuple = (mesh_id,)
-                if owner is not None:
-                    sql += " AND owner = ?"
-                    args = (mesh_id, owner)
-                active = tx.execute(sql + " ORDER BY seq", args).fetchall()
+                active = tx.execute(
+                    "SELECT id FROM jobs WHERE mesh_id = ? AND status IN ('queued', 'running')"
+                    " AND owner = ? ORDER BY seq", (mesh_id, owner)).fetchall()
                 if active:
                     ids = [row["id"] for row in active]
                     raise ProblemError(
@@ -312,12 +294,11 @@ class MeshStore:
                         mesh_id=mesh_id,
                         jobs=ids,
                     )
-                if owner is not None:
-                    tx.execute("DELETE FROM mesh_owners WHERE mesh_id = ? AND owner = ?",
-                               (mesh_id, owner))
-                    if tx.execute("SELECT 1 FROM mesh_owners WHERE mesh_id = ?",
-                                  (mesh_id,)).fetchone() is not None:
-                        return  # another tenant still has it
+                tx.execute("DELETE FROM mesh_owners WHERE mesh_id = ? AND owner = ?",
+                           (mesh_id, owner))
+                if tx.execute("SELECT 1 FROM mesh_owners WHERE mesh_id = ?",
+                              (mesh_id,)).fetchone() is not None:
+                    return  # another tenant still has it
                 tx.execute("DELETE FROM meshes WHERE id = ?", (mesh_id,))
             try:
                 os.unlink(self.blob_path(mesh_id))
@@ -351,9 +332,9 @@ class MeshStore:
         return ids
 
 
-def _owner_scope(owner: str):
-    """Look up as ``owner`` for a moment; returns the function that restores the scope."""
-    from .core.security import owner_var
-
-    token = owner_var.set(owner)
-    return lambda: owner_var.reset(token)
+def _owner(owner) -> str:
+    """The tenant a store call acts for; there is no "everyone" (``''``: no keys)."""
+    if not isinstance(owner, str):
+        raise TypeError(f"a tenant's mesh-store call needs owner= (a str, '' without keys), "
+                        f"got {owner!r}")
+    return owner

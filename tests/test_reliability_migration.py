@@ -9,7 +9,6 @@ from __future__ import annotations
 import sqlite3
 
 from service.core.db import SCHEMA_VERSION, Database
-from service.core.security import owner_var
 from service.jobs import JobQueue
 from service.storage import MeshStore
 
@@ -42,20 +41,14 @@ def test_schema_1_is_migrated_to_the_anonymous_tenant(tmp_path):
         version = db.connect().execute(
             "SELECT value FROM meta WHERE key = 'schema_version'").fetchone()[0]
         assert int(version) == SCHEMA_VERSION
-        token = owner_var.set("")  # as a request of a service without keys
-        try:
-            mesh = MeshStore(db, tmp_path / "blobs").get("ab")
-            assert mesh is not None and mesh.units == "mm" and mesh.filename == "a.stl"
-            job = JobQueue(db, 10).get("j1")
-            assert job is not None and job.status.value == "succeeded"
-        finally:
-            owner_var.reset(token)
-        token = owner_var.set("0123456789abcdef")  # some key's tenant sees none of it
-        try:
-            assert MeshStore(db, tmp_path / "blobs").get("ab") is None
-            assert JobQueue(db, 10).get("j1") is None
-            assert JobQueue(db, 10).list_jobs() == []
-        finally:
-            owner_var.reset(token)
+        # As a request of a service without keys (the anonymous tenant, owner ""):
+        mesh = MeshStore(db, tmp_path / "blobs").get("ab", owner="")
+        assert mesh is not None and mesh.units == "mm" and mesh.filename == "a.stl"
+        job = JobQueue(db, 10).get("j1", owner="")
+        assert job is not None and job.status.value == "succeeded"
+        # Some key's tenant sees none of it:
+        assert MeshStore(db, tmp_path / "blobs").get("ab", owner="0123456789abcdef") is None
+        assert JobQueue(db, 10).get("j1", owner="0123456789abcdef") is None
+        assert JobQueue(db, 10).list_jobs(owner="0123456789abcdef") == []
     finally:
         db.close()

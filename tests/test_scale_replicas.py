@@ -99,23 +99,18 @@ def completions(cluster: DaskCluster) -> Counter:
 def test_claims_on_postgres_take_each_job_once(postgres):
     """Four threads claiming from one PostgreSQL queue: every job is claimed exactly once."""
     from service.core.db import PostgresDatabase
-    from service.core.security import owner_var
     from service.jobs import JobQueue
 
     db = PostgresDatabase(postgres.create_database("claims"))
     db.migrate()
     db.migrate()  # idempotent
-    token = owner_var.set("")
-    try:
-        with db.transaction() as tx:
-            tx.execute("INSERT INTO meshes (id, bytes, triangles, format, summary, created_at)"
-                       " VALUES ('m', 1, 1, 'binary', '{}', 0)")
-            tx.execute("INSERT INTO mesh_owners (mesh_id, owner, created_at) VALUES "
-                       "('m', '', 0)")
-        queue = JobQueue(db, 1000)
-        ids = {queue.submit("m", {}, 10.0)[0].id for _ in range(60)}
-    finally:
-        owner_var.reset(token)
+    with db.transaction() as tx:
+        tx.execute("INSERT INTO meshes (id, bytes, triangles, format, summary, created_at)"
+                   " VALUES ('m', 1, 1, 'binary', '{}', 0)")
+        tx.execute("INSERT INTO mesh_owners (mesh_id, owner, created_at) VALUES "
+                   "('m', '', 0)")
+    queue = JobQueue(db, 1000)
+    ids = {queue.submit("m", {}, 10.0, owner="")[0].id for _ in range(60)}
     claimed: list[str] = []
     lock = threading.Lock()
 

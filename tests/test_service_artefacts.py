@@ -218,8 +218,10 @@ def test_lists_and_polls_never_read_a_large_result(tmp_path):
     try:
         db.connect().execute("INSERT INTO meshes (id, bytes, triangles, format, summary, "
                              "created_at) VALUES ('m', 1, 12, 'binary', '{}', 0)")
+        db.connect().execute(
+            "INSERT INTO mesh_owners (mesh_id, owner, created_at) VALUES ('m', '', 0)")
         queue = JobQueue(db, queue_limit=10, inline_max=100)
-        small, big, stored_big = (queue.submit("m", {}, 10.0)[0] for _ in range(3))
+        small, big, stored_big = (queue.submit("m", {}, 10.0, owner="")[0] for _ in range(3))
         for job, text, size in ((small, '{"a":1}', None), (big, None, 5000),
                                 (stored_big, '{"b":"' + "x" * 500 + '"}', None)):
             claimed = queue.claim_next()
@@ -228,18 +230,18 @@ def test_lists_and_polls_never_read_a_large_result(tmp_path):
                                 result_bytes=size)
         statements: list[str] = []
         db.connect().set_trace_callback(statements.append)
-        listed = queue.list_jobs()
+        listed = queue.list_jobs(owner="")
         assert [j.id for j in listed] == [stored_big.id, big.id, small.id]
         assert all(j.result_json is None for j in listed)
         assert [j.result_bytes for j in listed] == [508, 5000, 7]
         selects = [s.split(" FROM ")[0] for s in statements if s.startswith("SELECT")]
         assert selects and not any(re.search(r"\bresult\b|\*", s) for s in selects), selects
-        assert queue.get(small.id).result_json == '{"a":1}'
-        assert queue.get(big.id).result_json is None
+        assert queue.get(small.id, owner="").result_json == '{"a":1}'
+        assert queue.get(big.id, owner="").result_json is None
         # A large result kept in the store (a job from before the size column) is not read
         # by a poll, only by the explicit /result fallback.
-        assert queue.get(stored_big.id).result_json is None
-        assert queue.stored_result(stored_big.id).startswith('{"b":')
+        assert queue.get(stored_big.id, owner="").result_json is None
+        assert queue.stored_result(stored_big.id, owner="").startswith('{"b":')
     finally:
         db.close()
 

@@ -20,7 +20,7 @@ from service.core.metrics import ServiceMetrics
 from service.core.problems import ProblemError, problem_from_fixture_error
 from service.jobs import JobQueue, JobStatus
 from service.models import JobSettings, error_location
-from service.storage import MeshRecord
+from service.storage import MeshRecord, MeshStore
 from service.validation import request_hash, resolve_job
 
 
@@ -37,6 +37,8 @@ def queue(db):
     db.connect().execute(
         "INSERT INTO meshes (id, bytes, triangles, format, summary, created_at) "
         "VALUES ('m', 1, 12, 'binary', '{}', 0)")
+    db.connect().execute(
+        "INSERT INTO mesh_owners (mesh_id, owner, created_at) VALUES ('m', '', 0)")
     return JobQueue(db, queue_limit=3)
 
 
@@ -70,47 +72,47 @@ def test_database_is_in_wal_mode(db):
 
 
 def test_queue_lifecycle_and_stale_results(queue):
-    job, created = queue.submit("m", {"a": 1}, 10.0)
+    job, created = queue.submit("m", {"a": 1}, 10.0, owner="")
     assert created and job.status is JobStatus.queued and job.attempts == 0
     claimed = queue.claim_next()
     assert claimed.id == job.id and claimed.attempt == 1 and queue.claim_next() is None
-    cancelled, was_running = queue.cancel(job.id)
+    cancelled, was_running = queue.cancel(job.id, owner="")
     assert was_running and cancelled.status is JobStatus.cancelled
     # The worker's late result must not overwrite the cancellation.
     assert not queue.finish(job.id, 1, JobStatus.succeeded, result_json="{}")
-    assert queue.get(job.id).status is JobStatus.cancelled
+    assert queue.get(job.id, owner="").status is JobStatus.cancelled
 
 
 def test_queue_recovery_requeues_running_jobs_and_counts_attempts(queue):
-    job, _ = queue.submit("m", {}, 10.0)
+    job, _ = queue.submit("m", {}, 10.0, owner="")
     queue.claim_next()
     assert queue.recover(max_attempts=2, error={"type": "x"}) == (1, 0)
-    assert queue.get(job.id).status is JobStatus.queued
+    assert queue.get(job.id, owner="").status is JobStatus.queued
     queue.claim_next()
     assert queue.recover(max_attempts=2, error={"type": "x"}) == (0, 1)
-    failed = queue.get(job.id)
+    failed = queue.get(job.id, owner="")
     assert failed.status is JobStatus.failed and failed.attempts == 2
 
 
 def test_queue_limit_and_idempotency(queue):
-    first, _ = queue.submit("m", {}, 1.0, "key", "h1")
-    again, created = queue.submit("m", {}, 1.0, "key", "h1")
+    first, _ = queue.submit("m", {}, 1.0, "key", "h1", owner="")
+    again, created = queue.submit("m", {}, 1.0, "key", "h1", owner="")
     assert again.id == first.id and not created
     with pytest.raises(ProblemError) as err:
-        queue.submit("m", {}, 1.0, "key", "h2")
+        queue.submit("m", {}, 1.0, "key", "h2", owner="")
     assert err.value.code == "idempotency-key-reused"
-    queue.submit("m", {}, 1.0)
-    queue.submit("m", {}, 1.0)
+    queue.submit("m", {}, 1.0, owner="")
+    queue.submit("m", {}, 1.0, owner="")
     with pytest.raises(ProblemError) as err:
-        queue.submit("m", {}, 1.0)
+        queue.submit("m", {}, 1.0, owner="")
     assert err.value.code == "queue-full" and err.value.headers["Retry-After"]
 
 
 def test_listing_is_newest_first_with_keyset_pages(queue):
-    ids = [queue.submit("m", {}, 1.0)[0].id for _ in range(3)]
-    page = queue.list_jobs(limit=2)
+    ids = [queue.submit("m", {}, 1.0, owner="")[0].id for _ in range(3)]
+    page = queue.list_jobs(limit=2, owner="")
     assert [j.id for j in page] == ids[::-1][:2]
-    rest = queue.list_jobs(limit=2, before_seq=page[-1].seq)
+    rest = queue.list_jobs(limit=2, before_seq=page[-1].seq, owner="")
     assert [j.id for j in rest] == [ids[0]]
 
 
@@ -216,13 +218,13 @@ def test_unexpected_errors_are_500_problems_without_traceback():
 
 
 def test_retention_purges_only_old_finished_jobs(queue):
-    old, _ = queue.submit("m", {}, 1.0)
+    old, _ = queue.submit("m", {}, 1.0, owner="")
     queue.claim_next()
     assert queue.finish(old.id, 1, JobStatus.succeeded, result_json="{}")
-    waiting, _ = queue.submit("m", {}, 1.0)
+    waiting, _ = queue.submit("m", {}, 1.0, owner="")
     assert queue.purge_finished(time.time() - 3600) == []
     assert queue.purge_finished(time.time() + 1) == [old.id]
-    assert queue.get(old.id) is None and queue.get(waiting.id) is not None
+    assert queue.get(old.id, owner="") is None and queue.get(waiting.id, owner="") is not None
 
 
 @pytest.mark.parametrize("root_path", ["", "/fixtures"])
@@ -246,3 +248,14 @@ def test_job_url_is_getjobs_path_never_the_host_header(root_path, host, public):
     expected = f"{public}/v1/jobs/{job_id}" if public else framework.path
     assert job_url(request, job_id) == expected
     assert host not in job_url(request, job_id)
+
+
+def test_tenant_store_calls_need_an_owner(queue, tmp_path, db):
+    # There is no ambient "everyone": a tenant-facing call without owner= is a bug, loudly.
+    with pytest.raises(TypeError, match="owner"):
+        queue.get("x", owner=None)
+    with pytest.raises(TypeError):
+        queue.list_jobs()  # the missing owner= is the point
+    with pytest.raises(TypeError, match="owner"):
+        MeshStore(db, tmp_path / "blobs").get("m", owner=None)
+    assert queue.get("x", owner="") is None

@@ -27,6 +27,7 @@ from ..storage import MeshStore
 
 __all__ = [
     "DispatcherDep", "MeshStoreDep", "QueueDep", "Services", "ServicesDep", "SettingsDep",
+    "owner_of",
 ]
 
 log = logging.getLogger("service")
@@ -127,6 +128,15 @@ class Services:
 # The getters are ``async`` on purpose: FastAPI runs a plain ``def`` dependency in its thread
 # pool, so every request (the polling hot path included) paid a thread hop and a GIL
 # hand-off for an attribute lookup.
+def owner_of(request: Request) -> str:
+    """The tenant of this request: the key's owner id, ``''`` when no keys are configured.
+
+    Set by :class:`~service.api.middleware.RequestContextMiddleware`; every store call takes
+    it explicitly (there is no ambient "everyone").
+    """
+    return request.scope["state"]["owner"]
+
+
 async def get_services(request: Request) -> Services:
     return request.app.state.services
 

@@ -30,7 +30,6 @@ from ..core.problems import field_error, problem_body
 from ..core.security import (
     KeyRing,
     TokenBucketLimiter,
-    owner_var,
     presented_key,
     request_id_var,
     sane_request_id,
@@ -138,7 +137,7 @@ class RequestContextMiddleware:
                                    f"too many requests: at most {self.limiter.rate:g} a second "
                                    f"(bursts of {self.limiter.burst:g}); retry after {retry} s",
                                    headers={"Retry-After": retry}, retry_after_s=int(retry))
-            owner_var.set(owner)
+            scope["state"]["owner"] = owner  # every store call takes it (deps.owner_of)
             if method in _BODY_METHODS and (method, path) not in _UPLOAD_ROUTES:
                 receive = await self._buffered(headers, receive)
             await self._run(scope, receive, send_with_id)

@@ -6,11 +6,11 @@ and a presented key is hashed and compared with every digest using
 length nor a prefix of a key leaks through timing). A caller is identified by the digest's
 first 16 hex digits (``owner``), which is what the database stores and the log prints.
 
-The owner of the request being served is held in a context variable (:func:`current_owner`),
-set by :class:`service.api.middleware.RequestContextMiddleware`, so that every mesh and job
-lookup is scoped to the caller without each route having to pass it along: a route that
-forgets cannot leak another tenant's data. ``None`` (outside a request: the dispatcher, the
-purge) means unscoped; ``""`` is the one anonymous owner when no keys are configured.
+The owner of the request being served is put in the request's scope by
+:class:`service.api.middleware.RequestContextMiddleware` (read with
+:func:`service.api.deps.owner_of`), and every tenant-facing mesh and job store call takes it
+as a required argument: there is no ambient "everyone" that a forgotten argument could
+silently mean. ``""`` is the one anonymous owner when no keys are configured.
 """
 
 from __future__ import annotations
@@ -25,20 +25,13 @@ import uuid
 from contextvars import ContextVar
 
 __all__ = [
-    "KeyRing", "TokenBucketLimiter", "current_owner", "current_request_id", "owner_var",
-    "request_id_var", "sane_request_id",
+    "KeyRing", "TokenBucketLimiter", "current_request_id", "request_id_var", "sane_request_id",
 ]
 
-owner_var: ContextVar[str | None] = ContextVar("fixture_owner", default=None)
 request_id_var: ContextVar[str | None] = ContextVar("fixture_request_id", default=None)
 
 #: Incoming X-Request-ID values accepted as they are (anything else gets a fresh id).
 _REQUEST_ID = re.compile(r"^[A-Za-z0-9._:@/+=-]{1,128}$")
-
-
-def current_owner() -> str | None:
-    """The owner of the request being served; ``None`` outside requests (unscoped)."""
-    return owner_var.get()
 
 
 def current_request_id() -> str | None:

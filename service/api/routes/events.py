@@ -14,7 +14,7 @@ import anyio
 from fastapi import APIRouter, Request
 from fastapi.responses import StreamingResponse
 
-from ..deps import QueueDep
+from ..deps import QueueDep, owner_of
 from ..errors import problem_responses
 from ..views import iso, job_summary
 
@@ -60,7 +60,8 @@ def _event(name: str, data: dict, seq: int) -> str:
 )
 async def job_events(job_id: str, request: Request, queue: QueueDep) -> StreamingResponse:
     """Live progress of a job (instead of polling); ends with an ``end`` event."""
-    first = queue.require(job_id)  # 404 before the stream starts
+    owner = owner_of(request)
+    first = queue.require(job_id, owner=owner)  # 404 before the stream starts
 
     async def stream():
         seq = 0
@@ -101,7 +102,7 @@ async def job_events(job_id: str, request: Request, queue: QueueDep) -> Streamin
             if await request.is_disconnected():
                 return
             await anyio.sleep(POLL_S)
-            job = queue.get(job_id)
+            job = queue.get(job_id, owner=owner)
 
     return StreamingResponse(stream(), media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

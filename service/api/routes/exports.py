@@ -23,16 +23,16 @@ from fastapi.responses import FileResponse, Response
 from ...core.problems import ProblemError
 from ...jobs import JobRecord, JobStatus
 from ...store.artefacts import ARTEFACTS, artefact_path
-from ..deps import Services, ServicesDep
+from ..deps import Services, ServicesDep, owner_of
 from ..errors import problem_responses
 from ..files import HeldFileResponse
 
 router = APIRouter(prefix="/v1/jobs", tags=["exports"])
 
 
-def succeeded_job(services: Services, job_id: str) -> JobRecord:
+def succeeded_job(services: Services, job_id: str, owner: str) -> JobRecord:
     """The job; 404 unknown job, 409 not succeeded."""
-    job = services.queue.require(job_id)
+    job = services.queue.require(job_id, owner=owner)
     if job.status is not JobStatus.succeeded:
         raise ProblemError("result-not-available",
                            f"job {job_id} is {job.status.value}, not succeeded",
@@ -68,7 +68,7 @@ def _file(request: Request, path: Path, missing: ProblemError, media_type: str,
 
 def serve_artefact(request: Request, services: Services, job_id: str, name: str) -> Response:
     """The artefact ``name`` of a succeeded job as a file response (404 when missing)."""
-    succeeded_job(services, job_id)
+    succeeded_job(services, job_id, owner_of(request))
     path = artefact_path(services.settings.jobs_dir, job_id, name)
     return _file(request, path, _missing(job_id, name), ARTEFACTS[name].media_type,
                  f"{job_id}-{name}")
@@ -103,14 +103,14 @@ def job_result(job_id: str, request: Request, services: ServicesDep) -> Response
     ``GET /v1/jobs/{id}`` embeds only results up to ``result_inline_max_bytes``; this one
     always answers, with ``ETag`` and ``Range`` support.
     """
-    job = succeeded_job(services, job_id)
+    job = succeeded_job(services, job_id, owner_of(request))
     path = artefact_path(services.settings.jobs_dir, job_id, "result.json")
     try:
         return _file(request, path, _missing(job_id, "result.json"), "application/json", None)
     except ProblemError:
         pass
     # A job finished before the worker wrote result.json: its result is in the job store.
-    text = services.queue.stored_result(job.id)
+    text = services.queue.stored_result(job.id, owner=owner_of(request))
     if text is None:
         raise _missing(job_id, "result.json")
     return Response(text, media_type="application/json")

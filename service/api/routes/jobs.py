@@ -12,7 +12,7 @@ from ...core.problems import ProblemError, field_error, validation_problem
 from ...jobs import JobRecord, JobStatus
 from ...models import Job, JobCreate, JobList, JobSettings
 from ...validation import request_hash, resolve_job
-from ..deps import QueueDep, Services, ServicesDep
+from ..deps import QueueDep, Services, ServicesDep, owner_of
 from ..errors import problem_responses
 from ..views import decode_cursor, encode_cursor, job_response, job_summary
 from .exports import download_doc, serve_artefact
@@ -32,7 +32,7 @@ _ACCEPTED = {"description": "Accepted; Location is the job's URL, poll it after 
 
 
 def submit_job(services: Services, mesh_id: str, job_settings: JobSettings,
-               idempotency_key: str | None) -> tuple[JobRecord, bool]:
+               idempotency_key: str | None, owner: str) -> tuple[JobRecord, bool]:
     """Validate against the mesh and enqueue; shared by ``/v1/jobs`` and ``/v1/solve``."""
     if idempotency_key is not None and not idempotency_key.strip():
         # An empty key is almost always a client bug (an unset variable); taking it as a key
@@ -44,14 +44,14 @@ def submit_job(services: Services, mesh_id: str, job_settings: JobSettings,
         # Refused whole now rather than accepted and failed half-way (or lost) later.
         raise ProblemError("storage-unavailable", f"jobs cannot be accepted now: {failure}",
                            headers={"Retry-After": "30"})
-    mesh = services.store.get(mesh_id)
+    mesh = services.store.get(mesh_id, owner=owner)
     if mesh is None:
         raise validation_problem([field_error(["mesh_id"], f"no mesh with id {mesh_id}")])
     params = resolve_job(job_settings, mesh, services.settings,
                          services.store.blob_path(mesh_id))
     job, created = services.queue.submit(
         mesh_id, params, params["time_limit_s"], idempotency_key,
-        request_hash(mesh_id, params) if idempotency_key is not None else None,
+        request_hash(mesh_id, params) if idempotency_key is not None else None, owner=owner,
     )
     if created:
         services.metrics.jobs_submitted.inc()
@@ -82,7 +82,7 @@ def create_job(body: JobCreate, request: Request, services: ServicesDep,
     A retry with the same ``Idempotency-Key`` and body returns the first job (with
     ``Idempotent-Replayed: true``); the same key with another body is a 422.
     """
-    job, created = submit_job(services, body.mesh_id, body, idempotency_key)
+    job, created = submit_job(services, body.mesh_id, body, idempotency_key, owner_of(request))
     return job_response(request, job, 202,
                         None if created else {"Idempotent-Replayed": "true"})
 
@@ -104,7 +104,7 @@ def list_jobs(
 ) -> JSONResponse:
     """Jobs, newest first, without their results; follow ``next_cursor`` (or ``Link``)."""
     before = decode_cursor(cursor) if cursor else None
-    jobs = queue.list_jobs(status, mesh_id, limit + 1, before)
+    jobs = queue.list_jobs(status, mesh_id, limit + 1, before, owner=owner_of(request))
     page, more = jobs[:limit], len(jobs) > limit
     next_cursor = encode_cursor(page[-1].seq) if more else None
     headers = {}
@@ -135,7 +135,8 @@ async def get_job(job_id: str, request: Request):
     # was about half the cost of a request under 50 concurrent pollers (bench_service.py).
     # The queue is taken from the app state rather than through QueueDep, because resolving
     # a dependency was a fifth of the remaining cost of a poll.
-    return job_response(request, request.app.state.services.queue.require(job_id))
+    return job_response(request, request.app.state.services.queue.require(
+        job_id, owner=owner_of(request)))
 
 
 @router.delete(
@@ -146,12 +147,12 @@ async def get_job(job_id: str, request: Request):
     response_class=Response,
     responses=problem_responses("job-not-found", "job-active"),
 )
-def delete_job(job_id: str, services: ServicesDep) -> Response:
+def delete_job(job_id: str, request: Request, services: ServicesDep) -> Response:
     """Delete a finished job with its result and files (its mesh stays); 409 while active.
 
     Works on a full disk: the service gives up its reserve file for it.
     """
-    services.reserve.freeing(services.queue.delete, job_id)
+    services.reserve.freeing(services.queue.delete, job_id, owner=owner_of(request))
     shutil.rmtree(services.settings.jobs_dir / job_id, ignore_errors=True)
     return Response(status_code=204)
 
@@ -168,7 +169,8 @@ def cancel_job(job_id: str, request: Request, services: ServicesDep):
 
     Works on a full disk: the service gives up its reserve file for it.
     """
-    job, was_running = services.reserve.freeing(services.queue.cancel, job_id)
+    job, was_running = services.reserve.freeing(services.queue.cancel, job_id,
+                                                owner=owner_of(request))
     if was_running:
         services.dispatcher.cancel(job_id)
     return job_response(request, job)

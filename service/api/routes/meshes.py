@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Annotated, get_args
 
 from anyio import to_thread
@@ -13,7 +14,7 @@ from ...models import Mesh, Units
 from ...storage import MeshRecord, inspect_stl
 from ...uploads import RAW_STL_TYPES, ReceivedFile, receive_upload
 from ...validation import check_units
-from ..deps import MeshStoreDep, Services, ServicesDep
+from ..deps import MeshStoreDep, Services, ServicesDep, owner_of
 from ..errors import problem_responses
 from ..files import HeldFileResponse
 from ..views import mesh_body, resource_url
@@ -65,7 +66,7 @@ async def receive_stl(request: Request, services: Services, units_query: str | N
     return upload, units or form_units
 
 
-async def store_stl(services: Services, upload: ReceivedFile, units: str | None
+async def store_stl(services: Services, upload: ReceivedFile, units: str | None, owner: str
                     ) -> tuple[MeshRecord, bool]:
     """Validate a received STL and move it into the store; returns (mesh, created)."""
     try:
@@ -74,8 +75,8 @@ async def store_stl(services: Services, upload: ReceivedFile, units: str | None
         summary, fmt = await to_thread.run_sync(
             inspect_stl, upload.path, services.settings.max_triangles,
             limiter=services.parse_limiter)
-        mesh, created = await to_thread.run_sync(services.store.commit, upload, summary, fmt,
-                                                 units)
+        mesh, created = await to_thread.run_sync(
+            functools.partial(services.store.commit, upload, summary, fmt, units, owner=owner))
     except BaseException:
         upload.discard()
         raise
@@ -111,7 +112,7 @@ async def upload_mesh(
     count_mismatch, non_finite, degenerate or too_many_triangles.
     """
     upload, units = await receive_stl(request, services, units)
-    mesh, created = await store_stl(services, upload, units)
+    mesh, created = await store_stl(services, upload, units, owner_of(request))
     location = resource_url(request, f"/v1/meshes/{mesh.id}")
     return JSONResponse(mesh_body(mesh), status_code=201 if created else 200,
                         headers={"Location": location})
@@ -124,10 +125,10 @@ async def upload_mesh(
     response_model=Mesh,
     responses=problem_responses("mesh-not-found"),
 )
-async def get_mesh(mesh_id: str, store: MeshStoreDep) -> JSONResponse:
+async def get_mesh(mesh_id: str, request: Request, store: MeshStoreDep) -> JSONResponse:
     """What loading the file found: triangle counts, watertightness, bounding box, ..."""
     # On the event loop like GET /v1/jobs/{id}: one WAL read by primary key.
-    return JSONResponse(mesh_body(store.require(mesh_id)))
+    return JSONResponse(mesh_body(store.require(mesh_id, owner=owner_of(request))))
 
 
 @router.get(
@@ -138,9 +139,9 @@ async def get_mesh(mesh_id: str, store: MeshStoreDep) -> JSONResponse:
     responses={200: {"content": {"model/stl": _BINARY}, "description": "The uploaded bytes"},
                **problem_responses("mesh-not-found")},
 )
-def download_mesh(mesh_id: str, store: MeshStoreDep) -> FileResponse:
+def download_mesh(mesh_id: str, request: Request, store: MeshStoreDep) -> FileResponse:
     """The original file, byte for byte."""
-    mesh = store.require(mesh_id)
+    mesh = store.require(mesh_id, owner=owner_of(request))
     # Held open from here on: a DELETE racing this download cannot cut it or make it a 500.
     return HeldFileResponse(store.blob_path(mesh.id),
                             ProblemError("mesh-not-found", f"no mesh with id {mesh_id!r}",
@@ -156,12 +157,12 @@ def download_mesh(mesh_id: str, store: MeshStoreDep) -> FileResponse:
     response_class=Response,
     responses=problem_responses("mesh-not-found", "mesh-in-use"),
 )
-def delete_mesh(mesh_id: str, services: ServicesDep) -> Response:
+def delete_mesh(mesh_id: str, request: Request, services: ServicesDep) -> Response:
     """Delete a mesh; refused (409) while a job on it is queued or running.
 
     Finished jobs on the mesh keep their results and contact meshes. Works on a full disk:
     the service gives up its reserve file for it.
     """
-    services.reserve.freeing(services.store.delete, mesh_id)
+    services.reserve.freeing(services.store.delete, mesh_id, owner=owner_of(request))
     return Response(status_code=204)
 

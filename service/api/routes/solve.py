@@ -12,7 +12,7 @@ from fastapi.responses import Response
 
 from ...models import Job, Units
 from ...validation import parse_settings_json
-from ..deps import ServicesDep
+from ..deps import ServicesDep, owner_of
 from ..errors import problem_responses
 from ..views import job_response
 from .jobs import IdempotencyKey, submit_job
@@ -84,14 +84,15 @@ async def solve(
     except BaseException:
         upload.discard()
         raise
-    mesh, _ = await store_stl(services, upload, units)
+    owner = owner_of(request)
+    mesh, _ = await store_stl(services, upload, units, owner)
     job, created = await to_thread.run_sync(submit_job, services, mesh.id, job_settings,
-                                            idempotency_key)
+                                            idempotency_key, owner)
     deadline = time.monotonic() + wait
     while not job.finished and time.monotonic() < deadline:
         await anyio.sleep(min(_POLL_S, max(0.0, deadline - time.monotonic())))
         if await request.is_disconnected():
             break  # the job stays queued; only the wait is abandoned
-        job = services.queue.require(job.id)  # a WAL read, as in GET /v1/jobs/{id}
+        job = services.queue.require(job.id, owner=owner)  # a WAL read, as a poll
     return job_response(request, job, 200 if job.finished else 202,
                         None if created else {"Idempotent-Replayed": "true"})

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, HTMLResponse
 
 from ...core.problems import ProblemError
-from ..deps import QueueDep
+from ..deps import QueueDep, owner_of
 from ..errors import problem_responses
 
 router = APIRouter(tags=["web"])
@@ -56,9 +56,9 @@ def web_page() -> HTMLResponse:
     response_class=HTMLResponse,
     responses={**_HTML, **problem_responses("job-not-found")},
 )
-def view_job(job_id: str, queue: QueueDep) -> HTMLResponse:
+def view_job(job_id: str, request: Request, queue: QueueDep) -> HTMLResponse:
     """The web viewer opened on one job (a link for a PLM record); follows it live if unfinished."""
-    queue.require(job_id)
+    queue.require(job_id, owner=owner_of(request))
     return _page()
 
 
