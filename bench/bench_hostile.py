@@ -1,4 +1,4 @@
-"""Two of issue 11's attacks, re-measured against a real server on loopback (for RELIABILITY.md).
+"""Three of issue 11's attacks, re-measured against a real server on loopback (for RELIABILITY.md).
 
     .venv/bin/python bench/bench_hostile.py [--only NAME ...] [--json OUT]
 
@@ -12,6 +12,8 @@ stops it. Scenarios:
   and how many of the attack connections the server had closed 30 s later.
 - ``tenants``: two keys; A queues 300 quick jobs in a burst, then B submits one. Reports how
   long B's job waited to start, against one job's run time.
+- ``uploads``: four concurrent uploads of distinct 983,040-triangle STLs (49 MB each, under
+  the default triangle limit); the API process's RSS when idle, at its peak, and after.
 
 The exports of a 25 MB result and pollers against ``/healthz`` are ``bench/bench_exports.py``;
 the full disk is ``tests/test_reliability_faults.py`` (a real tmpfs, filled).
@@ -181,7 +183,55 @@ def _ts(value) -> float:
     return datetime.fromisoformat(value.replace("Z", "+00:00")).timestamp()
 
 
-SCENARIOS = {"slow": slow, "tenants": tenants}
+def uploads(tmp: Path) -> dict:
+    """Four concurrent uploads of a large STL; the API process's RSS before, at peak, after."""
+    import threading
+
+    svc = ServiceProcess(tmp / "uploads", workers=2).start()
+    pid = svc.proc.pid
+    # Just under the default triangle limit (upload_memory_bytes / 1000 B a triangle).
+    mesh = trimesh.creation.icosphere(subdivisions=7, radius=50.0)  # 327,680 triangles
+    big = trimesh.util.concatenate([mesh.copy().apply_translation([120.0 * i, 0, 0])
+                                    for i in range(3)])
+    datas = []
+    for i in range(4):  # four distinct files (content-addressed: same bytes would dedupe)
+        m = big.copy()
+        m.apply_translation([0, 0, 0.001 * i])
+        datas.append(m.export(file_type="stl"))
+    idle = _rss_mb(pid)
+    peak, codes, stop = [idle], [], threading.Event()
+
+    def sample():
+        while not stop.is_set():
+            peak.append(_rss_mb(pid))
+            time.sleep(0.02)
+
+    def send(data):
+        r = httpx.post(svc.base_url + "/v1/meshes", content=data, timeout=600,
+                       headers={"Content-Type": "model/stl"})
+        codes.append(r.status_code)
+
+    sampler = threading.Thread(target=sample)
+    sampler.start()
+    t = time.monotonic()
+    senders = [threading.Thread(target=send, args=(d,)) for d in datas]
+    for th in senders:
+        th.start()
+    for th in senders:
+        th.join()
+    seconds = time.monotonic() - t
+    time.sleep(2)
+    stop.set()
+    sampler.join()
+    after = _rss_mb(pid)
+    svc.stop()
+    return {"uploads": len(datas), "triangles_each": int(len(big.faces)),
+            "bytes_each": len(datas[0]), "codes": sorted(codes), "seconds": round(seconds, 1),
+            "api_rss_idle_mb": round(idle, 1), "api_rss_peak_above_idle_mb":
+            round(max(peak) - idle, 1), "api_rss_after_above_idle_mb": round(after - idle, 1)}
+
+
+SCENARIOS = {"slow": slow, "tenants": tenants, "uploads": uploads}
 
 
 def main() -> None:

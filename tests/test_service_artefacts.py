@@ -254,8 +254,8 @@ def test_request_handlers_build_nothing():
 
     The route modules and the body builders they use are read: none imports trimesh, numpy,
     fixture_core (the solver, the STL parser, the exporters), the worker or an executor, and
-    none calls a ``loads``. (Uploads are still validated in a thread of the API process, by
-    ``service.storage.inspect_stl``: that is the size limits' part of issue 11.)
+    none calls a ``loads``. (Uploads are validated in a one-shot process of
+    ``service.executors.inspect``, not in the API process.)
     """
     found = []
     api = REPO / "service" / "api"

@@ -109,13 +109,15 @@ def test_keep_alive_comments_on_a_quiet_stream(monkeypatch):
                        None, None, None)
 
     class Queue:
-        def require(self, job_id):
+        def require(self, job_id, *, owner):
             return record
 
-        def get(self, job_id):
+        def get(self, job_id, *, owner):
             return record
 
     class Request:
+        scope = {"state": {"owner": ""}}
+
         async def is_disconnected(self):
             return False
 

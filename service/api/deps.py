@@ -21,6 +21,7 @@ from ..core.db import Database, PostgresDatabase, open_database
 from ..core.disk import DiskReserve, WriteProbe
 from ..core.metrics import ServiceMetrics
 from ..executors import Executor, make_executor
+from ..executors.inspect import Inspector
 from ..jobs import JobQueue, JobStatus
 from ..quotas import Quotas
 from ..storage import MeshStore
@@ -45,6 +46,7 @@ class Services:
     metrics: ServiceMetrics
     parse_limiter: anyio.CapacityLimiter
     lock_fd: int | None
+    inspector: Inspector | None = None
     probe: WriteProbe | None = None
     reserve: DiskReserve | None = None
 
@@ -81,6 +83,7 @@ class Services:
         dispatcher = make_executor(settings, queue, store, metrics)
         services = cls(settings, db, store, queue, dispatcher, metrics,
                        anyio.CapacityLimiter(max(1, settings.workers)), lock_fd)
+        services.inspector = Inspector(settings)
         services.probe = WriteProbe(settings.tmp_dir, db)
         services.reserve = DiskReserve(settings.data_dir / "disk-reserve",
                                        settings.disk_reserve_bytes)
@@ -119,6 +122,8 @@ class Services:
         return failure
 
     def close(self) -> None:
+        if self.inspector is not None:
+            self.inspector.close()
         self.dispatcher.stop()
         self.db.close()
         if self.lock_fd is not None:

@@ -11,7 +11,7 @@ from fastapi.responses import FileResponse, JSONResponse, Response
 
 from ...core.problems import ProblemError, field_error, validation_problem
 from ...models import Mesh, Units
-from ...storage import MeshRecord, inspect_stl
+from ...storage import MeshRecord
 from ...uploads import RAW_STL_TYPES, ReceivedFile, receive_upload
 from ...validation import check_units
 from ..deps import MeshStoreDep, Services, ServicesDep, owner_of
@@ -70,11 +70,10 @@ async def store_stl(services: Services, upload: ReceivedFile, units: str | None,
                     ) -> tuple[MeshRecord, bool]:
     """Validate a received STL and move it into the store; returns (mesh, created)."""
     try:
-        # Parsing is CPU work: a worker thread keeps the event loop serving other requests,
-        # and the limiter bounds how many large files are in memory at once.
-        summary, fmt = await to_thread.run_sync(
-            inspect_stl, upload.path, services.settings.max_triangles,
-            limiter=services.parse_limiter)
+        # Parsing is CPU and memory work: it runs in a one-shot process (at most `workers` at
+        # once), so the API process only moves the bytes and never holds a parsed mesh.
+        summary, fmt = await services.inspector.inspect(upload.path,
+                                                        services.settings.max_triangles)
         mesh, created = await to_thread.run_sync(
             functools.partial(services.store.commit, upload, summary, fmt, units, owner=owner))
     except BaseException:
