@@ -34,6 +34,23 @@ Upload an STL (`POST /v1/meshes`), submit a job (`POST /v1/jobs`), poll it
 EXPOSED_HEADERS = ["Location", "Retry-After", "Link", "Idempotent-Replayed", "X-Request-ID"]
 
 
+def summaries_from_descriptions(spec: dict) -> dict:
+    """Give every operation FastAPI titled from its name the first paragraph of its docstring.
+
+    FastAPI would title-case the route name ("Createjob"), which is what generated clients
+    and the docs page show.
+    """
+    for path_item in spec.get("paths", {}).values():
+        for operation in path_item.values():
+            name = operation.get("operationId", "")
+            generated = name.replace("_", " ").title()
+            text = operation.get("description", "").strip()
+            if operation.get("summary") == generated and text:
+                first = text.split("\n\n")[0]
+                operation["summary"] = " ".join(first.split()).rstrip(".").replace("``", "`")
+    return spec
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the app; ``settings`` defaults to :class:`Settings` read from the environment."""
     settings = settings if settings is not None else Settings()
@@ -79,7 +96,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     def openapi() -> dict:
         if app.openapi_schema is None:
-            app.openapi_schema = problem_openapi(FastAPI.openapi(app))
+            app.openapi_schema = problem_openapi(summaries_from_descriptions(FastAPI.openapi(app)))
         return app.openapi_schema
 
     app.openapi = openapi

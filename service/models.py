@@ -248,6 +248,15 @@ class Progress(BaseModel):
     worker_pid: int | None = Field(description="Process id of the worker running this attempt")
 
 
+class FieldError(BaseModel):
+    """One invalid field of a ``validation-error`` problem."""
+
+    location: str = Field(description="Where the field is: body, query, header, path or form")
+    field: str = Field(description="Dotted path of the field, e.g. fixed.1.face")
+    pointer: str = Field(description="JSON Pointer (RFC 6901) to the field, as a URI fragment")
+    detail: str
+
+
 class Problem(BaseModel):
     """RFC 9457 problem details; problem types may add members."""
 
@@ -258,6 +267,9 @@ class Problem(BaseModel):
     status: int | None = None
     detail: str
     instance: str | None = None
+    request_id: str | None = Field(default=None, description="X-Request-ID of the request")
+    errors: list[FieldError] | None = Field(
+        default=None, description="The invalid fields (validation-error problems)")
 
 
 class Contact(BaseModel):
@@ -306,6 +318,90 @@ class Frame(BaseModel):
     reference: str
 
 
+class Iterations(BaseModel):
+    """Iterations of the search per restart, and of the later phases."""
+
+    model_config = ConfigDict(extra="allow")
+
+    search: list[int] = Field(description="Algorithm 1 swaps, per restart")
+    optimize: list[int] = Field(description="Algorithm 2 swaps, per restart")
+    search_restarts: list[int]
+    search_alternatives: list[int]
+    kicks: int
+    kicks_improved: int
+    region_refinement_rounds: int
+
+
+class TorqueBox(BaseModel):
+    min: list[float]
+    max: list[float]
+
+
+class UpperBoundInfo(BaseModel):
+    """How ``upper_bound`` was computed (section 2.3), or why it was not."""
+
+    model_config = ConfigDict(extra="allow")
+
+    method: str
+    starts: int | None = None
+    torque_box: TorqueBox | None = None
+
+
+class Stats(BaseModel):
+    """How the solve went: iterations, seconds per phase, and the settings it ran with."""
+
+    model_config = ConfigDict(extra="allow")
+
+    iterations: Iterations
+    seconds: dict[str, float] = Field(
+        description="Wall-clock seconds per phase (load, contact_set, feasibility, search, "
+                    "optimize, regions, upper_bound) and total")
+    method: str
+    restarts: int
+    kicks: int
+    seed: int
+    candidates_allowed: int = Field(description="Candidates not excluded by forbidden")
+    fixed_snap_distance: list[float] = Field(
+        description="Per fixed contact, the distance it was snapped to the surface")
+    upper_bound: UpperBoundInfo | None
+    coarse_to_fine: bool
+    quality_history: list[float] = Field(description="Best quality after each improvement")
+
+
+class WeakestTwist(BaseModel):
+    """The motion the allowed contacts resist least (a rotation about an axis, or a
+    translation), and how strongly they resist it."""
+
+    model_config = ConfigDict(extra="allow")
+
+    kind: Literal["rotation", "translation"]
+    axis: list[float] | None = Field(default=None, description="Unit axis (rotation)")
+    point: list[float] | None = Field(default=None, description="A point on the axis (rotation)")
+    direction: list[float] | None = Field(default=None,
+                                          description="Unit direction (translation)")
+    rotation_share: float
+    strength: float
+    relative_strength: float
+
+
+class MeshSummary(BaseModel):
+    """What loading the part found (the mesh body's fields without the file's)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    triangles: int
+    triangles_dropped: int
+    dropped_degenerate: int
+    dropped_duplicate: int
+    watertight: bool
+    winding_repaired: bool
+    bodies: int
+    bounding_box: BoundingBox
+    volume: float | None
+    center_of_mass: list[float]
+    warnings: list[str]
+
+
 class FixtureResult(BaseModel):
     """``fixture_core.FixtureResult.to_dict()``, unchanged; the core may add members."""
 
@@ -319,9 +415,9 @@ class FixtureResult(BaseModel):
     quality_ratio: float | None
     frame: Frame
     warnings: list[str]
-    stats: dict[str, Any]
-    weakest_twist: dict[str, Any]
-    mesh: dict[str, Any]
+    stats: Stats
+    weakest_twist: WeakestTwist
+    mesh: MeshSummary
 
 
 class JobSummary(BaseModel):

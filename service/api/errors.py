@@ -164,6 +164,29 @@ def problem_responses(*codes: str) -> dict:
     return out
 
 
+def _may_fail_validation(operation: dict) -> bool:
+    """Whether a request to ``operation`` (without a body) can fail FastAPI's validation."""
+    for param in operation.get("parameters", []):
+        schema = param.get("schema", {})
+        if param.get("in") != "path" or schema.get("type") != "string" or len(schema) > 2:
+            return True
+    return False
+
+
+#: Binary media types of downloads: each is offered as application/octet-stream too, the
+#: one binary type that code generators know to return as bytes.
+OCTET_STREAM = "application/octet-stream"
+
+
+def _offer_octet_stream(responses: dict) -> None:
+    for status, response in responses.items():
+        if not status.startswith("2"):
+            continue
+        content = response.get("content", {})
+        if any(body.get("schema", {}).get("format") == "binary" for body in content.values()):
+            content.setdefault(OCTET_STREAM, {"schema": {"type": "string", "format": "binary"}})
+
+
 def problem_openapi(spec: dict) -> dict:
     """Make the OpenAPI document say what the handler does.
 
@@ -179,25 +202,39 @@ def problem_openapi(spec: dict) -> dict:
                 if status == "422" and response.get("description") == "Validation Error":
                     response["description"] = "Validation error"
                 response["content"] = {PROBLEM_JSON: {"schema": {"$ref": _PROBLEM_REF}}}
-    # What RequestContextMiddleware may answer on any /v1 route.
+    # What RequestContextMiddleware may answer on any /v1 route (and /metrics, which may
+    # need a key too). Only POSTs that take a body can meet the body limits.
     for path, path_item in spec.get("paths", {}).items():
-        if not path.startswith("/v1/"):
-            continue
+        keyed = path.startswith("/v1/") or path == "/metrics"
         for method, operation in path_item.items():
             responses = operation.setdefault("responses", {})
+            if not keyed:
+                # Never behind a key: an empty requirement overrides the document's.
+                operation["security"] = []
+                continue
             added = {"401": "Unauthorized (keys are configured and none or a wrong one was "
-                            "sent)",
-                     "429": "Too many requests (the key's rate limit); see Retry-After",
-                     "503": "Storage unavailable or database busy; see Retry-After"}
+                            "sent)"}
+            if path != "/metrics":
+                added["429"] = "Too many requests (the key's rate limit); see Retry-After"
+                added["503"] = "Storage unavailable or database busy; see Retry-After"
             if method == "post":
-                added["400"] = "Bad request (the body could not be read)"
                 added["507"] = "Insufficient storage"
+            if "requestBody" in operation:
+                added["400"] = "Bad request (the body could not be read)"
                 added["413"] = "Payload too large"
                 added["422"] = "Validation error"
+            elif not _may_fail_validation(operation):
+                # FastAPI adds a 422 to every route with parameters; plain string path
+                # parameters cannot fail.
+                responses.pop("422", None)
             for status, description in added.items():
                 entry = responses.setdefault(status, {"description": description})
                 entry["content"] = {PROBLEM_JSON: {"schema": {"$ref": _PROBLEM_REF}}}
-            operation["security"] = [{"bearerAuth": []}, {"apiKeyHeader": []}, {}]
+            _offer_octet_stream(responses)
+    # Keys are optional (a service without api_keys takes anonymous requests): the empty
+    # requirement comes first, and only at the top level, so that generated clients accept
+    # a plain, unauthenticated client as well as one with a token.
+    spec["security"] = [{}, {"bearerAuth": []}, {"apiKeyHeader": []}]
     components = spec.setdefault("components", {})
     components["securitySchemes"] = {
         "bearerAuth": {"type": "http", "scheme": "bearer",

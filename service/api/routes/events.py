@@ -52,6 +52,7 @@ def _event(name: str, data: dict, seq: int) -> str:
     "/{job_id}/events",
     operation_id="streamJobEvents",
     name="streamJobEvents",
+    summary="Live progress of a job (instead of polling); ends with an end event",
     description=EVENTS_DOC,
     response_class=StreamingResponse,
     responses={200: {"content": {"text/event-stream": {"schema": {"type": "string"}}},

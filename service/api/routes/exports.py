@@ -77,8 +77,11 @@ def serve_artefact(request: Request, services: Services, job_id: str, name: str)
 def download_doc(name: str) -> dict:
     """The OpenAPI ``responses`` of a download of artefact ``name``."""
     artefact = ARTEFACTS[name]
-    binary = {artefact.media_type.split(";")[0]: {"schema": {"type": "string",
-                                                             "format": "binary"}}}
+    media_type = artefact.media_type.split(";")[0]
+    # Text (CSV) is a string, so that generated clients return text; the rest is bytes.
+    schema = ({"type": "string"} if media_type.startswith("text/") else
+              {"type": "string", "format": "binary"})
+    binary = {media_type: {"schema": schema}}
     return {200: {"content": binary, "description": artefact.description},
             206: {"content": binary,
                   "description": "The requested byte range (Range: bytes=...)"},

@@ -11,7 +11,7 @@ from fastapi.responses import FileResponse, JSONResponse, Response
 from ...core.problems import ProblemError, field_error, validation_problem
 from ...models import Mesh, Units
 from ...storage import MeshRecord, inspect_stl
-from ...uploads import RAW_STL_TYPES, ReceivedFile, receive_upload
+from ...uploads import ReceivedFile, receive_upload
 from ...validation import check_units
 from ..deps import MeshStoreDep, Services, ServicesDep
 from ..errors import problem_responses
@@ -21,6 +21,8 @@ from ..views import mesh_body, resource_url
 router = APIRouter(prefix="/v1/meshes", tags=["meshes"])
 
 _BINARY = {"schema": {"type": "string", "format": "binary"}}
+#: The raw upload types the spec declares (a subset of RAW_STL_TYPES).
+DECLARED_RAW_TYPES = ("application/octet-stream", "model/stl")
 #: The upload bodies are read from the raw request stream, so they are described by hand.
 UPLOAD_BODY = {
     "required": True,
@@ -36,7 +38,10 @@ UPLOAD_BODY = {
                 },
             }
         },
-        **{t: _BINARY for t in sorted(RAW_STL_TYPES)},
+        # The raw body: the other STL types in RAW_STL_TYPES (and curl's default form type)
+        # are accepted too, but declaring them makes code generators emit duplicate or
+        # broken body variants.
+        **{t: _BINARY for t in DECLARED_RAW_TYPES},
     },
 }
 
