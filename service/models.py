@@ -8,7 +8,7 @@ document the bodies; the routes build the bodies with :mod:`service.api.views`.
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from pydantic import (
     BaseModel,

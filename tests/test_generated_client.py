@@ -1,0 +1,246 @@
+"""A Python client generated from openapi/openapi.json runs the README's walk-through.
+
+openapi-python-client (the ``test`` extra) generates the client into a temporary folder once
+per session; the tests import it as it comes, with no hand edits, and talk to a real server:
+uploads both ways, a job with fixed and forbidden faces, polling, the result with its typed
+parts, every download, cancel, list, solve, and problems parsed into the ``Problem`` model.
+``raise_on_unexpected_status`` turns any answer the spec does not document into a failure.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib
+import io
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.service_support.api import FAST, LONG, wait_until
+from tests.service_support.fixtures import service_fixture
+from tests.service_support.server import REPO
+from tests.service_support.stl import binary_stl, box_triangles
+
+SPEC_PATH = REPO / "openapi" / "openapi.json"
+PACKAGE = "fixture_service_client"
+#: Generator warnings the spec accepts: the raw upload is declared as model/stl (for
+#: generators that know it) and as application/octet-stream (the one this generator uses).
+ACCEPTED_WARNINGS = ("Unsupported content type model/stl",)
+
+pytestmark = pytest.mark.e2e
+
+service = service_fixture(workers=2)
+
+
+@pytest.fixture(scope="session")
+def generated(tmp_path_factory):
+    """The generated client package, imported from a session-temporary folder."""
+    tool = Path(sys.executable).parent / "openapi-python-client"
+    assert tool.is_file(), (
+        f"{tool} is missing: openapi-python-client is in the test extra "
+        f"(pip install -e '.[test]')")
+    root = tmp_path_factory.mktemp("generated-client")
+    env = dict(os.environ)
+    # The generator formats its output with ruff when it finds it: the venv's.
+    env["PATH"] = f"{tool.parent}{os.pathsep}{env.get('PATH', '')}"
+    run = subprocess.run(
+        [str(tool), "generate", "--path", str(SPEC_PATH), "--meta", "none",
+         "--output-path", str(root / PACKAGE)],
+        cwd=root, env=env, capture_output=True, text=True, timeout=300,
+    )
+    output = run.stdout + run.stderr
+    assert run.returncode == 0, output
+    warnings = [line.strip() for line in output.splitlines()
+                if line.startswith(("Unsupported", "Invalid", "Missing", "Could not"))]
+    assert all(w in ACCEPTED_WARNINGS for w in warnings), output
+    sys.path.insert(0, str(root))
+    try:
+        yield importlib.import_module(PACKAGE)
+    finally:
+        sys.path.remove(str(root))
+        for name in [m for m in sys.modules if m == PACKAGE or m.startswith(PACKAGE + ".")]:
+            del sys.modules[name]
+
+
+def _api(name: str):
+    return importlib.import_module(f"{PACKAGE}.api.{name}")
+
+
+def _models():
+    return importlib.import_module(f"{PACKAGE}.models")
+
+
+@pytest.fixture
+def client(generated, service):
+    # A plain Client: keys are optional, and the spec says so.
+    with generated.Client(base_url=service.base_url, timeout=60,
+                          raise_on_unexpected_status=True) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def stl() -> bytes:
+    return binary_stl(box_triangles((3.0, 2.0, 1.0), subdivisions=2))
+
+
+def _file(generated, data: bytes, name: str = "box.stl"):
+    from_types = importlib.import_module(f"{PACKAGE}.types")
+    return from_types.File(payload=io.BytesIO(data), file_name=name, mime_type="model/stl")
+
+
+def _upload_raw(generated, client, data: bytes):
+    upload_mesh = _api("meshes.upload_mesh")
+    units = _models().UploadMeshUnitsType0("mm")
+    return upload_mesh.sync_detailed(client=client, body=_file(generated, data), units=units)
+
+
+def _wait_finished(client, job_id: str):
+    get_job = _api("jobs.get_job")
+    return wait_until(lambda: get_job.sync(job_id, client=client),
+                      lambda job: job.status.value in ("succeeded", "failed", "cancelled"))
+
+
+@pytest.fixture(scope="module")
+def walk_through(generated, service, stl):
+    """Upload (raw), a job with fixed and forbidden faces and 8 contacts, polled to its end."""
+    models = _models()
+    with generated.Client(base_url=service.base_url, timeout=60,
+                          raise_on_unexpected_status=True) as c:
+        response = _upload_raw(generated, c, stl)
+        mesh = response.parsed
+        assert response.status_code == 201 and isinstance(mesh, models.Mesh), response.content
+        body = models.JobCreate.from_dict({
+            "mesh_id": mesh.id, "contacts": 8, "fixed": [0, {"face": 40}],
+            "forbidden": {"faces": [1, 2, 3]}, "seed": 1, **FAST,
+        })
+        created = _api("jobs.create_job").sync_detailed(client=c, body=body)
+        assert created.status_code == 202, created.content
+        assert isinstance(created.parsed, models.Job)
+        assert created.headers["Location"].endswith(f"/v1/jobs/{created.parsed.id}")
+        job = _wait_finished(c, created.parsed.id)
+    return mesh, job
+
+
+def test_raw_and_multipart_uploads_are_one_mesh(generated, client, stl, walk_through):
+    models = _models()
+    mesh, _ = walk_through
+    again = _upload_raw(generated, client, stl)
+    assert again.status_code == 200 and again.parsed.id == mesh.id
+    assert mesh.units == models.MeshUnitsType0.MM
+    assert mesh.triangles == len(stl[84:]) // 50
+
+    form = models.UploadMeshFilesBody(file=_file(generated, stl),
+                                      units=models.UploadMeshFilesBodyUnits.MM)
+    multipart = _api("meshes.upload_mesh").sync_detailed(client=client, body=form)
+    assert multipart.status_code == 200, multipart.content
+    assert multipart.parsed.id == mesh.id
+
+    fetched = _api("meshes.get_mesh").sync(mesh.id, client=client)
+    assert isinstance(fetched, models.Mesh) and fetched.watertight
+    original = _api("meshes.download_mesh_stl").sync(mesh.id, client=client)
+    assert original.payload.read() == stl
+
+
+def test_job_result_is_typed(walk_through):
+    models = _models()
+    _, job = walk_through
+    assert job.status.value == "succeeded", job.error
+    result = job.result
+    assert isinstance(result, models.FixtureResult)
+    contacts = result.fixture.contacts
+    assert len(contacts) == 8
+    assert [c.face for c in contacts if c.fixed] == [0, 40]
+    assert not {c.face for c in contacts} & {1, 2, 3}
+    assert result.fixture.form_closure and result.fixture.quality > 0
+    assert isinstance(result.stats, models.Stats)
+    assert result.stats.seconds.additional_properties["total"] > 0
+    assert isinstance(result.weakest_twist, models.WeakestTwist)
+    assert result.weakest_twist.kind.value in ("rotation", "translation")
+    assert isinstance(result.mesh, models.MeshSummary) and result.mesh.watertight
+    assert len(result.icr.regions) == 6  # one per movable contact
+
+
+def test_every_download_comes_back_as_bytes_or_text(client, walk_through):
+    _, job = walk_through
+    assert job.status.value == "succeeded", job.error
+    stl_file = _api("jobs.download_contact_mesh_stl").sync(job.id, client=client)
+    data = stl_file.payload.read()
+    candidates = job.result.frame.candidate_count
+    assert len(data) == 84 + 50 * candidates
+
+    ply = _api("jobs.download_contact_mesh_ply").sync(job.id, client=client).payload.read()
+    assert ply.startswith(b"ply\nformat binary_little_endian")
+
+    glb = _api("exports.download_result_glb").sync(job.id, client=client).payload.read()
+    assert glb[:4] == b"glTF"
+    coloured = _api("exports.download_result_ply").sync(job.id, client=client).payload.read()
+    assert coloured.startswith(b"ply\n")
+
+    text = _api("exports.download_regions_csv").sync(job.id, client=client)
+    assert isinstance(text, str)
+    rows = list(csv.reader(io.StringIO(text)))
+    assert rows[0] == ["contact", "candidate", "face", "x", "y", "z"]
+    assert len(rows) - 1 == sum(r.size for r in job.result.icr.regions)
+
+
+def test_cancel_and_list(client, walk_through):
+    models = _models()
+    mesh, job = walk_through
+    body = models.JobCreate.from_dict({"mesh_id": mesh.id, "seed": 2, **LONG})
+    long_job = _api("jobs.create_job").sync(client=client, body=body)
+    cancelled = _api("jobs.cancel_job").sync(long_job.id, client=client)
+    assert isinstance(cancelled, models.Job), cancelled
+    assert cancelled.status.value == "cancelled"
+
+    listed = _api("jobs.list_jobs").sync(client=client, mesh_id=mesh.id)
+    assert isinstance(listed, models.JobList)
+    assert {j.id for j in listed.items} >= {job.id, long_job.id}
+    statuses = {j.id: j.status.value for j in listed.items}
+    assert statuses[long_job.id] == "cancelled" and statuses[job.id] == "succeeded"
+
+    finished = _api("jobs.cancel_job").sync_detailed(job.id, client=client)
+    assert finished.status_code == 409 and isinstance(finished.parsed, models.Problem)
+    assert finished.parsed.type_.endswith("/job-finished")
+    again = _api("jobs.cancel_job").sync_detailed(long_job.id, client=client)
+    assert again.status_code == 200 and again.parsed.status.value == "cancelled"
+
+
+def test_solve_in_one_call(generated, client, stl):
+    models = _models()
+    params = json.dumps({"contacts": 7, "seed": 3, **FAST})
+    body = models.SolveBody(file=_file(generated, stl), params=params,
+                            units=models.SolveBodyUnits.MM)
+    response = _api("solve.solve").sync_detailed(client=client, body=body, wait=60)
+    assert response.status_code in (200, 202), response.content
+    job = response.parsed
+    if response.status_code == 202:
+        job = _wait_finished(client, job.id)
+    assert job.status.value == "succeeded", job.error
+    assert len(job.result.fixture.contacts) == 7
+
+
+def test_problems_are_parsed(client, walk_through):
+    models = _models()
+    mesh, _ = walk_through
+    missing = _api("jobs.get_job").sync_detailed("no-such-job", client=client)
+    assert missing.status_code == 404
+    problem = missing.parsed
+    assert isinstance(problem, models.Problem)
+    assert problem.status == 404 and problem.type_.endswith("/job-not-found")
+    assert "no-such-job" in problem.detail
+
+    bad = models.JobCreate.from_dict({"mesh_id": mesh.id, "fixed": [10**6], **FAST})
+    invalid = _api("jobs.create_job").sync_detailed(client=client, body=bad)
+    assert invalid.status_code == 422
+    assert isinstance(invalid.parsed, models.Problem)
+    errors = invalid.parsed.errors
+    assert errors and all(isinstance(e, models.FieldError) for e in errors)
+    assert errors[0].field == "fixed.0" and errors[0].location == "body"
+
+    not_stl = _upload_raw(None, client, b"this is not an STL file at all" * 10)
+    assert not_stl.status_code == 422
+    assert not_stl.parsed.type_.endswith("/invalid-mesh")
