@@ -17,7 +17,7 @@ from . import __version__
 from .api.deps import Services
 from .api.errors import install_problem_handler, problem_openapi
 from .api.middleware import RequestContextMiddleware
-from .api.routes import events, exports, health, jobs, meshes, solve, view
+from .api.routes import docs, events, exports, health, jobs, meshes, solve, view
 from .core.config import Settings
 
 __all__ = ["create_app"]
@@ -74,6 +74,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         description=DESCRIPTION,
         lifespan=lifespan,
+        # /docs and /redoc come from service.api.routes.docs: local assets, no CDN.
+        docs_url=None,
+        redoc_url=None,
         # FastAPI's native OpenTelemetry hooks look up the global providers on every request;
         # the service exports its own Prometheus /metrics and logs, so they stay off.
         telemetry={"tracing": False, "metrics": False, "logs": False},
@@ -91,7 +94,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_headers=["*"],
             expose_headers=EXPOSED_HEADERS,
         )
-    for module in (meshes, jobs, solve, health, events, exports, view):
+    for module in (meshes, jobs, solve, health, events, exports, view, docs):
         app.include_router(module.router)
 
     def openapi() -> dict:

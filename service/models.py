@@ -327,9 +327,9 @@ class Iterations(BaseModel):
     optimize: list[int] = Field(description="Algorithm 2 swaps, per restart")
     search_restarts: list[int]
     search_alternatives: list[int]
-    kicks: int
-    kicks_improved: int
-    region_refinement_rounds: int
+    kicks: int | None = Field(default=None, description="Iterated-local-search rounds run")
+    kicks_improved: int | None = None
+    region_refinement_rounds: int | None = None
 
 
 class TorqueBox(BaseModel):
@@ -361,11 +361,12 @@ class Stats(BaseModel):
     kicks: int
     seed: int
     candidates_allowed: int = Field(description="Candidates not excluded by forbidden")
-    fixed_snap_distance: list[float] = Field(
-        description="Per fixed contact, the distance it was snapped to the surface")
-    upper_bound: UpperBoundInfo | None
-    coarse_to_fine: bool
-    quality_history: list[float] = Field(description="Best quality after each improvement")
+    fixed_snap_distance: list[float] | None = Field(
+        default=None, description="Per fixed contact, the distance it was snapped to the surface")
+    upper_bound: UpperBoundInfo | None = None
+    coarse_to_fine: bool | None = None
+    quality_history: list[float] | None = Field(
+        default=None, description="Best quality after each improvement")
 
 
 class WeakestTwist(BaseModel):
