@@ -178,15 +178,34 @@ def test_every_face_forbidden_is_refused():
 
 
 def test_metrics_render_prometheus_text():
+    from prometheus_client.parser import text_string_to_metric_families
+
     m = ServiceMetrics()
     m.add_gauge("fixture_queue_depth", "depth", lambda: 4)
+    # Label values and HELP text with the characters the text format must escape.
+    odd = 'a "quoted"\\ value\nwith a newline'
+    m.add_gauge("fixture_jobs", "Jobs by status\n(two lines) \\ here",
+                lambda: {(("status", odd),): 2, (("status", "queued"),): 1})
     m.solve_seconds.observe(0.3, outcome="succeeded")
     m.upload_bytes.inc(100)
     text = m.render()
     assert "# TYPE fixture_solve_seconds histogram" in text
-    assert 'fixture_solve_seconds_bucket{outcome="succeeded",le="0.5"} 1' in text
-    assert 'fixture_solve_seconds_bucket{outcome="succeeded",le="0.25"} 0' in text
-    assert "fixture_upload_bytes_total 100" in text and "fixture_queue_depth 4" in text
+    assert "Jobs by status\n(two lines)" not in text  # escaped, not a raw line break
+    samples = {(s.name, tuple(sorted(s.labels.items()))): s.value
+               for family in text_string_to_metric_families(text) for s in family.samples}
+    assert samples[("fixture_solve_seconds_bucket",
+                    (("le", "0.5"), ("outcome", "succeeded")))] == 1
+    assert samples[("fixture_solve_seconds_bucket",
+                    (("le", "0.25"), ("outcome", "succeeded")))] == 0
+    assert samples[("fixture_upload_bytes_total", ())] == 100
+    assert samples[("fixture_queue_depth", ())] == 4
+    assert samples[("fixture_jobs", (("status", odd),))] == 2
+    assert samples[("fixture_jobs", (("status", "queued"),))] == 1
+    families = {f.name: f for f in text_string_to_metric_families(text)}
+    assert families["fixture_jobs"].documentation == "Jobs by status\n(two lines) \\ here"
+    # The process collector: the service's own memory and CPU.
+    assert samples[("process_resident_memory_bytes", ())] > 0
+    assert ("process_cpu_seconds_total", ()) in samples
 
 
 def test_unexpected_errors_are_500_problems_without_traceback():
