@@ -17,12 +17,14 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     FIXTURE_PORT=8000 \
     FIXTURE_DATA_DIR=/data
 
-# The same install as the README, as root into the image's site-packages.
+# The same install as the README, as root into the image's site-packages, with every
+# dependency pinned by constraints.txt (the lock file: `make constraints` regenerates it) so
+# that two builds of one commit get the same packages.
 WORKDIR /src
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md constraints.txt ./
 COPY fixture_core ./fixture_core
 COPY service ./service
-RUN pip install . && rm -rf /src
+RUN pip install . --constraint constraints.txt && rm -rf /src
 
 # Run as an unprivileged user that owns only the data volume.
 RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin fixture \

@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: serve test lint openapi bench clean
+.PHONY: serve test lint openapi constraints bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,15 @@ lint: $(STAMP)
 
 openapi: $(STAMP)
 	$(BIN)/python -m service.openapi_export openapi/openapi.json
+
+# The Dockerfile's lock file: the runtime dependencies as a clean install resolves them today.
+constraints:
+	rm -rf .venv-lock && $(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install -q --upgrade pip && .venv-lock/bin/python -m pip install -q .
+	{ echo "# The Dockerfile's lock file: every runtime dependency of a clean 'pip install .' on Python 3.11"; \
+	  echo "# (pip freeze). Regenerate with 'make constraints'; tests/test_service_image.py checks it."; \
+	  .venv-lock/bin/python -m pip freeze --exclude fixture-service; } > constraints.txt
+	rm -rf .venv-lock
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_core.py

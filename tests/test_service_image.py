@@ -156,3 +156,30 @@ def test_image_serves_with_keys_and_its_healthcheck_passes(installed, tmp_path):
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+
+
+def test_image_installs_from_the_lock_file():
+    """constraints.txt pins every runtime dependency, within pyproject's ranges."""
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    install = next(run for run in of("RUN") if "pip install ." in run)
+    assert re.search(r"(--constraint|-c)\s+constraints\.txt", install), install
+    assert any("constraints.txt" in shlex.split(rest)[:-1] for rest in of("COPY"))
+    pins = {}
+    for line in (REPO / "constraints.txt").read_text().splitlines():
+        line = line.split("#", 1)[0].strip()
+        if line:
+            req = Requirement(line)
+            (spec,) = req.specifier
+            assert spec.operator == "==", line
+            pins[canonicalize_name(req.name)] = spec.version
+    import tomllib
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    assert project["license"] == "MIT"  # an SPDX expression, not the deprecated table
+    for dep in project["dependencies"]:
+        req = Requirement(dep)
+        name = canonicalize_name(req.name)
+        assert name in pins, f"{name} is not pinned in constraints.txt"
+        assert req.specifier.contains(pins[name]), (name, pins[name], str(req.specifier))
