@@ -187,6 +187,25 @@ def test_every_download_comes_back_as_bytes_or_text(client, walk_through):
     assert len(rows) - 1 == sum(r.size for r in job.result.icr.regions)
 
 
+def test_binary_downloads_honour_accept_octet_stream(service, walk_through):
+    """The spec offers each binary download as its own type and as octet-stream: both are true."""
+    mesh, job = walk_through
+    paths = {f"/v1/meshes/{mesh.id}/stl": "model/stl",
+             f"/v1/jobs/{job.id}/contact-mesh.stl": "model/stl",
+             f"/v1/jobs/{job.id}/contact-mesh.ply": "application/ply",
+             f"/v1/jobs/{job.id}/result.glb": "model/gltf-binary",
+             f"/v1/jobs/{job.id}/result.ply": "application/ply"}
+    with service.client() as c:
+        for path, native in paths.items():
+            plain = c.get(path)
+            octet = c.get(path, headers={"Accept": "application/octet-stream"})
+            both = c.get(path, headers={"Accept": f"{native}, application/octet-stream;q=0.5"})
+            assert plain.headers["content-type"] == native, path
+            assert octet.headers["content-type"] == "application/octet-stream", path
+            assert both.headers["content-type"] == native, path
+            assert plain.content == octet.content == both.content, path
+
+
 def test_cancel_and_list(client, walk_through):
     models = _models()
     mesh, job = walk_through

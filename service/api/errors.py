@@ -174,7 +174,8 @@ def _may_fail_validation(operation: dict) -> bool:
 
 
 #: Binary media types of downloads: each is offered as application/octet-stream too, the
-#: one binary type that code generators know to return as bytes.
+#: one binary type that code generators know to return as bytes (the routes answer with it
+#: when the client's Accept asks for it: service.api.files.binary_media_type).
 OCTET_STREAM = "application/octet-stream"
 
 
@@ -183,7 +184,9 @@ def _offer_octet_stream(responses: dict) -> None:
         if not status.startswith("2"):
             continue
         content = response.get("content", {})
-        if any(body.get("schema", {}).get("format") == "binary" for body in content.values()):
+        if any(body.get("schema", {}).get("format") == "binary"
+               and not media.startswith(("text/", "application/json"))
+               for media, body in content.items()):
             content.setdefault(OCTET_STREAM, {"schema": {"type": "string", "format": "binary"}})
 
 

@@ -21,7 +21,19 @@ from starlette.responses import FileResponse, MalformedRangeHeader, RangeNotSati
 from ..core.problems import ProblemError
 from .errors import problem_response
 
-__all__ = ["HeldFileResponse"]
+__all__ = ["OCTET_STREAM", "HeldFileResponse", "binary_media_type"]
+
+OCTET_STREAM = "application/octet-stream"
+
+
+def binary_media_type(accept: str | None, native: str) -> str:
+    """``application/octet-stream`` when the client asks for it and not for ``native``.
+
+    The spec offers every binary download as both (code generators return bytes only for
+    octet-stream); the bytes are the same, only the announced type differs.
+    """
+    asked = {part.split(";", 1)[0].strip().lower() for part in (accept or "").split(",")}
+    return OCTET_STREAM if OCTET_STREAM in asked and native not in asked else native
 
 class HeldFileResponse(FileResponse):
     """A ``FileResponse`` over a file opened now; ETag, Last-Modified, Range as Starlette's.

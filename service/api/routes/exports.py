@@ -25,7 +25,7 @@ from ...jobs import JobRecord, JobStatus
 from ...store.artefacts import ARTEFACTS, artefact_path
 from ..deps import Services, ServicesDep
 from ..errors import problem_responses
-from ..files import HeldFileResponse
+from ..files import HeldFileResponse, binary_media_type
 
 router = APIRouter(prefix="/v1/jobs", tags=["exports"])
 
@@ -70,8 +70,11 @@ def serve_artefact(request: Request, services: Services, job_id: str, name: str)
     """The artefact ``name`` of a succeeded job as a file response (404 when missing)."""
     succeeded_job(services, job_id)
     path = artefact_path(services.settings.jobs_dir, job_id, name)
-    return _file(request, path, _missing(job_id, name), ARTEFACTS[name].media_type,
-                 f"{job_id}-{name}")
+    media_type = ARTEFACTS[name].media_type
+    if not media_type.startswith(("text/", "application/json")):
+        # Offered as application/octet-stream too (the spec says so for code generators).
+        media_type = binary_media_type(request.headers.get("accept"), media_type)
+    return _file(request, path, _missing(job_id, name), media_type, f"{job_id}-{name}")
 
 
 def download_doc(name: str) -> dict:

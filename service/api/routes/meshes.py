@@ -15,7 +15,7 @@ from ...uploads import ReceivedFile, receive_upload
 from ...validation import check_units
 from ..deps import MeshStoreDep, Services, ServicesDep
 from ..errors import problem_responses
-from ..files import HeldFileResponse
+from ..files import HeldFileResponse, binary_media_type
 from ..views import mesh_body, resource_url
 
 router = APIRouter(prefix="/v1/meshes", tags=["meshes"])
@@ -143,14 +143,16 @@ async def get_mesh(mesh_id: str, store: MeshStoreDep) -> JSONResponse:
     responses={200: {"content": {"model/stl": _BINARY}, "description": "The uploaded bytes"},
                **problem_responses("mesh-not-found")},
 )
-def download_mesh(mesh_id: str, store: MeshStoreDep) -> FileResponse:
+def download_mesh(mesh_id: str, request: Request, store: MeshStoreDep) -> FileResponse:
     """The original file, byte for byte."""
     mesh = store.require(mesh_id)
     # Held open from here on: a DELETE racing this download cannot cut it or make it a 500.
     return HeldFileResponse(store.blob_path(mesh.id),
                             ProblemError("mesh-not-found", f"no mesh with id {mesh_id!r}",
                                          mesh_id=mesh_id),
-                            media_type="model/stl", filename=mesh.filename or f"{mesh.id}.stl")
+                            media_type=binary_media_type(request.headers.get("accept"),
+                                                         "model/stl"),
+                            filename=mesh.filename or f"{mesh.id}.stl")
 
 
 @router.delete(
