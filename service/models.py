@@ -28,8 +28,8 @@ from .jobs import JobStatus
 
 __all__ = [
     "Cone", "FixedFace", "FixedPoint", "Forbidden", "Health", "Job", "JobCreate", "JobList",
-    "JobSettings", "JobSummary", "Mesh", "Problem", "Progress", "Readiness", "Sphere", "Box",
-    "Units", "error_location",
+    "JobSettings", "JobSummary", "Mesh", "Problem", "ProblemType", "Progress", "Readiness",
+    "Sphere", "Box", "Units", "error_location",
 ]
 
 #: Every range below is read from fixture_core.params, the one place a parameter's limits
@@ -270,6 +270,15 @@ class Problem(BaseModel):
     request_id: str | None = Field(default=None, description="X-Request-ID of the request")
     errors: list[FieldError] | None = Field(
         default=None, description="The invalid fields (validation-error problems)")
+
+
+class ProblemType(BaseModel):
+    """Documentation of one problem ``type`` (``GET /problems/{code}``)."""
+
+    type: str = Field(description="The URI that problem bodies carry as their type")
+    title: str
+    status: int = Field(description="The HTTP status of problems of this type")
+    description: str
 
 
 class Contact(BaseModel):

@@ -263,3 +263,8 @@ def test_problems_are_parsed(client, walk_through):
     not_stl = _upload_raw(None, client, b"this is not an STL file at all" * 10)
     assert not_stl.status_code == 422
     assert not_stl.parsed.type_.endswith("/invalid-mesh")
+
+    # The problem's type URI documents itself.
+    kind = _api("operations.get_problem_type").sync("job-not-found", client=client)
+    assert isinstance(kind, models.ProblemType)
+    assert kind.type_ == problem.type_ and kind.status == 404 and kind.description

@@ -7,7 +7,7 @@ from fastapi.responses import JSONResponse, PlainTextResponse
 
 from ...core.problems import PROBLEM_TYPES, ProblemError, problem_body, problem_uri
 from ...jobs import JobStatus
-from ...models import Health, Readiness
+from ...models import Health, ProblemType, Readiness
 from ..deps import ServicesDep
 from ..errors import PROBLEM_JSON, problem_responses
 
@@ -76,6 +76,7 @@ def metrics(services: ServicesDep) -> PlainTextResponse:
     "/problems/{code}",
     operation_id="getProblemType",
     name="getProblemType",
+    response_model=ProblemType,
     responses=problem_responses("not-found"),
 )
 def problem_type(code: str) -> dict:
