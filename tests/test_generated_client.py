@@ -22,7 +22,7 @@ import pytest
 
 from tests.service_support.api import FAST, LONG, wait_until
 from tests.service_support.fixtures import service_fixture
-from tests.service_support.server import REPO
+from tests.service_support.server import REPO, ServiceProcess
 from tests.service_support.stl import binary_stl, box_triangles
 
 SPEC_PATH = REPO / "openapi" / "openapi.json"
@@ -268,3 +268,23 @@ def test_problems_are_parsed(client, walk_through):
     kind = _api("operations.get_problem_type").sync("job-not-found", client=client)
     assert isinstance(kind, models.ProblemType)
     assert kind.type_ == problem.type_ and kind.status == 404 and kind.description
+
+
+def test_keys_go_through_the_generated_authenticated_client(generated, tmp_path, stl):
+    """With keys configured, the same functions take an AuthenticatedClient (bearer token)."""
+    key = "generated-client-key-0123"
+    proc = ServiceProcess(tmp_path / "data", workers=1, api_keys=key).start()
+    try:
+        models = _models()
+        with generated.Client(base_url=proc.base_url, timeout=60,
+                              raise_on_unexpected_status=True) as anonymous:
+            refused = _upload_raw(generated, anonymous, stl)
+            assert refused.status_code == 401 and isinstance(refused.parsed, models.Problem)
+        with generated.AuthenticatedClient(base_url=proc.base_url, token=key, timeout=60,
+                                           raise_on_unexpected_status=True) as keyed:
+            stored = _upload_raw(generated, keyed, stl)
+            assert stored.status_code == 201 and isinstance(stored.parsed, models.Mesh)
+            listed = _api("jobs.list_jobs").sync(client=keyed)
+            assert isinstance(listed, models.JobList) and listed.items == []
+    finally:
+        proc.stop()
