@@ -211,6 +211,10 @@ def problem_openapi(spec: dict) -> dict:
         keyed = path.startswith("/v1/") or path == "/metrics"
         for method, operation in path_item.items():
             responses = operation.setdefault("responses", {})
+            if "requestBody" not in operation and not _may_fail_validation(operation):
+                # FastAPI adds a 422 to every route with parameters; plain string path
+                # parameters cannot fail.
+                responses.pop("422", None)
             if not keyed:
                 # Never behind a key: an empty requirement overrides the document's.
                 operation["security"] = []
@@ -226,10 +230,6 @@ def problem_openapi(spec: dict) -> dict:
                 added["400"] = "Bad request (the body could not be read)"
                 added["413"] = "Payload too large"
                 added["422"] = "Validation error"
-            elif not _may_fail_validation(operation):
-                # FastAPI adds a 422 to every route with parameters; plain string path
-                # parameters cannot fail.
-                responses.pop("422", None)
             for status, description in added.items():
                 entry = responses.setdefault(status, {"description": description})
                 entry["content"] = {PROBLEM_JSON: {"schema": {"$ref": _PROBLEM_REF}}}
