@@ -78,3 +78,34 @@ def test_job_body_schema_names_the_issue_fields():
         "finished_at", "attempts", "error", "result", "result_bytes", "result_url"}
     assert schemas["JobStatus"]["enum"] == ["queued", "running", "succeeded", "failed",
                                             "cancelled"]
+
+
+def test_spec_is_written_for_code_generators():
+    """Issue 14: what openapi-python-client (and other generators) need from the document."""
+    spec = json.loads(openapi_text())
+    paths = spec["paths"]
+    upload = paths["/v1/meshes"]["post"]["requestBody"]["content"]
+    assert sorted(upload) == ["application/octet-stream", "model/stl", "multipart/form-data"]
+    # Keys are optional: the empty requirement, at the top level only.
+    assert spec["security"] == [{}, {"bearerAuth": []}, {"apiKeyHeader": []}]
+    for path, item in paths.items():
+        for method, op in item.items():
+            # Operations never require a key themselves (an empty list: never behind one).
+            assert op.get("security", []) == [], (method, path)
+            assert op["summary"] != op["operationId"].title(), (method, path, op["summary"])
+            for status, response in op["responses"].items():
+                for media, body in response.get("content", {}).items():
+                    binary = body["schema"].get("format") == "binary"
+                    if media.startswith("text/"):
+                        assert not binary, (method, path, status, media)
+                    if binary and status.startswith("2") and media != "application/json":
+                        assert "application/octet-stream" in response["content"], (path, status)
+    cancel = paths["/v1/jobs/{job_id}:cancel"]["post"]["responses"]
+    assert not {"400", "413", "422"} & set(cancel)
+    schemas = spec["components"]["schemas"]
+    for part, name in (("stats", "Stats"), ("weakest_twist", "WeakestTwist"),
+                       ("mesh", "MeshSummary")):
+        assert schemas["FixtureResult"]["properties"][part] == {
+            "$ref": f"#/components/schemas/{name}"}
+    assert schemas["Problem"]["properties"]["errors"]["anyOf"][0]["items"] == {
+        "$ref": "#/components/schemas/FieldError"}
