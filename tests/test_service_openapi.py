@@ -34,7 +34,6 @@ OPERATIONS = {
     ("get", "/v1/jobs/{job_id}/regions.csv"): "downloadRegionsCsv",
     # issue 11: every download is a worker's file; large results by URL
     ("get", "/v1/jobs/{job_id}/result"): "getJobResult",
-    ("delete", "/v1/jobs/{job_id}"): "deleteJob",
     ("get", "/v1/jobs/{job_id}/source-faces.csv"): "downloadSourceFacesCsv",
     # issue 11: a tenant frees space (also on a full disk)
     ("delete", "/v1/jobs/{job_id}"): "deleteJob",
