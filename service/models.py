@@ -277,7 +277,9 @@ class ProblemType(BaseModel):
 
     type: str = Field(description="The URI that problem bodies carry as their type")
     title: str
-    status: int = Field(description="The HTTP status of problems of this type")
+    status: int | None = Field(
+        description="The HTTP status of problems of this type; null for those that only "
+                    "appear inside a job's error (e.g. worker-crashed)")
     description: str
 
 
