@@ -17,7 +17,7 @@ from . import __version__
 from .api.deps import Services
 from .api.errors import install_problem_handler, problem_openapi
 from .api.middleware import RequestContextMiddleware
-from .api.routes import events, exports, health, jobs, meshes, solve, view
+from .api.routes import docs, events, exports, health, jobs, meshes, solve, view
 from .core.config import Settings
 
 __all__ = ["create_app"]
@@ -32,6 +32,23 @@ Upload an STL (`POST /v1/meshes`), submit a job (`POST /v1/jobs`), poll it
 
 #: Headers a browser client must be able to read from cross-origin responses.
 EXPOSED_HEADERS = ["Location", "Retry-After", "Link", "Idempotent-Replayed", "X-Request-ID"]
+
+
+def summaries_from_descriptions(spec: dict) -> dict:
+    """Give every operation FastAPI titled from its name the first paragraph of its docstring.
+
+    FastAPI would title-case the route name ("Createjob"), which is what generated clients
+    and the docs page show.
+    """
+    for path_item in spec.get("paths", {}).values():
+        for operation in path_item.values():
+            name = operation.get("operationId", "")
+            generated = name.replace("_", " ").title()
+            text = operation.get("description", "").strip()
+            if operation.get("summary") == generated and text:
+                first = text.split("\n\n")[0]
+                operation["summary"] = " ".join(first.split()).rstrip(".").replace("``", "`")
+    return spec
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -57,6 +74,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=__version__,
         description=DESCRIPTION,
         lifespan=lifespan,
+        # /docs and /redoc come from service.api.routes.docs: local assets, no CDN.
+        docs_url=None,
+        redoc_url=None,
         # FastAPI's native OpenTelemetry hooks look up the global providers on every request;
         # the service exports its own Prometheus /metrics and logs, so they stay off.
         telemetry={"tracing": False, "metrics": False, "logs": False},
@@ -74,12 +94,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_headers=["*"],
             expose_headers=EXPOSED_HEADERS,
         )
-    for module in (meshes, jobs, solve, health, events, exports, view):
+    for module in (meshes, jobs, solve, health, events, exports, view, docs):
         app.include_router(module.router)
 
     def openapi() -> dict:
         if app.openapi_schema is None:
-            app.openapi_schema = problem_openapi(FastAPI.openapi(app))
+            app.openapi_schema = problem_openapi(summaries_from_descriptions(FastAPI.openapi(app)))
         return app.openapi_schema
 
     app.openapi = openapi
