@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: serve test lint openapi constraints bench clean
+.PHONY: serve test test-fast system-deps lint openapi constraints bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -15,18 +15,38 @@ $(STAMP): pyproject.toml
 serve: $(STAMP)
 	$(BIN)/python -m service
 
-test: $(STAMP)
-	@# Browser tests need Debian's chromium; install it where we may (root with apt-get, as
-	@# in CI). Elsewhere they skip and say why. Never `playwright install` (it downloads).
-	-@command -v chromium >/dev/null || ! command -v apt-get >/dev/null || [ "$$(id -u)" != 0 ] \
-		|| (apt-get update -qq && apt-get install -y -qq chromium) \
-		|| echo "chromium could not be installed: the browser tests will skip"
-	@# The scale-out tests start a real PostgreSQL from Debian's package; same policy.
-	-@ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || ! command -v apt-get >/dev/null \
-		|| [ "$$(id -u)" != 0 ] || (apt-get update -qq && apt-get install -y -qq postgresql) \
-		|| echo "postgresql could not be installed: the scale-out tests will skip"
+# The system tests need Debian's chromium (browser tests; never `playwright install`, it
+# downloads) and postgresql (scale-out tests). Installed with apt-get where we may (root).
+# Under CI=true a failed install fails the run, and so would the tests' skips
+# (tests/ci_skips.py); elsewhere a missing package is reported and its tests skip.
+
+system-deps:
+	@missing=""; command -v chromium >/dev/null || missing=" chromium"; \
+	ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || missing="$$missing postgresql"; \
+	if [ -z "$$missing" ]; then exit 0; fi; \
+	case "$$CI" in true|TRUE|True|1|yes) ci=1 ;; *) ci= ;; esac; \
+	if command -v apt-get >/dev/null && [ "$$(id -u)" = 0 ]; then \
+		echo "installing$$missing (apt-get)"; \
+		if (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing); then exit 0; fi; \
+	fi; \
+	if [ -n "$$ci" ]; then \
+		echo "CI=true, and$$missing could not be installed (needs root and apt-get)" >&2; \
+		exit 1; \
+	fi; \
+	echo "not installed:$$missing (needs root and apt-get): their tests will skip"
+
+# Everything, as CI runs it: lint, then the whole suite on 2 pytest-xdist workers. Each test
+# file runs on one worker (--dist loadfile): its module-scoped servers start once, and the
+# scale-out tests keep their order.
+test: $(STAMP) system-deps
 	$(BIN)/ruff check fixture_core service tests bench
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadfile
+
+# The edit loop: core and unit tests only, no service process, browser, database or cluster.
+FAST_MARKERS := not server and not browser and not postgres and not dask and not slow
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -n 2 -q -m "$(FAST_MARKERS)"
 
 lint: $(STAMP)
 	$(BIN)/ruff check fixture_core service tests bench

@@ -382,6 +382,21 @@ class JobQueue:
         """The status of each job (for an executor to notice cancels made elsewhere)."""
         return {k: JobStatus(v) for k, v in self._column_of(job_ids, "status").items()}
 
+    def held(self, attempts: list[tuple[str, int]]) -> dict[str, JobStatus | None]:
+        """For each ``(job_id, attempt)``: the job's status while that attempt is its latest.
+
+        ``None`` when the job moved on to a later attempt (its lease ran out and the job
+        was re-queued, perhaps claimed again elsewhere): the attempt was taken over.
+        """
+        if not attempts:
+            return {}
+        rows = self.db.connect().execute(
+            f"SELECT id, status, attempts FROM jobs WHERE id IN ({','.join('?' * len(attempts))})",
+            tuple(job_id for job_id, _ in attempts))
+        latest = {r["id"]: (JobStatus(r["status"]), r["attempts"]) for r in rows}
+        return {job_id: latest[job_id][0] if latest[job_id][1] == attempt else None
+                for job_id, attempt in attempts if job_id in latest}
+
     def _column_of(self, job_ids: list[str], column: str) -> dict:
         """``{id: column}`` for those of ``job_ids`` that exist (any tenant's: executor use)."""
         if not job_ids:

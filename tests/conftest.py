@@ -1,7 +1,17 @@
-"""Shared fixtures: generated parts (always available) and the shared real meshes (optional)."""
+"""Shared fixtures: generated parts (always available) and the shared real meshes (optional).
+
+Also the session-wide rules of the suite:
+
+- the machine-speed factor: measured once at start (:mod:`tests.service_support.timing`),
+  shown in the header, passed to pytest-xdist workers and subprocesses through the
+  environment; wait bounds are stretched by it;
+- under ``CI=true`` a skip fails the run unless ``tests/skip_allowlist.txt`` lists it
+  (:mod:`tests.ci_skips`, whose hooks are imported here).
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -10,9 +20,38 @@ import trimesh
 
 import fixture_core as fc
 from fixture_core.shapes import paper_box
+from tests.ci_skips import (  # noqa: F401  (hooks: pytest finds them by name here)
+    ci_enabled,
+    pytest_collectreport,
+    pytest_runtest_makereport,
+    pytest_sessionfinish,
+    pytest_terminal_summary,
+)
+from tests.service_support import timing
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_MESHES = REPO.parent / "shared" / "meshes"
+
+
+def pytest_configure(config):
+    # Measured once, in the controller: pytest-xdist workers start later and inherit it.
+    if timing.ENV not in os.environ:
+        os.environ[timing.ENV] = str(timing.measure_speed_factor())
+
+
+def pytest_collection_modifyitems(config, items):
+    # Tests written with the old "e2e" marker are system tests all the same.
+    for item in items:
+        if item.get_closest_marker("e2e") and not item.get_closest_marker("server"):
+            item.add_marker(pytest.mark.server)
+
+
+def pytest_report_header(config):
+    lines = [f"machine speed factor {timing.speed_factor()} (wait bounds are scaled by it; "
+             f"{timing.ENV} to set it)"]
+    if ci_enabled():
+        lines.append("CI=true: a skip fails the run unless tests/skip_allowlist.txt lists it")
+    return lines
 
 
 def shared_mesh_paths():

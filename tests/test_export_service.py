@@ -17,7 +17,7 @@ from tests.service_support.fixtures import client_fixture, service_fixture
 from tests.service_support.stl import binary_stl, box_triangles
 from tests.test_export import glb_face_colors
 
-pytestmark = pytest.mark.e2e
+pytestmark = pytest.mark.server
 
 service = service_fixture()
 client = client_fixture()

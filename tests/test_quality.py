@@ -72,11 +72,17 @@ def _fixture_quality(tri, idx):
     return fc.quality(W[idx])[0]
 
 
-GRID = grid_box((3, 2, 1), (4, 3, 2))
-GRID_FIXTURE = np.array(
-    [c["candidate"] for c in fc.solve(GRID, max_edge=np.inf, restarts=2, upper_bound=False)
-     .to_dict()["fixture"]["contacts"]]
-)
+@pytest.fixture(scope="module")
+def grid_fixture():
+    """A grid box, the candidates of a fixture solved on it, and that fixture's quality.
+
+    A fixture, not module-level code: solving at import time would run at collection,
+    for every run that collects this file (make test-fast, -k, --collect-only).
+    """
+    grid = grid_box((3, 2, 1), (4, 3, 2))
+    result = fc.solve(grid, max_edge=np.inf, restarts=2, upper_bound=False)
+    idx = np.array([c["candidate"] for c in result.to_dict()["fixture"]["contacts"]])
+    return grid, idx, _fixture_quality(grid, idx)
 
 
 @settings(max_examples=25, deadline=None)
@@ -85,9 +91,9 @@ GRID_FIXTURE = np.array(
     shift=st.tuples(*[st.floats(-100, 100)] * 3),
     scale=st.floats(1e-3, 1e3),
 )
-def test_quality_invariant_under_rigid_motion_and_scaling(angles, shift, scale):
-    q0 = _fixture_quality(GRID, GRID_FIXTURE)
+def test_quality_invariant_under_rigid_motion_and_scaling(grid_fixture, angles, shift, scale):
+    grid, idx, q0 = grid_fixture
     T = trimesh.transformations.euler_matrix(*angles)
-    moved = (GRID @ T[:3, :3].T + np.asarray(shift)) * scale
+    moved = (grid @ T[:3, :3].T + np.asarray(shift)) * scale
     assert q0 > 0.05
-    assert _fixture_quality(moved, GRID_FIXTURE) == pytest.approx(q0, rel=1e-6)
+    assert _fixture_quality(moved, idx) == pytest.approx(q0, rel=1e-6)

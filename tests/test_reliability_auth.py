@@ -23,7 +23,7 @@ from tests.service_support.hostile import BOX_STL, PROBLEM_JSON
 from tests.service_support.server import REPO, ServiceProcess
 from tests.service_support.stl import binary_stl, box_triangles
 
-pytestmark = pytest.mark.e2e
+pytestmark = pytest.mark.server
 
 ALPHA, BETA = "alpha-4c1f0e9d-key", "beta-77a2b6c1-key"
 A = {"Authorization": f"Bearer {ALPHA}"}

@@ -34,8 +34,9 @@ from tests.service_support.api import (
 from tests.service_support.fixtures import server_factory_fixture
 from tests.service_support.hostile import BOX_STL, PROBLEM_JSON, half_upload_then_hang_up
 from tests.service_support.stl import binary_stl, box_triangles
+from tests.service_support.timing import scaled
 
-pytestmark = pytest.mark.e2e
+pytestmark = pytest.mark.server
 
 
 
@@ -307,8 +308,10 @@ def test_concurrent_writers_lose_no_update(server):
         refusals = [0]
 
         def one(n: int) -> str:
+            deadline = time.monotonic() + scaled(120)  # retries while the lock is grabbed
             with svc.client() as own:
                 while True:
+                    assert time.monotonic() < deadline, f"order-{n}: still 503 after retries"
                     r = own.post("/v1/jobs", json={"mesh_id": mesh_id, **FAST, "seed": n},
                                  headers={"Idempotency-Key": f"order-{n}"})
                     if r.status_code == 202:

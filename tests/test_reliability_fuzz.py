@@ -27,7 +27,7 @@ from service.uploads import RAW_STL_TYPES
 from tests.service_support.server import REPO, ServiceProcess
 from tests.service_support.stl import ascii_stl, binary_stl, box_triangles
 
-pytestmark = pytest.mark.e2e
+pytestmark = pytest.mark.server
 
 FUZZ_EXAMPLES = int(os.environ.get("FUZZ_EXAMPLES", "300"))
 KEY = "fuzz-key-0123456789"

@@ -35,7 +35,7 @@ from tests.service_support.hostile import (
 )
 from tests.service_support.stl import binary_stl, box_triangles
 
-pytestmark = pytest.mark.e2e
+pytestmark = pytest.mark.server
 
 UPLOAD_LIMIT = 12 * 1024 * 1024  # room for the 10^6-line ASCII files, small enough to send
 MAX_TRIANGLES = 200

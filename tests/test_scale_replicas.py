@@ -26,8 +26,9 @@ from tests.service_support.api import TERMINAL, get_job, submit, upload_id, wait
 from tests.service_support.cluster import DaskCluster, PostgresServer, postgres_unavailable
 from tests.service_support.server import ServiceProcess, pid_gone
 from tests.service_support.stl import binary_stl
+from tests.service_support.timing import scaled
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.server, pytest.mark.postgres, pytest.mark.dask]
 
 SMALL = {"target_candidates": 1000, "restarts": 1, "upper_bound": False}
 #: Runs for minutes unless stopped: for cancel.
@@ -272,12 +273,19 @@ def test_local_pools_share_one_postgres_store(local_replicas):
             assert job["status"] == "succeeded" and job["attempts"] == 1, job
 
 
+#: A short lease, so that a replica killed outright is taken over within seconds. Long
+#: enough for a busy machine: a live replica renews every lease_s / 3 seconds, and between
+#: a claim and its first renewal it only starts a process (its forkserver is started before
+#: it claims anything). Stretched by the measured machine-speed factor.
+SHORT_LEASE_S = round(scaled(3.0), 1)
+
+
 @pytest.fixture(scope="module")
 def short_lease_replicas(postgres, tmp_path_factory):
-    """Two local-pool replicas on one PostgreSQL store, with a 3 s lease checked every second."""
+    """Two local-pool replicas on one PostgreSQL store, with a short lease checked each second."""
     url = postgres.create_database("short_lease")
     shared = tmp_path_factory.mktemp("shared-lease") / "data"
-    yield from replica_pair(url, shared, lease_s=3, housekeeping_s=1)
+    yield from replica_pair(url, shared, lease_s=SHORT_LEASE_S, housekeeping_s=1)
 
 
 def test_a_replica_killed_outright_loses_its_job_to_the_other(short_lease_replicas):
@@ -326,6 +334,7 @@ def test_postgres_going_away_is_a_503_and_the_service_recovers(short_lease_repli
         mesh = upload_id(ca, binary_stl(paper_box(1000)))
         job_id = submit(ca, mesh, **MEDIUM)["id"]
         wait_until(lambda: get_job(ca, job_id), lambda j: j["status"] == "running", 60)
+        logged = [len(p.log_text()) for p in (a, b)]
         postgres.pause()
         try:
             for c in (ca, cb):
@@ -337,7 +346,9 @@ def test_postgres_going_away_is_a_503_and_the_service_recovers(short_lease_repli
                 assert int(response.headers["retry-after"]) > 0
                 assert c.get("/healthz").status_code == 200
                 assert c.get("/readyz").status_code == 503
-            time.sleep(2)  # the executors' loops meet the outage too
+            # The executors' loops meet the outage too (each says so once in its log).
+            wait_until(lambda: [p.log_text()[n:] for p, n in zip((a, b), logged, strict=True)],
+                       lambda logs: all("the job store is unavailable" in t for t in logs), 30)
         finally:
             postgres.resume()
         for c in (ca, cb):
@@ -392,10 +403,10 @@ def test_a_result_that_arrives_while_postgres_is_down_is_written_when_it_is_back
 
 @pytest.fixture(scope="module")
 def dask_short_lease_replicas(postgres, dask_cluster, tmp_path_factory):
-    """Two Dask-executor replicas on one PostgreSQL store, with a 3 s lease."""
+    """Two Dask-executor replicas on one PostgreSQL store, with a short lease."""
     url = postgres.create_database("dask_short_lease")
     shared = tmp_path_factory.mktemp("shared-dask-lease") / "data"
-    yield from replica_pair(url, shared, executor=dask_cluster.address, lease_s=3,
+    yield from replica_pair(url, shared, executor=dask_cluster.address, lease_s=SHORT_LEASE_S,
                             housekeeping_s=1)
 
 

@@ -18,13 +18,16 @@ import shlex
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
 import pytest
 
+from .service_support.api import wait_until
 from .service_support.server import REPO, free_port
+
+#: It pip-installs the package and starts the installed service: a system test.
+pytestmark = pytest.mark.server
 
 DOCKERFILE = REPO / "Dockerfile"
 
@@ -127,16 +130,15 @@ def test_image_serves_with_keys_and_its_healthcheck_passes(installed, tmp_path):
     proc, port = start(installed, tmp_path, FIXTURE_API_KEYS="change-me")
     try:
         base = f"http://127.0.0.1:{port}"
-        deadline = time.monotonic() + 90
-        while True:
+
+        def healthy() -> bool:
             assert proc.poll() is None, proc.stdout.read()
             try:
-                if httpx.get(base + "/healthz", timeout=2).status_code == 200:
-                    break
+                return httpx.get(base + "/healthz", timeout=2).status_code == 200
             except httpx.TransportError:
-                pass
-            assert time.monotonic() < deadline, "the installed service did not come up"
-            time.sleep(0.2)
+                return False
+
+        wait_until(healthy, bool, timeout=90, interval=0.2)  # the installed service came up
         # The HEALTHCHECK command exactly as the image runs it (exec form).
         check = json.loads(re.sub(r"^.*?CMD\s+", "", of("HEALTHCHECK")[0]))
         assert check[0] == "python"

@@ -15,7 +15,7 @@ from tests.service_support.checks import check_result
 from tests.service_support.fixtures import client_fixture, service_fixture
 from tests.service_support.stl import binary_stl, box_triangles, paper_box_stl, shared_mesh_params
 
-pytestmark = pytest.mark.e2e
+pytestmark = pytest.mark.server
 
 service = service_fixture()
 client = client_fixture()

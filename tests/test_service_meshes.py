@@ -18,7 +18,7 @@ from tests.service_support.stl import (
     shared_mesh_params,
 )
 
-pytestmark = pytest.mark.e2e
+pytestmark = pytest.mark.server
 
 service = service_fixture()
 client = client_fixture()

@@ -30,7 +30,7 @@ from tests.service_support.fixtures import server_factory_fixture
 from tests.service_support.server import pid_gone
 from tests.service_support.stl import binary_stl, box_triangles, paper_box_stl
 
-pytestmark = pytest.mark.e2e
+pytestmark = pytest.mark.server
 
 BOX = binary_stl(box_triangles((3.0, 2.0, 1.0), 1))
 

@@ -20,8 +20,9 @@ import pytest
 
 from tests.service_support.server import REPO
 from tests.service_support.stl import SHARED_MESHES, binary_stl
+from tests.service_support.timing import scaled
 
-pytestmark = pytest.mark.e2e
+pytestmark = [pytest.mark.server, pytest.mark.browser]
 
 CHROMIUM = Path(os.environ.get("FIXTURE_TEST_CHROMIUM", "/usr/bin/chromium"))
 ARTIFACTS = REPO / "tests" / "artifacts"
@@ -44,10 +45,11 @@ except ImportError:  # pragma: no cover - the test extra installs it
 if sync_playwright is None:
     pytest.skip("the playwright package is not installed (pip install -e '.[test]')",
                 allow_module_level=True)
-if not CHROMIUM.is_file():
-    pytest.skip(f"no chromium at {CHROMIUM}: `make test` installs Debian's chromium when run "
-                "as root with apt-get; otherwise `apt-get install chromium`",
-                allow_module_level=True)
+# A skip per test, not of the module: under CI=true each one then fails and says why.
+pytestmark.append(pytest.mark.skipif(
+    not CHROMIUM.is_file(),
+    reason=f"no chromium at {CHROMIUM}: `make test` installs Debian's chromium when run "
+           "as root with apt-get; otherwise `apt-get install chromium`"))
 
 from PIL import Image  # noqa: E402  (after the skips: pillow comes with the test extra too)
 
@@ -105,7 +107,7 @@ class Page:
     def wait(self, expression: str, timeout_s: float = 120.0):
         """Poll a JS expression (page.evaluate is not subject to the page's CSP, unlike
         wait_for_function, which would need 'unsafe-eval')."""
-        deadline = time.monotonic() + timeout_s
+        deadline = time.monotonic() + scaled(timeout_s)
         while True:
             crashed = [e for e in self.errors if e.startswith("page error")]
             assert not crashed, f"the page's script failed: {crashed}"

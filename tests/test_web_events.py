@@ -10,8 +10,9 @@ import pytest
 from tests.service_support.api import FAST, LONG, submit, upload_id, wait_job
 from tests.service_support.fixtures import client_fixture, service_fixture
 from tests.service_support.stl import binary_stl, box_triangles, paper_box_stl
+from tests.service_support.timing import scaled
 
-pytestmark = pytest.mark.e2e
+pytestmark = pytest.mark.server
 
 service = service_fixture()
 client = client_fixture()
@@ -22,7 +23,7 @@ PROGRESS_KEYS = {"phase", "iteration", "best_quality", "updated_at", "worker_pid
 def read_events(client, job_id: str, limit_s: float = 120.0) -> tuple[list[tuple[str, dict]], list[str]]:
     """Every ``(event, data)`` of the stream until the server closes it, and its comments."""
     events, comments = [], []
-    deadline = time.monotonic() + limit_s
+    deadline = time.monotonic() + scaled(limit_s)
     with client.stream("GET", f"/v1/jobs/{job_id}/events",
                        headers={"Accept": "text/event-stream"}) as response:
         assert response.status_code == 200, response.read()
@@ -55,7 +56,10 @@ def test_stream_reports_progress_and_ends_with_the_final_status(client):
         assert set(p) == PROGRESS_KEYS
         assert p["phase"] in {"load", "contact_set", "feasibility", "search", "optimize",
                               "regions", "upper_bound", "artefacts"}
-    assert len({(p["phase"], p["iteration"], p["best_quality"]) for p in progress}) == len(progress)
+    # The stream sends progress "whenever it changes": no event repeats the one before it.
+    # (A state may come back later, e.g. a phase seen again in the next restart.)
+    keys = [(p["phase"], p["iteration"], p["best_quality"]) for p in progress]
+    assert all(a != b for a, b in zip(keys, keys[1:], strict=False)), keys
     statuses = [d["status"] for n, d in events if n == "status"]
     assert statuses[-1] == "succeeded" and set(statuses) <= {"queued", "running", "succeeded"}
     end = events[-1][1]
@@ -70,7 +74,8 @@ def test_a_finished_job_streams_its_end_at_once(client):
     job = wait_job(client, submit(client, mesh_id, **FAST)["id"])
     started = time.monotonic()
     events, _ = read_events(client, job["id"], limit_s=10)
-    assert time.monotonic() - started < 5
+    # At once: not after the stream's poll or keep-alive period (5 s on a quiet machine).
+    assert time.monotonic() - started < scaled(5)
     assert [n for n, _ in events] == ["status", "progress", "end"]
     assert events[-1][1]["status"] == "succeeded"
     assert events[1][1] == job["progress"]

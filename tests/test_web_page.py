@@ -6,7 +6,7 @@ import pytest
 
 from tests.service_support.fixtures import client_fixture, service_fixture
 
-pytestmark = pytest.mark.e2e
+pytestmark = pytest.mark.server
 
 service = service_fixture(workers=1)
 client = client_fixture()

@@ -124,15 +124,39 @@ class LocalExecutor(Executor):
         except (BlockingIOError, OSError):
             pass  # the pipe is full or closed: the loop is awake or gone anyway
 
+    def _loop(self) -> None:
+        self._warm_up()
+        super()._loop()
+
+    def _warm_up(self) -> None:
+        """Start the forkserver (it imports :mod:`service.worker`) before claiming a job.
+
+        The first process started from a forkserver context waits until the server has
+        imported numpy, scipy and trimesh: seconds on a busy machine (4.3 s measured with
+        both cores loaded). Paid during a launch, that ran past a short lease before the
+        first renewal, so another replica took over a job that was starting fine.
+        """
+        if self.settings.start_method != "forkserver":
+            return
+        try:
+            process = self._ctx.Process(target=os.getpid, name="fixture-warm-up", daemon=True)
+            process.start()
+            process.join(60.0)
+        except Exception:
+            log.exception("could not start the worker forkserver in advance")
+
     def _step(self) -> None:
         if self.settings.uses_postgres and time.monotonic() >= self._next_status_check:
-            # Replicas share the store: a cancel may have reached another replica.
+            # Replicas share the store: a cancel may have reached another replica, and an
+            # attempt whose lease ran out (this loop stalled) may have been taken over.
             self._next_status_check = time.monotonic() + 1.0
-            cancelled = [job_id for job_id, status in
-                         self.queue.statuses(list(self._running)).items()
-                         if status is JobStatus.cancelled]
+            held = self.queue.held([(a.job.id, a.job.attempt) for a in self._running.values()])
             with self._lock:
-                self._cancels.update(cancelled)
+                self._cancels.update(job_id for job_id, status in held.items()
+                                     if status is JobStatus.cancelled)
+            for job_id, status in held.items():
+                if status is None or status is JobStatus.queued:
+                    self._drop_taken_over(self._running[job_id])
         self._apply_cancels()
         self._fill()
         waitables: list = [self._wake_r]
@@ -182,6 +206,9 @@ class LocalExecutor(Executor):
                 self.queue.release(job.id, job.attempt)
                 self._start_backoff_until = time.monotonic() + 1.0
                 return
+            # The lease was taken at the claim: renew it now that the (possibly slow)
+            # process start is behind us, not up to a renewal period later.
+            self.queue.renew([(job.id, job.attempt)], self.settings.lease_s)
 
     def _launch(self, job: ClaimedJob) -> None:
         reader, writer = self._ctx.Pipe(duplex=False)
@@ -277,6 +304,14 @@ class LocalExecutor(Executor):
         self._end(attempt, JobStatus.failed, "timed_out", error=problem_body(
             "time-limit-exceeded", f"the job ran longer than its time limit of {limit} s "
             f"and its worker was stopped", time_limit_s=limit))
+
+    def _drop_taken_over(self, attempt: _Attempt) -> None:
+        """Stop an attempt the store no longer gives this executor; write nothing for it."""
+        self._kill(attempt)
+        self._running.pop(attempt.job.id, None)
+        attempt.conn.close()
+        log.warning("job %s attempt %d was taken over (its lease ran out): worker stopped",
+                    attempt.job.id, attempt.job.attempt)
 
     def _apply_cancels(self) -> None:
         with self._lock:

@@ -10,6 +10,8 @@ import time
 
 import httpx
 
+from .timing import scaled, speed_factor
+
 TERMINAL = ("succeeded", "failed", "cancelled")
 
 #: Small, quick jobs: most tests need a finished job, not a good fixture.
@@ -49,14 +51,21 @@ def submit(client: httpx.Client, mesh_id: str, headers: dict | None = None, **pa
 
 
 def wait_until(fetch, predicate, timeout: float = JOB_WAIT_S, interval: float = 0.05):
-    """Call ``fetch()`` until ``predicate(value)``; return the value (fail after ``timeout``)."""
-    deadline = time.monotonic() + timeout
+    """Call ``fetch()`` until ``predicate(value)``; return the value.
+
+    Fails after ``timeout`` seconds stretched by the machine's measured speed factor
+    (:func:`tests.service_support.timing.scaled`): the bound stops a hung test, it is no
+    assertion about speed.
+    """
+    bound = scaled(timeout)
+    deadline = time.monotonic() + bound
     while True:
         value = fetch()
         if predicate(value):
             return value
         if time.monotonic() > deadline:
-            raise AssertionError(f"condition not reached within {timeout} s; last: {value!r}"[:2000])
+            raise AssertionError(f"condition not reached within {bound:.0f} s ({timeout} s x "
+                                 f"speed factor {speed_factor()}); last: {value!r}"[:2000])
         time.sleep(interval)
 
 

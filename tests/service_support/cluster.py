@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from .server import REPO, free_port
+from .timing import scaled
 
 __all__ = ["DaskCluster", "PostgresServer", "postgres_unavailable"]
 
@@ -169,7 +170,7 @@ class DaskCluster:
         return distributed.Client(self.address, timeout=30, set_as_default=False)
 
     def wait_workers(self, n: int, timeout: float = 90.0) -> None:
-        deadline = time.monotonic() + timeout
+        deadline = time.monotonic() + scaled(timeout)
         while True:
             try:
                 with self.client() as client:

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import httpx
 
+from .timing import scaled
+
 REPO = Path(__file__).resolve().parents[2]
 
 #: Generous bounds on waits; they only stop a hung test, they measure nothing.
@@ -86,7 +88,7 @@ class ServiceProcess:
         return self
 
     def _wait_healthy(self) -> bool:
-        deadline = time.monotonic() + START_TIMEOUT_S
+        deadline = time.monotonic() + scaled(START_TIMEOUT_S)
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
                 return False  # e.g. the port was taken meanwhile: try another
