@@ -66,11 +66,14 @@ needs_shared = pytest.mark.skipif(
 
 
 def shared_params():
-    """Parametrize over the shared meshes, or one skipped case that says why."""
+    """Parametrize over the shared meshes, or one skipped case that says why.
+
+    Real parts are large: these cases are ``slow`` (in ``make test``, not ``make test-fast``).
+    """
     paths = shared_mesh_paths()
     if not paths:
         return [pytest.param(None, marks=needs_shared, id="shared-meshes-missing")]
-    return [pytest.param(p, id=p.name) for p in paths]
+    return [pytest.param(p, id=p.name, marks=pytest.mark.slow) for p in paths]
 
 
 @pytest.fixture(scope="session")

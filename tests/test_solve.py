@@ -81,9 +81,11 @@ def test_alternatives_distinct_and_ordered(bracket_result):
     assert qs == sorted(qs, reverse=True)
 
 
-def test_deterministic_for_a_seed(bracket_part):
-    a = fc.solve(bracket_part, seed=11, restarts=2, target_candidates=3000).to_dict()
-    b = fc.solve(bracket_part, seed=11, restarts=2, target_candidates=3000).to_dict()
+def test_deterministic_for_a_seed(bracket_part, bracket_result):
+    # The same call as the module's result (seed 0), solved again from scratch: one solve
+    # with the upper limit instead of two.
+    a = bracket_result.to_dict()
+    b = fc.solve(bracket_part, restarts=3, alternatives=2, target_candidates=4000).to_dict()
     for d in (a, b):
         d["stats"].pop("seconds")
     assert a == b

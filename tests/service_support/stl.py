@@ -56,4 +56,4 @@ def shared_mesh_params():
         reason = f"real workpiece meshes not found at {SHARED_MESHES} (../shared/meshes)"
         return [pytest.param(None, marks=pytest.mark.skip(reason=reason),
                              id="shared-meshes-missing")]
-    return [pytest.param(p, id=p.name) for p in paths]
+    return [pytest.param(p, id=p.name, marks=pytest.mark.slow) for p in paths]
