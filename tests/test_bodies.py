@@ -187,7 +187,7 @@ service = service_fixture(workers=1)
 client = client_fixture()
 
 
-@pytest.mark.e2e
+@pytest.mark.server
 def test_service_refuses_two_bodies_with_422_then_solves_body_0(bodies, client):
     tri, cube, bracket = bodies
     response = client.post("/v1/meshes", content=binary_stl(tri),

@@ -17,7 +17,7 @@ from tests.service_support.api import FAST, submit, upload_id, wait_until
 from tests.service_support.fixtures import server_factory_fixture
 from tests.service_support.stl import binary_stl, box_triangles
 
-pytestmark = pytest.mark.e2e
+pytestmark = pytest.mark.server
 
 server = server_factory_fixture()
 IDLE_S = 1.5

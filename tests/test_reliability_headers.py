@@ -17,7 +17,7 @@ from tests.service_support.api import FAST, upload_id
 from tests.service_support.fixtures import client_fixture, server_factory_fixture, service_fixture
 from tests.service_support.stl import binary_stl, box_triangles
 
-pytestmark = pytest.mark.e2e
+pytestmark = pytest.mark.server
 
 service = service_fixture(workers=1)
 client = client_fixture()
