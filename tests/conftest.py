@@ -12,6 +12,7 @@ Also the session-wide rules of the suite:
 from __future__ import annotations
 
 import os
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -39,11 +40,31 @@ def pytest_configure(config):
         os.environ[timing.ENV] = str(timing.measure_speed_factor())
 
 
+def _set_nodeid(item, nodeid: str) -> None:
+    try:  # pytest >= 9.1 keeps a structured id (path, names, params)
+        from _pytest.nodeid import coerce_node_id
+    except ImportError:  # pragma: no cover - older pytest: a plain string
+        item._nodeid = nodeid
+    else:
+        item._id = coerce_node_id(nodeid)
+
+
 def pytest_collection_modifyitems(config, items):
     # Tests written with the old "e2e" marker are system tests all the same.
     for item in items:
         if item.get_closest_marker("e2e") and not item.get_closest_marker("server"):
             item.add_marker(pytest.mark.server)
+    # schemathesis (4.x on pytest 9) gives the items of one test, one per API operation, the
+    # same node id; pytest-xdist schedules by node id and would run only one of them. The
+    # item's name still says which operation: make it part of the id.
+    counts = Counter(item.nodeid for item in items)
+    for item in items:
+        if counts[item.nodeid] > 1 and not item.nodeid.endswith("::" + item.name):
+            _set_nodeid(item, f"{item.parent.nodeid}::{item.name}")
+    duplicates = [n for n, k in Counter(item.nodeid for item in items).items() if k > 1]
+    if duplicates:
+        raise pytest.UsageError(f"tests with the same node id (pytest-xdist would run one of "
+                                f"each): {duplicates[:5]}")
 
 
 def pytest_report_header(config):
