@@ -134,6 +134,7 @@ def closed_form_ceiling(lo, hi):
     return max(0.0, min(R / 6.0, float(np.min(np.minimum(hi, -lo)))))
 
 
+@pytest.mark.slow  # about a minute per box: make test, not make test-fast
 @pytest.mark.parametrize("box", list(BOXES), ids=list(BOXES))
 def test_library_limit_is_attained_not_weak_and_below_the_proven_ceiling(box):
     lo, hi = BOXES[box]
@@ -170,6 +171,7 @@ def test_degenerate_torque_boxes_have_limit_exactly_zero(lo, hi):
     assert closed_form_ceiling(lo, hi) == 0.0 and fc_ceiling(lo, hi) == 0.0
 
 
+@pytest.mark.slow
 def test_solver_reports_its_computed_limit(box_part):
     r = fc.solve(box_part, restarts=2, kicks=5, target_candidates=3000)
     d = r.to_dict()
