@@ -22,6 +22,8 @@ def queue(tmp_path):
     db.connect().execute(
         "INSERT INTO meshes (id, bytes, triangles, format, summary, created_at) "
         "VALUES ('m', 1, 12, 'binary', '{}', 0)")
+    db.connect().execute(
+        "INSERT INTO mesh_owners (mesh_id, owner, created_at) VALUES ('m', '', 0)")
     yield JobQueue(db, queue_limit=10)
     db.close()
 
@@ -32,7 +34,7 @@ def lease_until(queue: JobQueue, job_id: str) -> float:
 
 
 def test_an_attempt_is_held_until_its_job_is_requeued_and_claimed_again(queue):
-    job, _ = queue.submit("m", {}, 10.0)
+    job, _ = queue.submit("m", {}, 10.0, owner="")
     # A lease that ran out already (as if replica-a had stalled since): no sleep needed.
     first = queue.claim_next("replica-a", lease_s=-1)
     assert first.attempt == 1
@@ -53,7 +55,7 @@ def test_an_attempt_is_held_until_its_job_is_requeued_and_claimed_again(queue):
 
 
 def test_a_renewed_lease_is_not_recovered(queue):
-    job, _ = queue.submit("m", {}, 10.0)
+    job, _ = queue.submit("m", {}, 10.0, owner="")
     queue.claim_next("replica-a", lease_s=-1)
     queue.renew([(job.id, 1)], 30)
     assert queue.recover(3, {"type": "x"}, expired_only=True) == (0, 0)
