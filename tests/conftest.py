@@ -50,9 +50,18 @@ def _set_nodeid(item, nodeid: str) -> None:
 
 
 def pytest_collection_modifyitems(config, items):
-    # Tests written with the old "e2e" marker are system tests all the same.
+    # Tests written with the old "e2e" marker are system tests all the same, and so is any
+    # test that uses a service process made by tests/service_support/fixtures.py, even in a
+    # module that forgot its pytestmark (make test-fast must not start servers).
     for item in items:
-        if item.get_closest_marker("e2e") and not item.get_closest_marker("server"):
+        if item.get_closest_marker("server"):
+            continue
+        info = getattr(item, "_fixtureinfo", None)
+        defs = [d for ds in (info.name2fixturedefs.values() if info else ()) for d in ds]
+        if item.get_closest_marker("e2e") or any(
+                "_fixture.<locals>" in getattr(d.func, "__qualname__", "")
+                and getattr(d.func, "__module__", "") == "tests.service_support.fixtures"
+                for d in defs):
             item.add_marker(pytest.mark.server)
     # schemathesis (4.x on pytest 9) gives the items of one test, one per API operation, the
     # same node id; pytest-xdist schedules by node id and would run only one of them. The

@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 import trimesh
 
 from fixture_core.shapes import grid_box
@@ -14,6 +15,7 @@ def run(*args):
     return subprocess.run([sys.executable, "-m", "fixture_core", *args], capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow  # a whole solve, upper limit included, in a subprocess
 def test_solve_writes_json_and_contact_mesh(tmp_path):
     part = tmp_path / "box.stl"
     tri = grid_box((3, 2, 1), (6, 4, 2))

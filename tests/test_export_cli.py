@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 import trimesh
 
 from fixture_core import cli, export
@@ -23,6 +24,7 @@ def _part(tmp_path):
     return path
 
 
+@pytest.mark.slow  # a whole solve in a subprocess
 def test_glb_option_writes_the_coloured_fixture(tmp_path):
     part, out, glb = _part(tmp_path), tmp_path / "r.json", tmp_path / "r.glb"
     p = subprocess.run([sys.executable, "-m", "fixture_core", "solve", str(part), "--restarts",
