@@ -15,6 +15,7 @@ from .errors import (
     SnapError,
     SolveCancelled,
 )
+from .notices import FixtureWarning
 from .params import JobEstimate, JobLimits, PartMeasure, check_job, validate_params
 from .part import Part, load_part
 from .quality import hull_quality, quality, simplex_quality
@@ -28,6 +29,7 @@ __all__ = [
     "DEFAULT_TOLERANCES",
     "FixtureError",
     "FixtureResult",
+    "FixtureWarning",
     "InvalidMeshError",
     "InvalidParameterError",
     "MultipleBodiesError",

@@ -2,8 +2,10 @@
 
 Prints the result's JSON on stdout (or writes it to ``--json OUT``), a one-line summary on
 stderr, and, on a terminal, a progress bar over the starts of the multi-start search.
-``--glb OUT.glb`` writes the fixture for 3-D viewers (:mod:`fixture_core.export`). Exit status: 0 success, 2 bad input,
-3 no form-closure fixture exists.
+``--glb OUT.glb`` writes the fixture for 3-D viewers (:mod:`fixture_core.export`). Every
+``solve()`` parameter is an option; ``--params FILE.json`` reads them in the JSON of
+``POST /v1/jobs`` (boxes, spheres, cones, fixed points), and flags override the file. Exit
+status: 0 success, 2 bad input, 3 no form-closure fixture exists.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import json
 import sys
 
 from .bodies import BODY_MODES
-from .errors import FixtureError, MultipleBodiesError, NoFormClosureError
+from .errors import FixtureError, InvalidParameterError, MultipleBodiesError, NoFormClosureError
 from .solver import solve
 
 __all__ = ["main"]
@@ -74,36 +76,110 @@ class _Progress:
         self.bar.close()
 
 
+#: Keys of the ``POST /v1/jobs`` body that the CLI reads (and the two it ignores).
+PARAM_KEYS = ("contacts", "fixed", "forbidden", "min_distance", "alpha", "restarts", "kicks",
+              "alternatives", "seed", "method", "torque_scale", "target_candidates",
+              "max_edge", "upper_bound", "min_quality", "zones", "body", "bodies",
+              "max_triangles")
+IGNORED_KEYS = ("mesh_id", "time_limit_s")
+
+
+def _contacts(text: str):
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f'expected an integer or "auto", got {text!r}') from exc
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m fixture_core", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
-    s = sub.add_parser("solve", help="find a fixture and its ICRs for an STL part")
+    s = sub.add_parser(
+        "solve", help="find a fixture and its ICRs for an STL part",
+        description="Every option is a parameter of fixture_core.solve(). Constraints that do "
+                    "not fit flags (boxes, spheres, cones, points) come from --params FILE.json, "
+                    "in the JSON of POST /v1/jobs; flags given override the file.")
     s.add_argument("part", help="STL file (binary or ASCII)")
-    s.add_argument("--contacts", type=int, default=7)
-    s.add_argument("--alpha", type=float, default=0.75)
-    s.add_argument("--restarts", type=int, default=5)
-    s.add_argument("--alternatives", type=int, default=0)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--method", choices=["exact", "paper"], default="exact")
-    s.add_argument("--fixed", type=_int_list, default=[], help="input face indices, e.g. 3,17")
-    s.add_argument("--forbid-faces", type=_int_list, default=[], help="input face indices")
-    s.add_argument("--min-distance", type=float, default=0.0)
-    s.add_argument("--target-candidates", type=int, default=20_000)
-    s.add_argument("--max-edge", type=float, default=None)
-    s.add_argument("--torque-scale", type=float, default=None)
-    s.add_argument("--no-upper-bound", action="store_true")
-    s.add_argument("--body", type=int, default=None,
-                   help="solve this body of a file with several (index as listed when the "
-                        "file is refused; 0 is the largest by volume, or by area if any body "
-                        "is open); the other bodies' faces are forbidden")
-    s.add_argument("--bodies", choices=list(BODY_MODES), default="one",
-                   help="'one' (default): refuse a file with several bodies unless --body "
-                        "picks one; 'rigid': fixture them as one rigid assembly")
-    s.add_argument("--json", metavar="OUT", help="write the JSON here instead of stdout")
-    s.add_argument("--contact-mesh", metavar="OUT.stl", help="export the contact mesh")
-    s.add_argument("--glb", metavar="OUT.glb",
-                   help="export the fixture as glTF: regions coloured, contacts marked")
+    s.add_argument("--params", metavar="FILE.json",
+                   help="solver parameters as in the body of POST /v1/jobs (mesh_id and "
+                        "time_limit_s are ignored); flags override them")
+    add = s.add_argument
+    add("--contacts", type=_contacts, help='number of contacts (7-64, default 7), or "auto": '
+        "the smallest count from 7 to 12 reaching --min-quality")
+    add("--alpha", type=float, help="ICR quality ratio in (0, 1) (default 0.75)")
+    add("--restarts", type=int, help="independent starts of Algorithms 1-2 (default 5)")
+    add("--kicks", type=int, help="iterated-local-search rounds on the best start (default 20)")
+    add("--alternatives", type=int, help="distinct runners-up to return (default 0)")
+    add("--seed", type=int, help="random seed (default 0)")
+    add("--method", choices=["exact", "paper"], help="Algorithm 2 variant (default exact)")
+    add("--fixed", type=_int_list, help="contacts fixed beforehand, as input face indices, "
+        "e.g. 3,17 (points: use --params)")
+    add("--forbid-faces", type=_int_list, help="input face indices no contact may use "
+        "(replaces forbidden.faces of --params; boxes, spheres, cones: use --params)")
+    add("--min-distance", type=float, help="least distance between contacts, model units "
+        "(default 0)")
+    add("--target-candidates", type=int, help="about this many contact candidates "
+        "(default 20000)")
+    add("--max-edge", type=float, help="longest edge of the contact mesh (overrides "
+        "--target-candidates; inf: the input triangles)")
+    add("--torque-scale", type=float, help="torque scale L (default: the largest distance "
+        "from the centre of mass to the surface)")
+    add("--upper-bound", action=argparse.BooleanOptionalAction, default=None,
+        help="solve section 2.3's upper quality limit (default on)")
+    add("--min-quality", type=float, help="below this quality the solver finds the cause and "
+        "warns (default 0.05)")
+    add("--zones", choices=["proven", "paper"], help="ICR zones with fixed contacts "
+        "(default proven)")
+    add("--body", type=int, help="solve this body of a file with several (index as listed "
+        "when the file is refused; 0 is the largest by volume, or by area if any body is "
+        "open); the other bodies' faces are forbidden")
+    add("--bodies", choices=list(BODY_MODES), help="'one' (default): refuse a file with "
+        "several bodies unless --body picks one; 'rigid': fixture them as one rigid assembly")
+    add("--max-triangles", type=int, help="refuse larger files before parsing them")
+    add("--json", metavar="OUT", help="write the JSON here instead of stdout")
+    add("--contact-mesh", metavar="OUT.stl", help="export the contact mesh")
+    add("--glb", metavar="OUT.glb", help="export the fixture as glTF: regions coloured, "
+        "contacts marked")
     return p
+
+
+def solve_kwargs(args) -> dict:
+    """``solve()`` keyword arguments: ``--params`` file first, flags over it.
+
+    Raises
+    ------
+    InvalidParameterError
+        An unreadable file, or a key that is not a solver parameter.
+    """
+    params: dict = {}
+    if args.params:
+        try:
+            with open(args.params) as fh:
+                params = json.load(fh)
+        except (OSError, ValueError) as exc:
+            raise InvalidParameterError(f"--params {args.params}: {exc}", parameter="params") from None
+        if not isinstance(params, dict):
+            raise InvalidParameterError(f"--params {args.params}: expected a JSON object",
+                                        parameter="params")
+        unknown = sorted(set(params) - set(PARAM_KEYS) - set(IGNORED_KEYS))
+        if unknown:
+            raise InvalidParameterError(
+                f"--params {args.params}: unknown parameters {unknown}; known: "
+                f"{list(PARAM_KEYS)}", parameter=unknown[0])
+        params = {k: v for k, v in params.items() if k not in IGNORED_KEYS}
+    for key in PARAM_KEYS:
+        value = getattr(args, key, None)
+        if value is not None:
+            params[key] = value
+    if args.forbid_faces is not None:
+        params["forbidden"] = {**(params.get("forbidden") or {}), "faces": args.forbid_faces}
+    forbidden = params.get("forbidden")
+    if isinstance(forbidden, dict):
+        # As the service does: an empty list of cones must not mean "no approach allowed".
+        params["forbidden"] = {k: v for k, v in forbidden.items() if v} or None
+    return params
 
 
 def main(argv=None) -> int:
@@ -112,27 +188,12 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse exits 2 on bad usage, which is our code too
         return int(exc.code or 0)
-    progress = _Progress(sys.stderr, args.restarts) if sys.stderr.isatty() else None
+    progress = None
     try:
-        result = solve(
-            args.part,
-            contacts=args.contacts,
-            alpha=args.alpha,
-            restarts=args.restarts,
-            alternatives=args.alternatives,
-            seed=args.seed,
-            method=args.method,
-            fixed=args.fixed,
-            forbidden={"faces": args.forbid_faces} if args.forbid_faces else None,
-            min_distance=args.min_distance,
-            target_candidates=args.target_candidates,
-            max_edge=args.max_edge,
-            torque_scale=args.torque_scale,
-            upper_bound=not args.no_upper_bound,
-            body=args.body,
-            bodies=args.bodies,
-            progress=progress,
-        )
+        kwargs = solve_kwargs(args)
+        if sys.stderr.isatty():
+            progress = _Progress(sys.stderr, kwargs.get("restarts", 5))
+        result = solve(args.part, progress=progress, **kwargs)
     except NoFormClosureError as exc:
         _done(progress)
         print(f"error: {exc.message}", file=sys.stderr)
@@ -162,12 +223,14 @@ def main(argv=None) -> int:
         with open(args.glb, "wb") as fh:
             fh.write(to_glb(data, result.contact_set.to_trimesh()))
     ratio = data["quality_ratio"]
+    codes = [w["code"] for w in data["warnings"]]
     print(
         f"quality {data['fixture']['quality']:.4f} (initial {data['initial_fixture']['quality']:.4f}"
         + (f", {ratio:.0%} of the upper limit" if ratio else "")
-        + f"), {data['frame']['candidate_count']} candidates, ICR alpha {data['icr']['alpha']}: "
+        + f"), {len(data['fixture']['contacts'])} contacts, "
+        f"{data['frame']['candidate_count']} candidates, ICR alpha {data['icr']['alpha']}: "
         f"{data['icr']['fixture_count']} fixtures, {data['stats']['seconds']['total']:.2f} s"
-        + (f"; {len(data['warnings'])} warning(s)" if data["warnings"] else ""),
+        + (f"; warnings: {', '.join(codes)}" if codes else ""),
         file=sys.stderr,
     )
     return EXIT_OK

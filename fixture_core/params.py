@@ -40,7 +40,7 @@ from .regions import ZONES
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = [
-    "ALPHA", "ALTERNATIVES", "BODY", "CONE_ANGLE_DEG", "BODY_MODES", "CONTACTS", "FIXED", "KICKS", "MAX_CONTACTS",
+    "ALPHA", "ALTERNATIVES", "AUTO_CONTACTS", "BODY", "CONE_ANGLE_DEG", "BODY_MODES", "CONTACTS", "FIXED", "KICKS", "MAX_CONTACTS",
     "MAX_FIXED", "MAX_FORBIDDEN_FACES", "MAX_FORBIDDEN_SHAPES", "METHODS", "ZONES",
     "MIN_DIRECTION_NORM", "RESTARTS", "SEED", "TARGET_CANDIDATES", "JobEstimate", "JobLimits",
     "PartMeasure", "check_job", "predict_candidates", "surface_distance", "validate_params",
@@ -64,6 +64,8 @@ CONE_ANGLE_DEG = (0.0, 180.0)
 #: set), and always fewer than ``contacts``.
 FIXED = (0, 6)
 MAX_CONTACTS = CONTACTS[1]
+#: Contact counts ``contacts="auto"`` tries, smallest first.
+AUTO_CONTACTS = tuple(range(7, 13))
 MAX_FIXED = FIXED[1]
 #: Most entries of ``forbidden.faces``, and of each of its shape lists (boxes, spheres, cones).
 MAX_FORBIDDEN_FACES = 10_000_000
@@ -213,6 +215,16 @@ def _float(name, value, lo=-math.inf, hi=math.inf, open_lo=False, open_hi=False,
     return v
 
 
+def _contacts(value):
+    if isinstance(value, str):
+        if value != "auto":
+            raise InvalidParameterError(
+                f'contacts must be an integer in [{CONTACTS[0]}, {CONTACTS[1]}] or "auto", '
+                f"got {value!r}", parameter="contacts")
+        return value
+    return _int("contacts", value, CONTACTS)
+
+
 def validate_params(
     contacts=7, alpha=0.75, restarts=5, kicks=20, alternatives=0, seed=0, method="exact",
     min_distance=0.0, torque_scale=None, target_candidates=20_000, max_edge=None,
@@ -226,7 +238,7 @@ def validate_params(
         Naming the parameter and the offending value.
     """
     out = {
-        "contacts": _int("contacts", contacts, CONTACTS),
+        "contacts": _contacts(contacts),
         "alpha": _float("alpha", alpha, *ALPHA, open_lo=True, open_hi=True),
         "restarts": _int("restarts", restarts, RESTARTS),
         "kicks": _int("kicks", kicks, KICKS),
@@ -244,10 +256,11 @@ def validate_params(
         raise InvalidParameterError(f"method must be one of {list(METHODS)}, got {method!r}", parameter="method")
     if zones not in ZONES:
         raise InvalidParameterError(f"zones must be one of {list(ZONES)}, got {zones!r}", parameter="zones")
-    if fixed is not None and len(fixed) >= out["contacts"]:
+    least = AUTO_CONTACTS[0] if out["contacts"] == "auto" else out["contacts"]
+    if fixed is not None and len(fixed) >= least:
         raise InvalidParameterError(
             f"{len(fixed)} fixed contacts leave nothing to place: there must be fewer than "
-            f"contacts={out['contacts']}",
+            f"contacts={least}",
             parameter="fixed",
         )
     if fixed is not None and len(fixed) > MAX_FIXED:
@@ -439,9 +452,11 @@ def check_job(params: dict, part: PartMeasure, limits: JobLimits = DEFAULT_LIMIT
 
     driver = "max_edge" if h is not None else "target_candidates"
     n = predict_candidates(part, h, p["target_candidates"])
-    movable = p["contacts"] - len(params.get("fixed") or ())
+    # contacts="auto" may end at the largest count it tries: predicted at that one.
+    count = AUTO_CONTACTS[-1] if p["contacts"] == "auto" else p["contacts"]
+    movable = count - len(params.get("fixed") or ())
     members = n * movable
-    result = _result_bytes(n, part.triangles, p["contacts"], p["alternatives"], members)
+    result = _result_bytes(n, part.triangles, count, p["alternatives"], members)
     memory = int(MEMORY_BASE_BYTES + MEMORY_PER_TRIANGLE * part.triangles
                  + MEMORY_PER_CANDIDATE * n + MEMORY_PER_MEMBER * members)
     if n > limits.max_candidates:

@@ -15,6 +15,7 @@ import trimesh
 
 from .bodies import bodies_warning, label_bodies
 from .errors import InvalidMeshError
+from .notices import FixtureWarning, warning
 from .stl import parse_stl
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
@@ -51,7 +52,7 @@ class Part:
         Enclosed volume when watertight.
     size : float
         Bounding-box diagonal, the length scale of every tolerance.
-    warnings : tuple of str
+    warnings : tuple of FixtureWarning
     body_of : (F,) int64
         Body index of each mesh face, 0 the largest (see :mod:`fixture_core.bodies`).
     body_table : tuple of dict
@@ -71,7 +72,7 @@ class Part:
     center_of_mass: np.ndarray
     volume: float | None
     size: float
-    warnings: tuple[str, ...] = field(default_factory=tuple)
+    warnings: tuple[FixtureWarning, ...] = field(default_factory=tuple)
     body_of: np.ndarray | None = None
     body_table: tuple = ()
 
@@ -101,7 +102,7 @@ class Part:
             },
             "volume": None if self.volume is None else float(self.volume),
             "center_of_mass": [float(x) for x in self.center_of_mass],
-            "warnings": list(self.warnings),
+            "warnings": [w.to_dict() for w in self.warnings],
         }
 
 
@@ -156,7 +157,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         raise InvalidMeshError(
             f"all {n_file} triangles collapse to one point", reason="degenerate"
         )
-    warnings: list[str] = []
+    warnings: list[FixtureWarning] = []
 
     # Merge vertices on a grid scaled to the part, so that mm and m files behave alike.
     quantum = tolerances.merge(size)
@@ -188,9 +189,12 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
             triangles=n_file,
         )
     if n_degenerate:
-        warnings.append(f"{n_degenerate} degenerate (zero-area) triangles dropped")
+        warnings.append(warning("degenerate_faces",
+                                f"{n_degenerate} degenerate (zero-area) triangles dropped",
+                                count=n_degenerate))
     if n_duplicate:
-        warnings.append(f"{n_duplicate} duplicate triangles dropped")
+        warnings.append(warning("duplicate_faces", f"{n_duplicate} duplicate triangles dropped",
+                                count=n_duplicate))
 
     # Zero-area faces with three distinct vertices may close a T-junction (cast_manifold.stl
     # is watertight only with them) or may be strays that open the surface: keep them only
@@ -214,10 +218,11 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         outward = np.einsum("ij,ij->i", mesh.face_normals, mesh.triangles_center - centroid)
         if np.sum(outward * mesh.area_faces) < 0:
             mesh.invert()
-        warnings.append(
+        warnings.append(warning(
+            "open_mesh",
             "the mesh is not watertight: the reference point is the area-weighted surface "
             "centroid, not the centre of mass, and inward normals are a best guess"
-        )
+        ))
     body_of, body_table = label_bodies(mesh.faces, mesh.vertices, face_map_of(keep))
     inward = np.zeros(len(mesh.faces), bool)
     for b in body_table:
@@ -236,10 +241,11 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     winding_repaired = changed > 0
     if winding_repaired:
         what = "inconsistent" if not winding_ok else "inverted (pointing inward)"
-        warnings.append(f"winding was {what}: {changed} triangles flipped")
+        warnings.append(warning("winding_repaired", f"winding was {what}: {changed} triangles "
+                                f"flipped", count=changed))
     bodies = int(body_of.max()) + 1
     if bodies > 1:
-        warnings.append(bodies_warning(bodies))
+        warnings.append(warning("multiple_bodies", bodies_warning(bodies), bodies=bodies))
     if watertight:
         com = np.asarray(mesh.center_mass, dtype=np.float64)
         volume = float(mesh.volume)

@@ -133,7 +133,8 @@ class FixtureResult:
     upper_bound : float or None
         Section 2.3's limit; ``quality_ratio`` is ``quality / upper_bound``.
     frame : Frame
-    warnings : tuple of str
+    warnings : tuple of FixtureWarning
+        Each with a ``code`` (see :data:`fixture_core.notices.CODES`).
     stats : dict
         ``iterations`` and ``seconds`` per phase, and details of each phase.
     weakest_twist : dict
@@ -141,6 +142,10 @@ class FixtureResult:
     part : Part
     contact_set : ContactSet
         ``candidate`` indices refer to its triangles; export with ``contact_set.to_trimesh()``.
+    contacts_tried : tuple of dict
+        ``{"contacts": n, "quality": q}`` for each contact count solved, in order: one entry,
+        or with ``contacts="auto"`` every count it tried (from 7 up to the first that reaches
+        ``min_quality``, or up to 12).
     """
 
     fixture: Fixture
@@ -154,6 +159,7 @@ class FixtureResult:
     weakest_twist: dict
     part: Part = field(repr=False)
     contact_set: ContactSet = field(repr=False)
+    contacts_tried: tuple = ()
 
     @property
     def quality(self) -> float:
@@ -175,8 +181,9 @@ class FixtureResult:
             "upper_bound": None if self.upper_bound is None else float(self.upper_bound),
             "quality_ratio": self.quality_ratio,
             "frame": self.frame.to_dict(),
-            "warnings": list(self.warnings),
+            "warnings": [w.to_dict() for w in self.warnings],
             "stats": self.stats,
             "weakest_twist": self.weakest_twist,
             "mesh": self.part.summary(),
+            "contacts_tried": [dict(t) for t in self.contacts_tried],
         }

@@ -8,7 +8,7 @@ document the bodies; the routes build the bodies with :mod:`service.api.views`.
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
@@ -16,20 +16,23 @@ from pydantic import (
     Discriminator,
     Field,
     FiniteFloat,
+    PlainValidator,
     StrictBool,
     StrictInt,
     Tag,
+    WithJsonSchema,
     model_validator,
 )
 
 from fixture_core import params as P
+from fixture_core.notices import CODES
 
 from .jobs import JobStatus
 
 __all__ = [
-    "Cone", "FixedFace", "FixedPoint", "Forbidden", "Health", "Job", "JobCreate", "JobList",
-    "JobSettings", "JobSummary", "Mesh", "Problem", "ProblemType", "Progress", "Readiness",
-    "Sphere", "Box", "Units", "error_location",
+    "Cone", "ContactsTried", "FixedFace", "FixedPoint", "FixtureWarning", "Forbidden", "Health",
+    "Job", "JobCreate", "JobList", "JobSettings", "JobSummary", "Mesh", "Problem", "ProblemType",
+    "Progress", "Readiness", "Sphere", "Box", "Units", "error_location",
 ]
 
 #: Every range below is read from fixture_core.params, the one place a parameter's limits
@@ -46,6 +49,20 @@ FaceIndex = Annotated[StrictInt, Field(ge=0, description="Triangle index in the 
 class _Strict(BaseModel):
     # Unknown fields are errors: a typo ("restart") must not silently fall back to a default.
     model_config = ConfigDict(extra="forbid")
+
+
+class FixtureWarning(BaseModel):
+    """A warning: a stable ``code`` to act on, a message, and the values it names."""
+
+    model_config = ConfigDict(extra="allow")
+
+    code: str = Field(description="One of: " + ", ".join(CODES) + " (more may be added)")
+    message: str
+
+
+class ContactsTried(BaseModel):
+    contacts: int
+    quality: float
 
 
 class FixedFace(_Strict):
@@ -132,10 +149,31 @@ FixedItem = Annotated[
 ]
 
 
+def _contacts(value):
+    # One validator rather than a union, so that an error names the field "contacts" itself.
+    if isinstance(value, str) and value == "auto":
+        return value
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f'contacts must be an integer or "auto", got {value!r}')
+    if not P.CONTACTS[0] <= value <= P.CONTACTS[1]:
+        raise ValueError(f'contacts must be in [{P.CONTACTS[0]}, {P.CONTACTS[1]}] or "auto", got {value}')
+    return value
+
+
+Contacts = Annotated[int | str, PlainValidator(_contacts), WithJsonSchema({
+    "anyOf": [{"type": "integer", "minimum": P.CONTACTS[0], "maximum": P.CONTACTS[1]},
+              {"type": "string", "const": "auto"}],
+    "default": 7,
+    "description": 'Number of contacts; "auto": the smallest count from 7 to 12 whose '
+                   "quality reaches min_quality (or the best), each listed in the result's "
+                   "contacts_tried",
+})]
+
+
 class JobSettings(_Strict):
     """Solver parameters of a job (``fixture_core.solve``) and its time limit."""
 
-    contacts: Annotated[StrictInt, Field(ge=P.CONTACTS[0], le=P.CONTACTS[1])] = 7
+    contacts: Contacts = 7
     fixed: list[FixedItem] = Field(
         default_factory=list, max_length=MAX_FIXED,
         description="Contacts fixed beforehand: face indices, {face} or {point} (a point "
@@ -236,7 +274,7 @@ class Mesh(BaseModel):
     body_details: list[BodyInfo] | None = Field(
         description="Each body, largest first (at most 100); null for meshes stored before "
                     "bodies were listed")
-    warnings: list[str]
+    warnings: list[FixtureWarning]
 
 
 class Progress(BaseModel):
@@ -366,7 +404,7 @@ class Stats(BaseModel):
     iterations: Iterations
     seconds: dict[str, float] = Field(
         description="Wall-clock seconds per phase (load, contact_set, feasibility, search, "
-                    "optimize, regions, upper_bound) and total")
+                    "optimize, diagnose, regions, upper_bound) and total")
     method: str
     restarts: int
     kicks: int
@@ -378,6 +416,10 @@ class Stats(BaseModel):
     coarse_to_fine: bool | None = None
     quality_history: list[float] | None = Field(
         default=None, description="Best quality after each improvement")
+    failed_restarts: list[dict[str, Any]] = Field(
+        default_factory=list,
+        description="{restart, stage, error} for each start of the search that raised and was "
+                    "skipped (the others went on)")
 
 
 class WeakestTwist(BaseModel):
@@ -411,7 +453,7 @@ class MeshSummary(BaseModel):
     bounding_box: BoundingBox
     volume: float | None
     center_of_mass: list[float]
-    warnings: list[str]
+    warnings: list[FixtureWarning]
 
 
 class FixtureResult(BaseModel):
@@ -426,10 +468,15 @@ class FixtureResult(BaseModel):
     upper_bound: float | None
     quality_ratio: float | None
     frame: Frame
-    warnings: list[str]
+    warnings: list[FixtureWarning] = Field(
+        description="Objects {code, message, ...}; see the README for every code")
     stats: Stats
     weakest_twist: WeakestTwist
     mesh: MeshSummary
+    contacts_tried: list[ContactsTried] = Field(
+        default_factory=list,
+        description='Quality for each contact count solved (with contacts="auto", every '
+                    "count tried)")
 
 
 class JobSummary(BaseModel):

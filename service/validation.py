@@ -72,10 +72,11 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
             errors.append(field_error(path, f"face {face} is fixed twice (also fixed[{fixed_faces[face]}])"))
         else:
             fixed_faces[face] = i
-    if len(settings_in.fixed) >= settings_in.contacts:
+    least = 7 if settings_in.contacts == "auto" else settings_in.contacts
+    if len(settings_in.fixed) >= least:
         errors.append(field_error(
             ["fixed"], f"{len(settings_in.fixed)} fixed contacts leave none to place: "
-                       f"there must be fewer than contacts={settings_in.contacts}"))
+                       f"there must be fewer than contacts={least}"))
 
     forbidden = settings_in.forbidden
     if forbidden is not None and forbidden.faces:

@@ -158,7 +158,8 @@ def test_rigid_keeps_the_assembly_and_says_so(bodies):
                  upper_bound=False)
     d = r.to_dict()
     assert d["stats"]["body"]["mode"] == "rigid"
-    assert any("one rigid assembly" in w for w in d["warnings"])
+    assert any(w["code"] == "rigid_assembly" and "one rigid assembly" in w["message"]
+               for w in d["warnings"])
     # About the centre of mass of both bodies together.
     np.testing.assert_allclose(d["frame"]["center_of_mass"], r.part.center_of_mass)
 

@@ -32,7 +32,7 @@ def test_inverted_winding_is_repaired_and_reported():
     part = fc.load_part(inverted)
     assert part.winding_repaired
     assert part.volume > 0
-    assert any("winding" in w for w in part.warnings)
+    assert any(w.code == "winding_repaired" and "winding" in w.message for w in part.warnings)
 
 
 def test_inconsistent_winding_is_repaired():
@@ -48,7 +48,8 @@ def test_open_mesh_accepted_with_warning():
     tri = trimesh.creation.box().triangles[:-1]
     part = fc.load_part(tri)
     assert not part.watertight
-    assert any("not watertight" in w for w in part.warnings)
+    assert any(w.code == "open_mesh" and "not watertight" in w.message for w in part.warnings)
+    assert part.summary()["warnings"][0]["code"] == "open_mesh"
 
 
 def test_summary_is_plain_json(box_part):
@@ -63,4 +64,4 @@ def test_disconnected_bodies_are_reported():
     tri = trimesh.creation.box().triangles
     part = fc.load_part(np.concatenate([tri, tri + 5.0]))
     assert part.bodies == 2 and part.summary()["bodies"] == 2
-    assert any("2 disconnected bodies" in w for w in part.warnings)
+    assert any(w.code == "multiple_bodies" and w.details["bodies"] == 2 for w in part.warnings)

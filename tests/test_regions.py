@@ -99,14 +99,16 @@ def test_regions_hold_anywhere_on_their_triangles_not_only_at_centroids(bracket_
 
 def test_a_coarse_contact_mesh_says_when_only_the_contact_point_is_guaranteed(
         box_part, box_triangles, monkeypatch):
-    import fixture_core.solver as solver
+    import fixture_core.stages as solver
 
     monkeypatch.setattr(solver, "REGION_REFINE_ROUNDS", 0)  # no local refinement
     r = fc.solve(box_part, alpha=0.9, restarts=1, target_candidates=1000, upper_bound=False)
     d = r.to_dict()
     partial = [x for x in d["icr"]["regions"] if not x["seed_whole"]]
     assert partial, "at 1,000 candidates and alpha 0.9 some contact triangle is too large"
-    assert any("only the contact point itself is guaranteed" in w for w in d["warnings"])
+    assert any(w["code"] == "partial_seed_region"
+               and "only the contact point itself is guaranteed" in w["message"]
+               for w in d["warnings"])
     for region in partial:
         seed_face = int(r.contact_set.source_face[region["candidates"][0]])
         assert seed_face not in region["whole_faces"]
@@ -120,7 +122,7 @@ def test_local_refinement_fits_contact_triangles_to_their_zones(monkeypatch):
     contact mesh gains candidates around the contacts only, stays conforming, and the
     regions hold anywhere on their triangles.
     """
-    import fixture_core.solver as solver
+    import fixture_core.stages as solver
 
     # Twelve triangles, refined by the solver to about 1,000 candidates.
     twelve = trimesh.creation.box((3.0, 2.0, 1.0))
@@ -132,7 +134,7 @@ def test_local_refinement_fits_contact_triangles_to_their_zones(monkeypatch):
     d, c = fine.to_dict(), coarse.to_dict()
     assert d["stats"]["iterations"]["region_refinement_rounds"] >= 1
     assert all(x["seed_whole"] for x in d["icr"]["regions"])
-    assert not any("only the contact point" in w for w in d["warnings"])
+    assert not any(w["code"] == "partial_seed_region" for w in d["warnings"])
     assert d["frame"]["candidate_count"] > c["frame"]["candidate_count"]
     for name in ("fixture", "initial_fixture"):
         for a, b in zip(d[name]["contacts"], c[name]["contacts"], strict=True):

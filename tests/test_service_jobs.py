@@ -123,6 +123,23 @@ def test_fixed_and_forbidden_constraints_reach_the_solver(client):
     check_result(job["result"], tri, contact_mesh(client, job["id"]))
 
 
+def test_contacts_auto_and_warning_objects_reach_the_client(client):
+    # An open box: the mesh body and the result both carry the open_mesh warning object.
+    tri = box_triangles((3.0, 2.0, 1.0), 1)[:-1]
+    mesh_id = upload_id(client, binary_stl(tri))
+    mesh = client.get(f"/v1/meshes/{mesh_id}").json()
+    assert [w["code"] for w in mesh["warnings"]] == ["open_mesh"]
+    job = wait_job(client, submit(client, mesh_id, **{**FAST, "contacts": "auto"})["id"])
+    assert job["status"] == "succeeded", job["error"]
+    assert job["params"]["contacts"] == "auto"
+    result = job["result"]
+    tried = result["contacts_tried"]
+    assert tried[-1]["contacts"] == len(result["fixture"]["contacts"]) >= 7
+    assert all(set(w) >= {"code", "message"} for w in result["warnings"])
+    assert "open_mesh" in [w["code"] for w in result["warnings"]]
+    assert result["stats"]["failed_restarts"] == []
+
+
 def test_ply_contact_mesh_matches_the_stl(client, box_id):
     job = wait_job(client, submit(client, box_id, **FAST)["id"])
     stl = contact_mesh(client, job["id"])
@@ -153,6 +170,8 @@ MESH = "0" * 64
         ({"alpha": 1.0}, "alpha"),
         ({"alpha": 0}, "alpha"),
         ({"contacts": 6}, "contacts"),
+        ({"contacts": "many"}, "contacts"),
+        ({"contacts": 7.5}, "contacts"),
         ({"restarts": 0}, "restarts"),
         ({"restarts": 10_000}, "restarts"),
         ({"alternatives": 1000}, "alternatives"),

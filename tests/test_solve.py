@@ -93,14 +93,15 @@ def test_deterministic_for_a_seed(bracket_part, bracket_result):
 
 def test_sphere_stl_is_flagged_nearly_symmetric(sphere_mesh):
     r = fc.solve(sphere_mesh, restarts=2, target_candidates=4000)
-    assert any("nearly symmetric" in w for w in r.warnings)
+    assert [w.code for w in r.warnings if w.code == "nearly_symmetric"]
+    assert any("nearly symmetric" in w.message for w in r.warnings)
     assert r.weakest_twist["kind"] == "rotation"
     assert r.quality < 0.05
 
 
 def test_cylinder_stl_is_flagged_nearly_symmetric(cylinder_mesh):
     r = fc.solve(cylinder_mesh, restarts=2, target_candidates=4000, upper_bound=False)
-    assert any("nearly symmetric" in w for w in r.warnings)
+    assert any(w.code == "nearly_symmetric" for w in r.warnings)
     axis = np.abs(r.weakest_twist["axis"])
     assert axis[2] > 0.99  # the free-ish rotation is about the cylinder's axis
 
@@ -110,7 +111,7 @@ def test_shared_meshes_all_solve(path):
     r = fc.solve(path, restarts=2)
     d = r.to_dict()
     assert d["fixture"]["form_closure"]
-    nearly = any("nearly symmetric" in w for w in d["warnings"])
+    nearly = any(w["code"] == "nearly_symmetric" for w in d["warnings"])
     assert nearly == (path.name == "sphere.stl"), (d["fixture"]["quality"], d["warnings"])
 
 
@@ -199,6 +200,11 @@ def test_kicks_never_lower_the_quality(bracket_part):
     plain = fc.solve(bracket_part, kicks=0, restarts=2, target_candidates=3000, upper_bound=False)
     kicked = fc.solve(bracket_part, kicks=10, restarts=2, target_candidates=3000, upper_bound=False)
     assert kicked.quality >= plain.quality
-    assert kicked.initial_fixture == plain.initial_fixture
+    # The same start; candidate indices may differ, since the local refinement around the
+    # (different) best contacts renumbers the contact mesh.
+    def where(f):
+        return [(c.face, c.point, c.normal) for c in f.contacts], f.quality
+
+    assert where(kicked.initial_fixture) == where(plain.initial_fixture)
     assert np.all(np.diff(kicked.stats["quality_history"]) > 0)
     assert kicked.stats["iterations"]["kicks"] == 10

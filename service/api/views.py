@@ -18,6 +18,8 @@ from datetime import UTC, datetime
 from fastapi import Request
 from fastapi.responses import Response
 
+from fixture_core.notices import as_dict
+
 from ..core.problems import field_error, validation_problem
 from ..jobs import JobRecord, JobStatus
 from ..storage import MeshRecord
@@ -62,7 +64,7 @@ def mesh_body(mesh: MeshRecord) -> dict:
         "center_of_mass": s["center_of_mass"],
         "bodies": s.get("bodies", 1),
         "body_details": s.get("body_details"),
-        "warnings": s["warnings"],
+        "warnings": [as_dict(w) for w in s["warnings"]],
     }
 
 

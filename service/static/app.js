@@ -315,7 +315,7 @@ async function handleFile(file) {
     const ext = bb.max.map((v, i) => (v - bb.min[i]).toPrecision(4)).join(" × ");
     $("mesh-info").textContent = `${mesh.triangles} triangles, ${ext}` +
       (mesh.units ? ` ${mesh.units}` : "") + (mesh.watertight ? ", watertight" : ", not watertight") +
-      (mesh.warnings.length ? `. ${mesh.warnings.join(" ")}` : "");
+      (mesh.warnings.length ? `. ${mesh.warnings.map(warningText).join(" ")}` : "");
     $("submit").disabled = false;
   } catch (err) {
     $("drop-text").textContent = "Drop an STL here, or click to choose a file";
@@ -595,6 +595,11 @@ function renderResult(job, buffer, raw) {
 
 function fmt(x, digits = 4) { return x == null ? "—" : Number(x).toFixed(digits); }
 
+/** A warning's text: an object {code, message, ...}, or a string in older results. */
+function warningText(w) {
+  return typeof w === "string" ? w : w.message;
+}
+
 function fillSummary(job, result, triangles) {
   const dl = $("summary");
   dl.replaceChildren();
@@ -635,7 +640,14 @@ function fillSummary(job, result, triangles) {
   const ul = $("warnings");
   ul.replaceChildren(...result.warnings.map((w) => {
     const li = document.createElement("li");
-    li.textContent = w;
+    if (typeof w === "string") {  // results stored before warnings were objects
+      li.textContent = w;
+      return li;
+    }
+    const code = document.createElement("code");
+    code.textContent = w.code;
+    li.dataset.code = w.code;
+    li.append(code, ` ${w.message}`);
     return li;
   }));
   const id = job.id;

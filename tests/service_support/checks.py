@@ -88,8 +88,9 @@ def check_result(result: dict, file_tris: np.ndarray, contact_tris: np.ndarray,
         assert set(region["whole_faces"]) <= set(region["faces"])
         assert isinstance(region["seed_whole"], bool)
         if not region["seed_whole"]:
-            assert any(f"contacts {[r['contact'] for r in icr['regions'] if not r['seed_whole']]}"
-                       in w for w in result["warnings"]), result["warnings"]
+            partial = [r["contact"] for r in icr["regions"] if not r["seed_whole"]]
+            assert any(w["code"] == "partial_seed_region" and w["contacts"] == partial
+                       for w in result["warnings"]), result["warnings"]
         # Every member candidate lies within one of the region's faces.
         centroids = contact_tris[members].mean(1)
         hit = np.zeros(len(members), bool)

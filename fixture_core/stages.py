@@ -1,0 +1,448 @@
+"""The stages of :func:`fixture_core.solve`, each over one small :class:`Problem`.
+
+``prepare`` (part, contact set, wrenches) -> ``feasibility`` (the infeasibility certificate)
+-> ``starts``: per restart ``initial`` (Algorithm 1) and ``optimise`` (Algorithm 2) -> ``kick``
+(iterated local search on the best start) -> ``grow`` (to ``n > 7`` contacts) -> ``choose``
+(best and runners-up) -> ``regions`` (Algorithm 3, with its local refinement) ->
+``upper_limit`` (section 2.3) -> ``assemble`` (the :class:`FixtureResult`).
+
+The problem object and its settings are in :mod:`fixture_core.problem`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from .bodies import select_body
+from .constraints import refine_for_forbidden
+from .contacts import build_contact_set, refine_around
+from .errors import InvalidParameterError, NoFormClosureError, SolveCancelled
+from .feasibility import infeasibility_certificate, weakest_twist
+from .optimize import (
+    Optimized,
+    iterated_local_search,
+    optimize_exact,
+    optimize_hull,
+    optimize_paper,
+)
+from .part import load_part
+from .problem import Chosen, Clock, Problem, Reporter, Run, Settings
+from .quality import quality as exact_quality
+from .regions import Regions, contact_regions
+from .result import ICR, Contact, Fixture, FixtureResult, Frame, Region
+from .search import InitialFixture, initial_fixture
+from .upper import quality_ceiling, upper_quality_bound
+from .wrench import TriangleWrenches, default_torque_scale, twist_of_singular_vector
+
+__all__ = [
+    "assemble", "body_stats", "choose", "feasibility", "fixture_of", "grow", "icr_of", "initial", "kick",
+    "optimise", "prepare", "regions", "starts", "upper_limit",
+]
+
+#: Most rounds of splitting the triangles around contacts whose own triangle exceeds its zone.
+REGION_REFINE_ROUNDS = 3
+#: Above twice this many allowed candidates, each start first works on a random sample.
+COARSE_CANDIDATES = 50_000
+#: Candidates tried per step when growing to n > 7 contacts. 24 leaves a 100 x 100 x 0.5
+#: plate at Q = 0.035 with 8 contacts, 96 reaches 0.19 (about 3x the time of 24).
+GROW_SHORTLIST = 96
+_OPTIMIZERS = {"exact": optimize_exact, "paper": optimize_paper}
+
+
+def prepare(source, settings: Settings, fixed=(), forbidden=None, max_triangles=None,
+            report: Reporter | None = None, clock: Clock | None = None) -> Problem:
+    """Load the part, build its contact set and the problem on it.
+
+    The default torque scale is the largest distance from the reference point to a *vertex*
+    of the contact mesh (of the chosen body), i.e. to any point of its surface: every
+    candidate of any later refinement (a point of a triangle) stays within it.
+    """
+    report, clock = report or Reporter(), clock or Clock()
+    report("load", 0)
+    part = load_part(source, settings.tolerances, max_triangles)
+    choice = select_body(part, settings.body, settings.bodies)
+    clock.lap("load")
+    report("contact_set", 0)
+    cs = build_contact_set(part, settings.max_edge, settings.target_candidates,
+                           settings.tolerances)
+    if settings.max_edge is None or np.isfinite(settings.max_edge):
+        # Triangles across a forbidden box or sphere are split, so contacts can come close.
+        cs = refine_for_forbidden(cs, part, forbidden, settings.tolerances)
+    center = part.center_of_mass if choice is None else choice.center_of_mass
+    mine = cs.faces if choice is None else cs.faces[choice.keep[cs.source_face]]
+    L = settings.torque_scale or default_torque_scale(cs.vertices[mine.ravel()], center)
+    problem = Problem.build(part, cs, center, L, fixed, forbidden, settings, report, clock,
+                            choice)
+    fx = problem.fx
+    gaps = np.linalg.norm(fx.points[:, None] - fx.points[None], axis=2)
+    gaps[np.eye(len(fx), dtype=bool)] = np.inf
+    if len(fx) > 1 and gaps.min() < settings.min_distance:
+        i, j = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+        raise InvalidParameterError(
+            f"fixed contacts {int(min(i, j))} and {int(max(i, j))} are {gaps[i, j]:.6g} apart, "
+            f"less than min_distance {settings.min_distance:.6g}", parameter="fixed")
+    if choice is not None and not choice.keep[fx.faces].all():
+        elsewhere = sorted(int(f) for f in fx.faces if not choice.keep[int(f)])
+        raise InvalidParameterError(
+            f"fixed contacts on faces {elsewhere} of another body than body={choice.index}",
+            parameter="fixed", faces=elsewhere)
+    forbidden_faces = set((forbidden or {}).get("faces") or [])
+    clash = sorted(int(f) for f in problem.fx.faces if int(f) in forbidden_faces)
+    if clash:
+        raise InvalidParameterError(
+            f"fixed contacts on forbidden faces {clash}", parameter="fixed", faces=clash)
+    clock.lap("contact_set")
+    return problem
+
+
+def feasibility(problem: Problem) -> dict:
+    """The weakest twist of the usable wrenches; raises when no fixture can exist."""
+    problem.report("feasibility", 0)
+    pool, n, k = problem.pool, problem.settings.contacts, problem.k
+    if len(pool) < n - k:
+        raise NoFormClosureError(
+            f"no form-closure fixture exists: only {len(pool)} candidates are allowed for "
+            f"{n - k} free contacts", kind="too_few_candidates", allowed=int(len(pool)),
+        )
+    Wu = problem.W[problem.usable]
+    cert = infeasibility_certificate(Wu, problem.settings.tolerances)
+    t_vec, strength, relative = weakest_twist(Wu)
+    twist = twist_of_singular_vector(t_vec, problem.center, problem.L)
+    twist.update(strength=strength, relative_strength=relative)
+    if cert is not None:
+        what = ("the allowed wrenches leave a free twist (a body of revolution, or every "
+                "allowed face parallel to an axis)" if cert.kind == "free_twist" else
+                "a hyperplane through the origin has every allowed wrench on one side")
+        raise NoFormClosureError(
+            f"no form-closure fixture exists: {what}", certificate=cert.vector,
+            kind=cert.kind, margin=cert.margin,
+            twist=twist_of_singular_vector(cert.vector, problem.center, problem.L),
+        )
+    problem.clock.lap("feasibility")
+    return twist
+
+
+def initial(problem: Problem, restart: int):
+    """Algorithm 1 for one restart, on the coarsest sample first (all candidates if it fails).
+
+    Returns
+    -------
+    init : InitialFixture
+    levels : list of (P_i,) int64
+        The nested samples Algorithm 2 climbs through, the last one every allowed candidate.
+    """
+    s = problem.settings
+    rng = np.random.default_rng([s.seed, restart])
+    # Coarse to fine on large candidate sets: Algorithms 1 and 2 on a random sample, then
+    # Algorithm 2 again on samples four times larger, ending on every candidate. The end
+    # point is still a local optimum over all single swaps of the full set.
+    levels = _levels(problem.pool, rng)
+
+    def search(pool):
+        return initial_fixture(problem.W, pool, problem.fixed_rows, rng, problem.P,
+                               s.min_distance, tolerances=s.tolerances,
+                               progress=problem.progress(with_quality=False))
+
+    try:
+        init = search(levels[0])
+    except NoFormClosureError:
+        if len(levels) == 1:
+            raise
+        init = search(problem.pool)
+    problem.clock.lap("search")
+    return init, levels
+
+
+def optimise(problem: Problem, init: InitialFixture, levels: list) -> Optimized:
+    """Algorithm 2 from ``init``, climbing through ``levels`` (coarse to fine)."""
+    s = problem.settings
+    optimizer = _OPTIMIZERS[s.method]
+    movable = init.contacts < problem.N
+    opt = None
+    for level in levels:
+        step = optimizer(problem.W, init.contacts if opt is None else opt.contacts, movable,
+                         level, problem.P, s.min_distance, tolerances=s.tolerances,
+                         progress=problem.progress())
+        opt = step if opt is None else _chain(opt, step)
+    problem.report("optimize", opt.iterations, opt.quality)
+    problem.clock.lap("optimize")
+    return opt
+
+
+def starts(problem: Problem):
+    """Algorithms 1 and 2 for every restart; a restart that fails is recorded, not fatal.
+
+    Returns
+    -------
+    runs : list of Run
+        Successful restarts, in order.
+    failed : list of dict
+        ``{"restart", "stage", "error"}`` for each restart that raised.
+
+    Raises
+    ------
+    SolveCancelled
+        At once.
+    NoFormClosureError, or the first error
+        When every restart failed.
+    """
+    runs, failed, errors = [], [], []
+    for r in range(problem.settings.restarts):
+        try:
+            init, levels = initial(problem, r)
+            runs.append(Run(r, init, optimise(problem, init, levels)))
+        except (SolveCancelled, MemoryError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - one unlucky restart must not end the solve
+            problem.clock.lap("search")
+            failed.append({"restart": r, "stage": "search",
+                           "error": f"{type(exc).__name__}: {exc}"})
+            errors.append(exc)
+    if not runs:
+        raise next((e for e in errors if isinstance(e, NoFormClosureError)), errors[0])
+    return runs, failed
+
+
+def kick(problem: Problem, runs: list):
+    """Iterated local search on the best run (coarse sample first on large sets).
+
+    Returns
+    -------
+    runs : list of Run
+        With the best run's optimum replaced.
+    improved : int
+        Kicks that raised the quality.
+    """
+    s = problem.settings
+    if not s.kicks:
+        return runs, 0
+    optimizer = _OPTIMIZERS[s.method]
+    rng = np.random.default_rng([s.seed, s.restarts, 1])
+    levels = _levels(problem.pool, rng)
+    b = max(range(len(runs)), key=lambda i: runs[i].opt.quality)
+    best = runs[b]
+    movable = best.movable(problem)
+    kicked, improved = iterated_local_search(
+        optimizer, problem.W, best.opt, movable, levels[0], problem.P, rng, s.kicks,
+        s.min_distance, tolerances=s.tolerances, progress=problem.progress())
+    if len(levels) > 1 and improved:
+        fine = optimizer(problem.W, kicked.contacts, movable, problem.pool, problem.P,
+                         s.min_distance, tolerances=s.tolerances, progress=problem.progress())
+        kicked = _chain(kicked, fine)
+    runs = list(runs)
+    runs[b] = replace(best, opt=kicked)
+    problem.clock.lap("optimize")
+    return runs, improved
+
+
+def grow(problem: Problem, runs: list, n: int, failed: list | None = None) -> list:
+    """Every run's 7-contact optimum grown to ``n`` contacts (unchanged for ``n == 7``).
+
+    A run whose growth raises is left out and recorded in ``failed``
+    (``{"restart", "stage": "grow", "error"}``); when every run fails the first error is
+    raised.
+    """
+    if n <= 7:
+        return list(runs)
+    s = problem.settings
+    out, errors = [], []
+    for run in runs:
+        try:
+            opt = optimize_hull(problem.W, run.opt.contacts, run.movable(problem), problem.pool,
+                                problem.P, n, s.min_distance, shortlist=GROW_SHORTLIST,
+                                tolerances=s.tolerances, progress=problem.progress())
+        except (SolveCancelled, MemoryError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - e.g. Qhull on a degenerate hull
+            errors.append(exc)
+            if failed is not None:
+                failed.append({"restart": run.restart, "stage": "grow",
+                               "error": f"{type(exc).__name__}: {exc}"})
+            continue
+        out.append(replace(run, opt=opt))
+    if not out:
+        raise errors[0]
+    problem.clock.lap("optimize")
+    return out
+
+
+def choose(runs: list, alternatives: int) -> Chosen:
+    """The best run and up to ``alternatives`` distinct runners-up, best first."""
+    order = sorted(range(len(runs)), key=lambda i: -runs[i].opt.quality)
+    best = runs[order[0]]
+    seen = {tuple(sorted(best.opt.contacts.tolist()))}
+    alt = []
+    for i in order[1:]:
+        key = tuple(sorted(runs[i].opt.contacts.tolist()))
+        if key in seen or len(alt) >= alternatives:
+            continue
+        seen.add(key)
+        alt.append(runs[i].opt.contacts.copy())
+    return Chosen(best.opt.contacts.copy(), best.init.contacts.copy(), tuple(alt),
+                  tuple(best.opt.history))
+
+
+def regions(problem: Problem, chosen: Chosen):
+    """Algorithm 3 on the best fixture, refining the contact mesh where a seed is too big.
+
+    Contacts whose own triangle is larger than its zone get the triangles around them split
+    (and every reported contact's, so that each stays a candidate: a split triangle's medial
+    child has its centroid), then the regions are judged again. The contacts, and so every
+    quality, stay exactly as they were.
+
+    Returns
+    -------
+    problem : Problem
+        On the final contact set.
+    chosen : Chosen
+        The same contacts, as rows of the final problem.
+    regions : Regions
+    rounds : int
+        Refinement rounds done.
+    """
+    problem.report("regions", 0, chosen.history[-1])
+    found = _regions_of(problem, chosen.best)
+    rounds = 0
+    # An explicit max_edge=inf asks for the input triangles themselves as the candidates.
+    me = problem.settings.max_edge
+    keep_input = me is not None and not np.isfinite(me)
+    while len(found.to_refine) and rounds < REGION_REFINE_ROUNDS and not keep_input:
+        keep = chosen.rows()
+        keep = np.unique(keep[keep < problem.N])
+        new_cs, origin = refine_around(problem.cs, np.union1d(found.to_refine, keep))
+        child = _medial_children(problem.cs, new_cs, origin, keep, problem.part.size)
+        chosen = chosen.remap(child, problem.N, len(new_cs))
+        problem = problem.on(new_cs)
+        found = _regions_of(problem, chosen.best)
+        rounds += 1
+    problem.clock.lap("regions")
+    return problem, chosen, found, rounds
+
+
+def upper_limit(problem: Problem, rows: np.ndarray, quality: float):
+    """Section 2.3's limit for 7 contacts: ``(value or None, stats dict or None)``.
+
+    ``rows`` are the best fixture's rows of ``problem.W`` (the optimiser's start).
+    """
+    if not problem.settings.upper_bound:
+        return None, None
+    if len(rows) != 7:
+        return None, {"method": "not computed: section 2.3 states the limit for 7 contacts"}
+    problem.report("upper_bound", 0, quality)
+    torques = problem.W[problem.usable, 3:]
+    lo, hi = torques.min(0), torques.max(0)
+    u = upper_quality_bound(lo, hi, start=problem.W[rows], seed=problem.settings.seed,
+                            tolerances=problem.settings.tolerances)
+    # The fixture is itself a feasible point of section 2.3's problem and one of the
+    # starts, so the optimiser's value is below its quality only by rounding, or by a
+    # bug; either way the maximum is at least the quality. stats say when it happened.
+    info = {"method": u.method, "starts": u.starts, "value": u.value,
+            "raised_to_quality": bool(u.value < quality), "ceiling": quality_ceiling(lo, hi),
+            "torque_box": {"min": _list(lo), "max": _list(hi)}}
+    problem.clock.lap("upper_bound")
+    return max(u.value, quality), info
+
+
+def fixture_of(problem: Problem, idx) -> Fixture:
+    """The :class:`Fixture` of rows ``idx``, its quality recomputed from the contacts."""
+    cs, fx, N = problem.cs, problem.fx, problem.N
+    items = []
+    for row in np.asarray(idx):
+        if row >= N:
+            j = row - N
+            items.append(Contact(int(fx.candidates[j]), int(fx.faces[j]),
+                                 tuple(fx.points[j]), tuple(fx.normals[j]), True))
+        else:
+            items.append(Contact(int(row), int(cs.source_face[row]), tuple(cs.points[row]),
+                                 tuple(cs.normals[row]), False))
+    q, ok = exact_quality(problem.W[np.asarray(idx)], problem.settings.tolerances)
+    return Fixture(tuple(items), float(q), bool(ok))
+
+
+def icr_of(problem: Problem, found: Regions) -> ICR:
+    """The result's :class:`ICR` from Algorithm 3's regions."""
+    cs, part = problem.cs, problem.part
+    items = []
+    for j, members in enumerate(found.members):
+        if members is None:
+            continue
+        members = np.asarray(members)
+        seed_whole = bool(found.seed_whole[j])
+        faces = np.unique(cs.source_face[members])
+        # A face is whole when every candidate of it is a member whose whole triangle is in
+        # the zone: a locator may then go anywhere on it.
+        whole = members if seed_whole else members[1:]
+        total = np.bincount(cs.source_face, minlength=part.file_triangles)[faces]
+        inside = np.bincount(cs.source_face[whole], minlength=part.file_triangles)[faces]
+        items.append(Region(j, members, faces, faces[inside == total], seed_whole))
+    return ICR(found.alpha, found.min_quality, tuple(items), found.fixture_count, found.zones)
+
+
+def assemble(problem: Problem, chosen: Chosen, icr: ICR, upper, twist: dict, warnings,
+             stats: dict, contacts_tried=()) -> FixtureResult:
+    """The :class:`FixtureResult` on the problem's (final) contact set."""
+    cs, part = problem.cs, problem.part
+    choice = problem.choice
+    watertight = part.watertight if choice is None else choice.watertight
+    frame = Frame(tuple(problem.center), float(problem.L), problem.N, cs.max_edge,
+                  "center_of_mass" if watertight else "surface_centroid")
+    return FixtureResult(
+        fixture_of(problem, chosen.best), fixture_of(problem, chosen.initial),
+        tuple(fixture_of(problem, a) for a in chosen.alternatives), icr, upper, frame,
+        tuple(warnings), stats, twist, part, cs, tuple(contacts_tried))
+
+
+def body_stats(problem: Problem) -> dict:
+    """``stats["body"]``: how many bodies the file has, the mode, and the one solved."""
+    part, choice = problem.part, problem.choice
+    return {"bodies": part.bodies, "mode": problem.settings.bodies,
+            "index": choice.index if choice is not None else 0 if part.bodies == 1 else None}
+
+
+def _regions_of(problem: Problem, contacts: np.ndarray) -> Regions:
+    s, cs, N = problem.settings, problem.cs, problem.N
+    movable = contacts < N
+    return contact_regions(
+        problem.Wc, problem.W[contacts], movable, np.where(movable, contacts, -1),
+        problem.allowed, cs.adjacency, s.alpha, cs.points, s.min_distance, s.zones,
+        s.tolerances, TriangleWrenches(cs.vertices, cs.faces, cs.normals, problem.center,
+                                       problem.L), problem.P[contacts])
+
+
+def _chain(first: Optimized, then: Optimized) -> Optimized:
+    """``then`` continued from ``first``: one history, the evaluations summed."""
+    return Optimized(then.contacts, then.quality, first.history + then.history[1:],
+                     first.evaluated + then.evaluated)
+
+
+def _medial_children(cs, new_cs, origin, keep, size) -> dict:
+    """For each candidate ``keep`` of ``cs`` that was split, its child with the same centroid."""
+    out = {}
+    order = np.argsort(origin, kind="stable")
+    starts_ = np.searchsorted(origin[order], keep)
+    ends = np.searchsorted(origin[order], keep, side="right")
+    for c, a, b in zip(keep.tolist(), starts_, ends, strict=True):
+        kids = order[a:b]
+        d = np.linalg.norm(new_cs.points[kids] - cs.points[c], axis=1)
+        best = int(np.argmin(d))
+        if d[best] > 1e-9 * size:  # a marked triangle is always split 1 -> 4
+            raise AssertionError(f"candidate {c} lost its centroid in refinement ({d[best]:.3g})")
+        out[c] = int(kids[best])
+    return out
+
+
+def _levels(pool: np.ndarray, rng: np.random.Generator) -> list:
+    """Nested random samples of ``pool``, each four times larger, the last one ``pool`` itself."""
+    sizes = []
+    size = COARSE_CANDIDATES
+    while 2 * size < len(pool):
+        sizes.append(size)
+        size *= 4
+    order = rng.permutation(len(pool))
+    return [np.sort(pool[order[:k]]) for k in sizes] + [pool]
+
+
+def _list(a):
+    return [float(x) for x in np.asarray(a).ravel()]
