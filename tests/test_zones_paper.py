@@ -212,7 +212,7 @@ def test_paper_zones_on_parts(case, request):
     paper = fc.solve(part, zones="paper", **kw)
     assert default.to_dict()["icr"] == paper.to_dict()["icr"], "paper zones are the default"
     assert paper.icr.zones == "paper"
-    assert PAPER_ZONES_FALLBACK not in paper.warnings
+    assert PAPER_ZONES_FALLBACK not in [w.message for w in paper.warnings]
     rng = np.random.default_rng(0)
     combos = _sample_regions(paper, 4000, rng)
     floor = paper.icr.min_quality
@@ -270,5 +270,6 @@ def test_failed_check_falls_back_to_proven_zones(box_part, monkeypatch):
     monkeypatch.setattr(regions, "paper_fixed_normals", broken)
     r = fc.solve(box_part, **kw)
     assert r.icr.zones == "proven"
-    assert PAPER_ZONES_FALLBACK in r.warnings
+    assert any(w.code == "paper_zones_fallback" and w.message == PAPER_ZONES_FALLBACK
+               for w in r.warnings)
     assert r.to_dict()["icr"] == proven.to_dict()["icr"]
