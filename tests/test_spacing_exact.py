@@ -172,8 +172,8 @@ def test_sliver_box_seeds_are_trimmed_not_kept():
                 assert not reg["seed_whole"]
                 # A warning names the contact: for spacing, or because the seed is larger
                 # than its zone (it was then only its contact point already).
-                named = [w.message for w in r.warnings
-                         if w.message.startswith("regions of contacts [")
+                texts = [w.message for w in r.warnings]
+                named = [w for w in texts if w.startswith("regions of contacts [")
                          and j in json.loads(w[len("regions of contacts "):w.index("]") + 1])]
                 assert named, r.warnings
                 spacing += any("nearer than min_distance" in w for w in named)
