@@ -162,7 +162,7 @@ def _contacts(value):
 
 Contacts = Annotated[int | str, PlainValidator(_contacts), WithJsonSchema({
     "anyOf": [{"type": "integer", "minimum": P.CONTACTS[0], "maximum": P.CONTACTS[1]},
-              {"type": "string", "const": "auto"}],
+              {"type": "string", "enum": ["auto"]}],
     "default": 7,
     "description": 'Number of contacts; "auto": the smallest count from 7 to 12 whose '
                    "quality reaches min_quality (or the best), each listed in the result's "
