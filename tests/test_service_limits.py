@@ -178,9 +178,12 @@ def test_openapi_limits_equal_fixture_core_params():
     for name, (lo, hi) in {"contacts": P.CONTACTS, "restarts": P.RESTARTS, "kicks": P.KICKS,
                            "alternatives": P.ALTERNATIVES, "seed": P.SEED,
                            "target_candidates": P.TARGET_CANDIDATES}.items():
-        # JSON Schema numbers are doubles: 2^63 - 1 is written as 2^63.
-        assert schema[name]["minimum"] == lo, name
-        assert schema[name]["maximum"] == pytest.approx(hi, rel=1e-15, abs=0), name
+        # JSON Schema numbers are doubles: 2^63 - 1 is written as 2^63. ``contacts`` is an
+        # integer or "auto": its integer branch carries the range.
+        prop = next((b for b in schema[name].get("anyOf", []) if b.get("type") == "integer"),
+                    schema[name])
+        assert prop["minimum"] == lo, name
+        assert prop["maximum"] == pytest.approx(hi, rel=1e-15, abs=0), name
     assert schema["fixed"]["maxItems"] == P.MAX_FIXED
     assert schema["method"]["enum"] == list(P.METHODS)
     assert schema["zones"]["enum"] == list(P.ZONES)

@@ -18,8 +18,6 @@ from datetime import UTC, datetime
 from fastapi import Request
 from fastapi.responses import Response
 
-from fixture_core.notices import as_dict
-
 from ..core.problems import field_error, validation_problem
 from ..jobs import JobRecord, JobStatus
 from ..storage import MeshRecord
@@ -28,6 +26,12 @@ __all__ = [
     "JSONBytes", "decode_cursor", "encode_cursor", "iso", "job_body", "job_headers",
     "job_response", "job_url", "mesh_body", "resource_url",
 ]
+
+
+def _warning(w) -> dict:
+    """A stored mesh warning as an object: summaries stored before warnings had codes hold
+    plain strings (the API process does not import the core to guess their codes)."""
+    return w if isinstance(w, dict) else {"code": "legacy", "message": str(w)}
 
 
 def iso(ts: float | None) -> str | None:
@@ -64,7 +68,7 @@ def mesh_body(mesh: MeshRecord) -> dict:
         "center_of_mass": s["center_of_mass"],
         "bodies": s.get("bodies", 1),
         "body_details": s.get("body_details"),
-        "warnings": [as_dict(w) for w in s["warnings"]],
+        "warnings": [_warning(w) for w in s["warnings"]],
     }
 
 
