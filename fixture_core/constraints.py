@@ -81,6 +81,21 @@ def _shapes(forbidden: dict) -> tuple[list, list]:
     return boxes, spheres
 
 
+def points_in_shapes(points: np.ndarray, forbidden: dict | None, margin: float = 0.0) -> list:
+    """Indices of ``points`` (k, 3) inside a forbidden box or sphere (closed, grown by
+    ``margin``): fixed contacts there contradict the constraints they come with."""
+    if not forbidden or not len(points):
+        return []
+    boxes, spheres = _shapes(forbidden)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    inside = np.zeros(len(points), bool)
+    for lo, hi in boxes:
+        inside |= np.all((points >= lo - margin) & (points <= hi + margin), axis=1)
+    for c, r in spheres:
+        inside |= np.linalg.norm(points - c, axis=1) <= r + margin
+    return np.flatnonzero(inside).tolist()
+
+
 def _meeting(tri: np.ndarray, boxes, spheres, margin: float):
     """Per triangle: meets some shape, and lies entirely inside one shape. (N,) bool each."""
     meets = np.zeros(len(tri), bool)

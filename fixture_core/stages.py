@@ -16,7 +16,7 @@ from dataclasses import replace
 import numpy as np
 
 from .bodies import select_body
-from .constraints import refine_for_forbidden
+from .constraints import points_in_shapes, refine_for_forbidden
 from .contacts import build_contact_set, refine_around
 from .errors import InvalidParameterError, NoFormClosureError, SolveCancelled
 from .feasibility import infeasibility_certificate, weakest_twist
@@ -93,6 +93,11 @@ def prepare(source, settings: Settings, fixed=(), forbidden=None, max_triangles=
     if clash:
         raise InvalidParameterError(
             f"fixed contacts on forbidden faces {clash}", parameter="fixed", faces=clash)
+    inside = points_in_shapes(problem.fx.points, forbidden)
+    if inside:
+        raise InvalidParameterError(
+            f"fixed contacts {inside} lie inside a forbidden box or sphere",
+            parameter="fixed", fixed=inside)
     clock.lap("contact_set")
     return problem
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import trimesh
 
 import fixture_core as fc
 from fixture_core.constraints import allowed_candidates, refine_for_forbidden
@@ -437,3 +438,20 @@ def test_input_triangles_kept_with_max_edge_inf(box_part):
                  kicks=0, upper_bound=False)
     assert r.frame.candidate_count == len(box_part.mesh.faces)
     assert_clear(r, {"spheres": spheres}, rng)
+
+
+def test_a_fixed_contact_inside_a_forbidden_shape_is_refused():
+    """A fixed contact inside a forbidden sphere or box contradicts the constraints given
+    with it: refused naming the contact, checked with the point computed here."""
+    box = trimesh.creation.box((30.0, 20.0, 10.0))
+    face = int(np.argmax(box.triangles_center[:, 2]))  # a top face
+    point = box.triangles_center[face]
+    for shape in ({"spheres": [{"center": point.tolist(), "radius": 1.0}]},
+                  {"boxes": [{"min": (point - 1).tolist(), "max": (point + 1).tolist()}]}):
+        with pytest.raises(fc.InvalidParameterError) as err:
+            fc.solve(box, fixed=[{"face": face}], forbidden=shape, target_candidates=500,
+                     restarts=1, kicks=0, upper_bound=False)
+        assert err.value.parameter == "fixed" and "forbidden box or sphere" in str(err.value)
+    far = {"spheres": [{"center": (point + [0, 0, 5.0]).tolist(), "radius": 1.0}]}
+    assert fc.solve(box, fixed=[{"face": face}], forbidden=far, target_candidates=500,
+                    restarts=1, kicks=0, upper_bound=False).fixture.form_closure
