@@ -59,6 +59,17 @@ def _box_stl() -> bytes:
     return trimesh.creation.box((30.0, 20.0, 10.0)).export(file_type="stl")
 
 
+def _timed_health(get, latencies: list) -> bool:
+    """One ``/healthz`` through ``get``; its latency (ms) goes to ``latencies`` if it answered."""
+    t = time.perf_counter()
+    try:
+        ok = get("/healthz").status_code == 200
+    except httpx.HTTPError:
+        return False
+    latencies.append(1000 * (time.perf_counter() - t))
+    return ok
+
+
 def slow(tmp: Path) -> dict:
     """Silent and slow-header connections against /healthz."""
     soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
@@ -84,29 +95,15 @@ def slow(tmp: Path) -> dict:
         except OSError:
             refused_connect += 1
         if i % 500 == 0:
-            t = time.perf_counter()
-            try:
-                kept_ok += kept.get("/healthz").status_code == 200
-                kept_lat.append(1000 * (time.perf_counter() - t))
-            except httpx.HTTPError:
-                pass
+            kept_ok += _timed_health(kept.get, kept_lat)
             fresh_n += 1
-            t = time.perf_counter()
-            try:
-                fresh_ok += httpx.get(svc.base_url + "/healthz", timeout=10).status_code == 200
-                fresh_lat.append(1000 * (time.perf_counter() - t))
-            except httpx.HTTPError:
-                pass
+            fresh_ok += _timed_health(lambda p: httpx.get(svc.base_url + p, timeout=10),
+                                      fresh_lat)
     opened_s = time.monotonic() - started
     # Keep polling for the server's idle timeout (15 s by default) plus margin.
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
-        t = time.perf_counter()
-        try:
-            kept_ok += kept.get("/healthz").status_code == 200
-            kept_lat.append(1000 * (time.perf_counter() - t))
-        except httpx.HTTPError:
-            pass
+        kept_ok += _timed_health(kept.get, kept_lat)
         time.sleep(0.5)
     closed = 0
     for s in socks:

@@ -47,6 +47,8 @@ class Services:
     parse_limiter: anyio.CapacityLimiter
     lock_fd: int | None
     inspector: Inspector | None = None
+    #: Whether API keys are configured (read once: the key file is not read per request).
+    keys_configured: bool = False
     probe: WriteProbe | None = None
     reserve: DiskReserve | None = None
 
@@ -84,6 +86,7 @@ class Services:
         services = cls(settings, db, store, queue, dispatcher, metrics,
                        anyio.CapacityLimiter(max(1, settings.workers)), lock_fd)
         services.inspector = Inspector(settings)
+        services.keys_configured = bool(settings.api_key_hashes())
         services.probe = WriteProbe(settings.tmp_dir, db)
         services.reserve = DiskReserve(settings.data_dir / "disk-reserve",
                                        settings.disk_reserve_bytes)

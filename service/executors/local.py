@@ -96,7 +96,6 @@ class LocalExecutor(Executor):
         self._running: dict[str, _Attempt] = {}
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_w, False)
-        self._start_backoff_until = 0.0
         self._next_status_check = 0.0
 
     # -- control, from the API threads ------------------------------------------------------

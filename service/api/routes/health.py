@@ -34,7 +34,7 @@ def readyz(services: ServicesDep) -> JSONResponse:
     checks: dict[str, str] = {}
     ok = True
     if services.dispatcher.alive:
-        checks["pool"] = ("ok" if services.settings.api_key_hashes() else
+        checks["pool"] = ("ok" if services.keys_configured else
                           f"ok ({services.dispatcher.busy}/{services.settings.workers} busy)")
     else:
         ok, checks["pool"] = False, "the dispatcher thread is not running"
@@ -49,7 +49,7 @@ def readyz(services: ServicesDep) -> JSONResponse:
     # stay out of it; /metrics, behind a key, has them.
     queued = services.queue.counts()[JobStatus.queued]
     limit = services.settings.queue_limit
-    shown = "" if services.settings.api_key_hashes() else f" ({queued}/{limit} queued)"
+    shown = "" if services.keys_configured else f" ({queued}/{limit} queued)"
     checks["queue"] = f"{'ok' if queued < limit else 'full'}{shown}"
     if not ok:
         failing = ", ".join(k for k, v in checks.items() if not v.startswith("ok"))
