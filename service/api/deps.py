@@ -79,8 +79,9 @@ class Services:
         db = open_database(settings)
         db.migrate()
         metrics = ServiceMetrics()
-        store = MeshStore(db, settings.blob_dir, Quotas.from_settings(settings))
-        queue = JobQueue(db, settings.queue_limit, Quotas.from_settings(settings),
+        quotas = Quotas.from_settings(settings)
+        store = MeshStore(db, settings.blob_dir, quotas)
+        queue = JobQueue(db, settings.queue_limit, quotas,
                          inline_max=settings.result_inline_max_bytes)
         dispatcher = make_executor(settings, queue, store, metrics)
         services = cls(settings, db, store, queue, dispatcher, metrics,

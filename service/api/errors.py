@@ -19,6 +19,7 @@ from starlette.requests import ClientDisconnect
 
 import fixture_core as fc
 
+from ..core.disk import is_disk_full, is_unwritable
 from ..core.problems import (
     PROBLEM_TYPES,
     ProblemError,
@@ -76,9 +77,10 @@ def storage_problem(exc: BaseException) -> ProblemError | None:
                                 headers={"Retry-After": "30"})
         return None
     if isinstance(exc, OSError) and not isinstance(exc, ConnectionError):
-        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        # One classification of refused writes for the API and the executors (core.disk).
+        if is_disk_full(exc):
             return ProblemError("insufficient-storage", "the data directory's disk is full")
-        if exc.errno in (errno.EROFS, errno.EACCES, errno.EPERM, errno.EIO):
+        if is_unwritable(exc):
             return ProblemError("storage-unavailable",
                                 f"the data directory cannot be written ({errno.errorcode.get(exc.errno, exc.errno)})",
                                 headers={"Retry-After": "30"})
