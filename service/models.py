@@ -500,6 +500,11 @@ class Job(JobSummary):
     result_url: str | None = Field(
         description="GET it for the result as a file, whatever its size (succeeded jobs; "
                     "else null)")
+    view_url: str | None = Field(
+        description="A link to this job's web view and its downloads that works without an "
+                    "API key: a signed token (?token=) that opens this job only and expires "
+                    "after the service's view_link_ttl_s (7 days by default). Each response "
+                    "carries a fresh one; rotating the view secret revokes them all")
     result: FixtureResult | None = Field(
         description="The result, embedded when it is at most the service's "
                     "result_inline_max_bytes (1 MiB by default); null for a larger one: "

@@ -20,6 +20,7 @@ from ..core.config import Settings
 from ..core.db import Database, PostgresDatabase, open_database
 from ..core.disk import DiskReserve, WriteProbe
 from ..core.metrics import ServiceMetrics
+from ..core.viewlinks import ViewSigner, load_secret
 from ..executors import Executor, make_executor
 from ..executors.inspect import Inspector
 from ..jobs import JobQueue, JobStatus
@@ -51,6 +52,8 @@ class Services:
     keys_configured: bool = False
     probe: WriteProbe | None = None
     reserve: DiskReserve | None = None
+    #: Signs and checks the jobs' ``view_url`` tokens (:mod:`service.core.viewlinks`).
+    view_signer: ViewSigner | None = None
 
     @classmethod
     def open(cls, settings: Settings) -> Services:
@@ -88,6 +91,9 @@ class Services:
                        anyio.CapacityLimiter(max(1, settings.workers)), lock_fd)
         services.inspector = Inspector(settings)
         services.keys_configured = bool(settings.api_key_hashes())
+        services.view_signer = ViewSigner(
+            load_secret(settings.view_secret, settings.data_dir), settings.view_link_ttl_s,
+            settings.view_secret_previous.encode() or None)
         services.probe = WriteProbe(settings.tmp_dir, db)
         services.reserve = DiskReserve(settings.data_dir / "disk-reserve",
                                        settings.disk_reserve_bytes)

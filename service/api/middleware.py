@@ -6,7 +6,10 @@ uploads) does, for every HTTP request, in this order:
 1. takes a sane incoming ``X-Request-ID`` or makes one, and echoes it on the response;
 2. on ``/v1`` (and ``/metrics`` when ``metrics_require_key``) with keys configured, reads the
    key from ``Authorization: Bearer`` or ``X-API-Key``; ``401`` without a valid one, ``429``
-   once a client address has failed too often (``auth_failure_rate_per_s``);
+   once a client address has failed too often (``auth_failure_rate_per_s``). A request with
+   no key to a read-only route of one job (:data:`~service.core.viewlinks.VIEW_PATH`) may
+   carry a view token instead (``?token=``, the job's ``view_url``): it speaks for the
+   token's owner on that job only (``401`` bad or expired, ``403`` another job's);
 3. spends a token of the caller's bucket; ``429`` with ``Retry-After`` when it is empty;
 4. for request bodies other than the two STL uploads (``POST /v1/jobs``): refuses a body over
    ``max_json_bytes`` while reading it (``413``, before reading further), and a JSON body
@@ -34,6 +37,7 @@ from ..core.security import (
     request_id_var,
     sane_request_id,
 )
+from ..core.viewlinks import VIEW_PATH, TokenRefused
 
 __all__ = ["RequestContextMiddleware"]
 
@@ -45,6 +49,18 @@ PROBLEM_JSON = "application/problem+json"
 #: Bodies read by the STL upload code itself (streamed to disk with their own limit).
 _UPLOAD_ROUTES = frozenset({("POST", "/v1/meshes"), ("POST", "/v1/solve")})
 _BODY_METHODS = frozenset({"POST", "PUT", "PATCH"})
+_READ_METHODS = frozenset({"GET", "HEAD"})
+
+
+def view_token(scope) -> str | None:
+    """The ``token`` query parameter (the first one), or ``None``."""
+    from urllib.parse import parse_qs
+
+    query = scope.get("query_string", b"")
+    if b"token=" not in query:
+        return None
+    values = parse_qs(query.decode("latin-1"), keep_blank_values=True).get("token")
+    return values[0] if values else None
 
 
 class _Refused(Exception):
@@ -112,6 +128,9 @@ class RequestContextMiddleware:
                 if self.keys.enabled:
                     key = presented_key(headers)
                     owner = self.keys.owner_of(key) if key is not None else None
+                    token = view_token(scope) if key is None else None
+                    if token is not None:
+                        owner = self._token_owner(scope, token)
                     if owner is None:
                         client = (scope.get("client") or ("?",))[0]
                         wait = self.auth_failures.take("auth:" + client)
@@ -158,6 +177,21 @@ class RequestContextMiddleware:
                        "status": status[0], "owner": owner_label,
                        "duration_ms": round(1000 * (time.perf_counter() - started), 2),
                        "client": (scope.get("client") or ("-",))[0]})
+
+    def _token_owner(self, scope, token: str) -> str | None:
+        """The owner a view token speaks for here; ``None`` off its routes (a key is then
+        needed as usual); :class:`_Refused` for a bad, expired or other job's token."""
+        match = VIEW_PATH.match(scope["path"])
+        if match is None or scope["method"] not in _READ_METHODS:
+            return None
+        services = getattr(scope["app"].state, "services", None)
+        signer = getattr(services, "view_signer", None)
+        if signer is None:
+            return None
+        try:
+            return signer.check(token, match["job"])
+        except TokenRefused as refused:
+            raise _Refused(refused.status, refused.code, refused.detail) from None
 
     async def _run(self, scope, receive, send) -> None:
         started = [False]

@@ -24,7 +24,7 @@ from ..storage import MeshRecord
 
 __all__ = [
     "JSONBytes", "decode_cursor", "encode_cursor", "iso", "job_body", "job_headers",
-    "job_response", "job_url", "mesh_body", "resource_url",
+    "job_response", "job_url", "mesh_body", "resource_url", "view_url",
 ]
 
 
@@ -100,15 +100,17 @@ def job_summary(job: JobRecord) -> dict:
     }
 
 
-def job_body(job: JobRecord, url: str | None = None) -> bytes:
+def job_body(job: JobRecord, url: str | None = None, view_url: str | None = None) -> bytes:
     """The full job body as JSON bytes, the stored result text spliced in unchanged.
 
     ``url`` is the job's URL; a succeeded job's ``result_url`` is ``<url>/result``.
+    ``view_url`` is the job's shareable view link (:func:`view_url`).
     """
     summary = job_summary(job)
     succeeded = job.status is JobStatus.succeeded
     summary["result_bytes"] = job.result_bytes if succeeded else None
     summary["result_url"] = f"{url}/result" if succeeded and url is not None else None
+    summary["view_url"] = view_url
     head = json.dumps(summary, separators=(",", ":"))
     return (head[:-1] + ',"result":' + (job.result_json or "null") + "}").encode()
 
@@ -129,6 +131,20 @@ def job_url(request: Request, job_id: str) -> str:
     return resource_url(request, f"/v1/jobs/{job_id}")
 
 
+def view_url(request: Request, job: JobRecord) -> str | None:
+    """The job's view page with a fresh signed token (:mod:`service.core.viewlinks`).
+
+    The token carries the requesting owner (the job's: every job lookup is per owner), so
+    it opens the job for nobody else's key space.
+    """
+    services = getattr(request.app.state, "services", None)
+    signer = getattr(services, "view_signer", None)
+    if signer is None:
+        return None
+    token = signer.token(job.id, request.scope["state"].get("owner", ""))
+    return resource_url(request, f"/v1/jobs/{job.id}/view?token={token}")
+
+
 def job_headers(request: Request, job: JobRecord) -> dict:
     """``Location`` always; ``Retry-After`` while the job is not finished."""
     headers = {"Location": job_url(request, job.id)}
@@ -142,7 +158,8 @@ def job_response(request: Request, job: JobRecord, status_code: int = 200,
                  extra_headers: dict | None = None) -> JSONBytes:
     headers = job_headers(request, job)
     headers.update(extra_headers or {})
-    return JSONBytes(job_body(job, headers["Location"]), status_code=status_code,
+    return JSONBytes(job_body(job, headers["Location"], view_url(request, job)),
+                     status_code=status_code,
                      headers=headers)
 
 

@@ -189,6 +189,15 @@ class Settings(BaseSettings):
         Where solves run: ``local`` (the default: ``workers`` processes of this machine) or
         a Dask scheduler address (``tcp://host:8786``). With Dask, ``data_dir`` must be one
         volume shared by every API replica and every Dask worker (blobs in, results out).
+    view_secret : str
+        Secret that signs the ``view_url`` links of jobs (HMAC-SHA256). Empty (the default):
+        a random one is generated once and kept in ``data_dir/view-secret``. Changing it (or
+        deleting that file and restarting) revokes every link handed out.
+    view_secret_previous : str
+        A former ``view_secret`` whose links are still accepted, for a rotation without
+        breaking links at once; remove it to revoke them. Empty: none.
+    view_link_ttl_s : float
+        How long a ``view_url`` stays valid after it is handed out (default 7 days).
     """
 
     model_config = SettingsConfigDict(
@@ -244,6 +253,9 @@ class Settings(BaseSettings):
     trusted_proxies: Annotated[list[str], NoDecode] = Field(default_factory=list)
     auth_failure_rate_per_s: float = Field(default=1.0, ge=0)
     auth_failure_burst: int = Field(default=20, ge=1)
+    view_secret: str = Field(default="", repr=False)
+    view_secret_previous: str = Field(default="", repr=False)
+    view_link_ttl_s: float = Field(default=7 * 24 * 3600.0, gt=0)
 
     @field_validator("cors_origins", "api_keys", "trusted_proxies", mode="before")
     @classmethod

@@ -52,6 +52,14 @@ PROBLEM_TYPES: dict[str, ProblemType] = {
         ProblemType("unauthorized", 401, "Unauthorized",
                     "This service needs an API key: 'Authorization: Bearer <key>' or "
                     "'X-API-Key: <key>'."),
+        ProblemType("invalid-token", 401, "Invalid view token",
+                    "The view link's token was altered, or signed with a secret the service "
+                    "no longer accepts (links are revoked by rotating the view secret)."),
+        ProblemType("token-expired", 401, "View token expired",
+                    "The view link is past its expiry (the view_link_ttl_s setting): get a "
+                    "new view_url from GET /v1/jobs/{id} with an API key."),
+        ProblemType("token-wrong-job", 403, "View token of another job",
+                    "A view token opens only the job it was issued for."),
         ProblemType("not-found", 404, "Not found", "No resource at this URL."),
         ProblemType("mesh-not-found", 404, "Mesh not found", "No mesh has this id."),
         ProblemType("job-not-found", 404, "Job not found",
