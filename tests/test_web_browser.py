@@ -408,3 +408,120 @@ def test_a_result_too_large_to_embed_is_fetched_by_its_url(browser_context, tmp_
     finally:
         tab.close()
         small.stop()
+
+
+@pytest.fixture(scope="module")
+def fixed_job(service, part_file):
+    """A finished job with two fixed contacts (faces picked from the middle of the file)."""
+    from tests.service_support.api import submit, upload_id
+
+    with service.client() as c:
+        mesh_id = upload_id(c, part_file.read_bytes())
+        n = c.get(f"/v1/meshes/{mesh_id}").json()["triangles"]
+        fixed = [n // 3, (2 * n) // 3]
+        job = wait_job(c, submit(c, mesh_id, target_candidates=2000, restarts=1,
+                                 fixed=fixed)["id"])
+    assert job["status"] == "succeeded", job["error"]
+    assert [c["face"] for c in job["result"]["fixture"]["contacts"] if c["fixed"]] == fixed
+    return job
+
+
+def test_view_page_shows_the_fixed_contacts_and_the_region_list(page, fixed_job):
+    page.goto(f"/v1/jobs/{fixed_job['id']}/view")
+    page.wait("window.fixtureState.jobStatus === 'succeeded' && window.fixtureState.markers > 0")
+    fixed = [c["face"] for c in fixed_job["result"]["fixture"]["contacts"] if c["fixed"]]
+    assert page.page.locator("#fixed-list").inner_text() == ", ".join(map(str, fixed))
+    assert page.page.locator("#fixed-contacts").inner_text() == (
+        f"Fixed contacts: 2 (faces {fixed[0]}, {fixed[1]})")
+    contacts = fixed_job["result"]["fixture"]["contacts"]
+    rows = page.page.locator("#regions tbody tr")
+    assert rows.count() == len(contacts)
+    regions = {r["contact"]: r for r in fixed_job["result"]["icr"]["regions"]}
+    for i, c in enumerate(contacts):
+        row = rows.nth(i)
+        assert row.locator(".region-face").inner_text() == str(c["face"])
+        if c["fixed"]:
+            assert row.locator(".region-contact").inner_text() == f"{i} (fixed)"
+            assert row.locator(".region-region").inner_text() == "fixed"
+        else:
+            assert row.locator(".region-region").inner_text().startswith(
+                f"{regions[i]['size']} candidate")
+        # The service's area and max_move when the result has them, else a dash.
+        r = regions.get(i, {})
+        if c["fixed"] or r.get("area") is None:
+            assert row.locator(".region-area").inner_text() == "—"
+        else:
+            assert row.locator(".region-area").inner_text() != "—"
+    state = page.state()
+    assert state["outlinedRegions"] == len([r for r in regions.values() if r["size"] > 0]) > 0
+    assert_drawn(page.canvas_pixels("web-view-fixed"))
+    # A row click turns the camera onto that contact's region.
+    movable = next(i for i, c in enumerate(contacts) if not c["fixed"] and regions[i]["size"])
+    rows.nth(movable).click()
+    page.wait(f"window.fixtureState.focused === {movable}", 10)
+    assert_drawn(page.canvas_pixels("web-view-focus"), min_coloured=400)
+    assert not page.errors, page.errors
+
+
+def test_region_list_shows_area_and_max_move_in_the_result_units(page, fixed_job):
+    """A result with region areas, max moves and frame units (constructed here from the real
+    one, as the service may add them) is shown as given: the page computes nothing."""
+    import json as _json
+
+    job = _json.loads(_json.dumps(fixed_job))
+    movable = job["result"]["icr"]["regions"]
+    for k, r in enumerate(movable):
+        r["area"] = 123.0 * (k + 1)  # integers of at most 4 digits: shown exactly
+        r["max_move"] = 0.25 + k
+    job["result"]["frame"]["units"] = "mm"
+    body = _json.dumps(job)
+
+    def fulfil(route):
+        route.fulfill(status=200, body=body, content_type="application/json")
+
+    page.page.route(f"**/v1/jobs/{job['id']}", fulfil)
+    page.goto(f"/v1/jobs/{job['id']}/view")
+    page.wait("window.fixtureState.jobStatus === 'succeeded' && window.fixtureState.markers > 0")
+    assert page.page.locator("#regions-area-head").inner_text() == "area (mm²)"
+    assert page.page.locator("#regions-move-head").inner_text() == "may move (mm)"
+    shown = {row["contact"]: row for row in page.state()["regionRows"]}
+    for k, r in enumerate(movable):
+        row = shown[r["contact"]]
+        assert row["area"] == f"{123 * (k + 1):,}"
+        assert float(row["maxMove"]) == pytest.approx(0.25 + k)
+    for row in shown.values():
+        if row["fixed"]:
+            assert row["area"] == "—" and row["maxMove"] == "—"
+    assert not page.errors, page.errors
+
+
+def test_a_view_url_opens_in_the_browser_without_a_key(browser_context, tmp_path, part_file):
+    """With keys configured, a job's view_url shows the job and its downloads, no key typed."""
+    from tests.service_support.api import upload_id
+    from tests.service_support.server import ServiceProcess
+
+    keyed = ServiceProcess(tmp_path / "data", workers=1, api_keys="k-share-test").start()
+    tab = Page(browser_context, keyed.base_url)
+    key = {"X-API-Key": "k-share-test"}
+    try:
+        with keyed.client(headers=key) as c:
+            mesh_id = upload_id(c, part_file.read_bytes())
+            r = c.post("/v1/jobs", json={"mesh_id": mesh_id, "target_candidates": 2000,
+                                         "restarts": 1})
+            job = wait_job(c, r.json()["id"])
+        assert job["status"] == "succeeded"
+        tab.goto(job["view_url"])
+        tab.wait("window.fixtureState.jobStatus === 'succeeded' && "
+                 "window.fixtureState.markers > 0")
+        assert_result_shown(tab.state(), job)
+        links = tab.page.locator("#downloads a")
+        hrefs = [links.nth(i).get_attribute("href") for i in range(links.count())]
+        with keyed.client() as anonymous:
+            for href in hrefs:
+                assert "token=" in href, href
+                assert anonymous.get(href).status_code == 200, href
+            assert anonymous.get(f"/v1/jobs/{job['id']}/result.glb").status_code == 401
+        assert not tab.errors, tab.errors
+    finally:
+        tab.close()
+        keyed.stop()

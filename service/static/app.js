@@ -17,6 +17,7 @@ import { STLLoader } from "./vendor/STLLoader.js";
 const BASE = ["#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f", "#edc948", "#b07aa1",
   "#ff9da7"];
 const NEUTRAL = [170, 170, 170];
+const OUTSIDE = [196, 196, 196];  // the contact mesh outside every region: light, so regions stand out
 const FORBIDDEN = [90, 40, 40];
 const PHASES = ["load", "contact_set", "feasibility", "search", "optimize", "regions",
   "upper_bound", "artefacts"];
@@ -45,6 +46,11 @@ const state = {
   meshId: null,
   faceCount: 0,
   fixed: [],               // file face indices
+  fixedPoints: [],         // fixed contacts given as points (view page: the job's params)
+  fixedShown: null,        // the text of the fixed list
+  regionRows: [],          // the region table: {contact, fixed, area, maxMove} per contact
+  outlinedRegions: 0,      // regions drawn with an outline
+  focused: null,           // the contact the camera was last turned onto (region table click)
   forbidden: [],
   jobId: null,
   jobStatus: null,         // queued | running | succeeded | failed | cancelled
@@ -198,9 +204,18 @@ function repaintPart() {
     m.position.copy(c);
     pickMarkers.add(m);
   }
-  $("fixed-list").textContent = state.fixed.length ? state.fixed.join(", ") : "none";
-  $("forbidden-list").textContent = state.forbidden.length ? state.forbidden.join(", ") : "none";
+  showPickLists();
   requestRender();
+}
+
+// The fixed and forbidden lists under the form: picked faces, and on the view page the job's
+// own (fixed contacts given as points too, which picking cannot make).
+function showPickLists() {
+  const fixed = [...state.fixed.map(String), ...state.fixedPoints.map(
+    (p) => `point (${p.map((x) => Number(x).toPrecision(4)).join(", ")})`)];
+  $("fixed-list").textContent = fixed.length ? fixed.join(", ") : "none";
+  $("forbidden-list").textContent = state.forbidden.length ? state.forbidden.join(", ") : "none";
+  state.fixedShown = $("fixed-list").textContent;
 }
 
 function showPartView() {
@@ -253,6 +268,7 @@ for (const radio of document.querySelectorAll("input[name=pick]")) {
 }
 $("clear-picks").addEventListener("click", () => {
   state.fixed = [];
+  state.fixedPoints = [];
   state.forbidden = [];
   repaintPart();
 });
@@ -269,8 +285,21 @@ function headers(extra = {}) {
   return key ? { ...extra, "X-API-Key": key } : extra;
 }
 
+// A shared view link (a job's view_url) carries a signed token that opens that one job
+// without an API key: every call about that job, and its download links, take it along.
+const viewToken = new URLSearchParams(location.search).get("token");
+const viewJobMatch = /^\/v1\/jobs\/([^/]+)\/view\/?$/.exec(location.pathname);
+const viewJobPrefix = viewJobMatch ? `/v1/jobs/${viewJobMatch[1]}` : null;
+
+function withToken(path) {
+  if (!viewToken || !viewJobPrefix || $("api_key").value.trim()) return path;
+  if (path !== viewJobPrefix && !path.startsWith(viewJobPrefix + "/")) return path;
+  return `${path}${path.includes("?") ? "&" : "?"}token=${encodeURIComponent(viewToken)}`;
+}
+
 async function api(path, options = {}) {
-  const response = await fetch(path, { ...options, headers: headers(options.headers || {}) });
+  const response = await fetch(withToken(path),
+    { ...options, headers: headers(options.headers || {}) });
   if (!response.ok) {
     let detail = `${response.status} ${response.statusText}`;
     try {
@@ -303,6 +332,7 @@ async function handleFile(file) {
     state.meshId = mesh.id;
     state.faceCount = mesh.triangles;
     state.fixed = [];
+    state.fixedPoints = [];
     state.forbidden = [];
     disposeGroup(resultGroup);
     showPartView();
@@ -355,7 +385,8 @@ function formParams() {
   const body = {
     mesh_id: state.meshId, contacts: num("contacts"), alpha: num("alpha"),
     restarts: num("restarts"), target_candidates: num("target_candidates"), seed: num("seed"),
-    min_distance: num("min_distance"), fixed: [...state.fixed],
+    min_distance: num("min_distance"),
+    fixed: [...state.fixed, ...state.fixedPoints.map((point) => ({ point }))],
   };
   if (state.forbidden.length) body.forbidden = { faces: [...state.forbidden] };
   return body;
@@ -521,6 +552,88 @@ function makeArrow(length, radius, color) {
   return arrow;
 }
 
+// Each region's boundary (edges of one of its triangles only) as a band in its colour, in
+// the plane of the boundary triangle and just outside it, lifted a little off the surface and
+// unlit, so that even a region of a few small triangles stands out; a faint copy drawn
+// through the part shows the regions on the far side, as the ghosts do for the markers.
+function regionOutlines(geometry, regions, triangles, size) {
+  const pos = geometry.attributes.position.array;
+  const lift = 0.0015 * size, width = 0.01 * size;
+  const group = new THREE.Group();
+  group.name = "region_outlines";
+  const v = (i) => new THREE.Vector3(pos[i], pos[i + 1], pos[i + 2]);
+  let drawn = 0;
+  for (const region of regions) {
+    const count = new Map(), where = new Map();
+    for (const t of region.candidates) {
+      if (!(t >= 0 && t < triangles)) continue;
+      for (let k = 0; k < 3; k++) {
+        const a = 9 * t + 3 * k, b = 9 * t + 3 * ((k + 1) % 3), c = 9 * t + 3 * ((k + 2) % 3);
+        const ka = `${pos[a]},${pos[a + 1]},${pos[a + 2]}`, kb = `${pos[b]},${pos[b + 1]},${pos[b + 2]}`;
+        const key = ka < kb ? `${ka}|${kb}` : `${kb}|${ka}`;
+        count.set(key, (count.get(key) || 0) + 1);
+        where.set(key, [a, b, c]);
+      }
+    }
+    const band = [];
+    for (const [key, n] of count) {
+      if (n !== 1) continue;
+      const [ia, ib, ic] = where.get(key);
+      const a = v(ia), b = v(ib), c = v(ic);
+      const normal = new THREE.Vector3().subVectors(b, a).cross(new THREE.Vector3().subVectors(c, a));
+      if (normal.lengthSq() === 0) continue;
+      normal.normalize();
+      const out = new THREE.Vector3().subVectors(b, a).cross(normal).normalize();
+      if (out.dot(new THREE.Vector3().subVectors(c, a)) > 0) out.negate();  // away from c
+      const lifted = normal.clone().multiplyScalar(lift);
+      const a0 = a.clone().add(lifted), b0 = b.clone().add(lifted);
+      const a1 = a0.clone().addScaledVector(out, width), b1 = b0.clone().addScaledVector(out, width);
+      for (const p of [a0, b0, b1, a0, b1, a1]) band.push(p.x, p.y, p.z);
+    }
+    if (!band.length) continue;
+    drawn += 1;
+    const edges = new THREE.BufferGeometry();
+    edges.setAttribute("position", new THREE.Float32BufferAttribute(band, 3));
+    const color = new THREE.Color(css(contactColor(region.contact).map((x) => Math.round(0.8 * x))));
+    const solid = new THREE.Mesh(edges, new THREE.MeshBasicMaterial({ color,
+      side: THREE.DoubleSide }));
+    solid.name = `region_${region.contact}_outline`;
+    const ghost = new THREE.Mesh(edges, new THREE.MeshBasicMaterial({ color,
+      side: THREE.DoubleSide, transparent: true, opacity: 0.3, depthTest: false,
+      depthWrite: false }));
+    ghost.renderOrder = 1;
+    group.add(solid, ghost);
+  }
+  group.userData.regions = drawn;
+  return group;
+}
+
+let shown = null;  // the result on show, for focusing on one contact
+
+// Turn the camera onto contact i and its region (a click on its row of the region table):
+// regions are often small against the part, this shows one up close.
+function focusContact(i) {
+  if (!shown || !shown.contacts[i]) return;
+  const box = new THREE.Box3();
+  box.expandByPoint(new THREE.Vector3(...shown.contacts[i].point));
+  const region = shown.regions.find((r) => r.contact === i);
+  const pos = shown.geometry.attributes.position;
+  for (const t of region ? region.candidates : []) {
+    if (!(t >= 0 && t < shown.triangles)) continue;
+    for (let k = 0; k < 3; k++) box.expandByPoint(new THREE.Vector3().fromBufferAttribute(pos, 3 * t + k));
+  }
+  const center = box.getCenter(new THREE.Vector3());
+  const extent = Math.max(box.getSize(new THREE.Vector3()).length(), 0.08 * shown.size);
+  // Look from outside the part: against the contact's normal (which points into the part).
+  const normal = new THREE.Vector3(...shown.contacts[i].normal).normalize().negate();
+  const side = new THREE.Vector3(0.3, -0.3, 0.4);
+  camera.position.copy(center).addScaledVector(normal.add(side).normalize(), 2.5 * extent);
+  controls.target.copy(center);
+  controls.update();
+  state.focused = i;
+  requestRender();
+}
+
 function renderResult(job, buffer, raw) {
   const result = job.result;
   const contacts = result.fixture.contacts;
@@ -534,7 +647,7 @@ function renderResult(job, buffer, raw) {
   for (const region of regions) {
     for (const c of region.candidates) if (c >= 0 && c < triangles) owner[c] = region.contact;
   }
-  paintTriangles(geometry, (t) => (owner[t] >= 0 ? contactColor(owner[t]) : NEUTRAL));
+  paintTriangles(geometry, (t) => (owner[t] >= 0 ? contactColor(owner[t]) : OUTSIDE));
   const surface = new THREE.Mesh(geometry, surfaceMaterial());
   surface.name = "contact_mesh";
   resultGroup.add(surface);
@@ -542,6 +655,9 @@ function renderResult(job, buffer, raw) {
   geometry.computeBoundingBox();
   const size = geometry.boundingBox.getSize(new THREE.Vector3()).length() || 1;
   partSize = size;
+  const outlines = regionOutlines(geometry, regions, triangles, size);
+  resultGroup.add(outlines);
+  shown = { geometry, contacts, regions, triangles, size };
   const markers = new THREE.Group(), arrows = new THREE.Group();
   contacts.forEach((c, i) => {
     const color = new THREE.Color(css(contactColor(i)));
@@ -583,6 +699,7 @@ function renderResult(job, buffer, raw) {
   let coloredTriangles = 0;
   for (let t = 0; t < triangles; t++) if (owner[t] >= 0) { colored.add(owner[t]); coloredTriangles++; }
   Object.assign(state, {
+    outlinedRegions: outlines.userData.regions,
     markers: markers.children.length, arrows: arrows.children.length,
     coloredRegions: colored.size, coloredTriangles, regions: regions.length,
     contacts: contacts.length, quality: result.fixture.quality,
@@ -594,6 +711,8 @@ function renderResult(job, buffer, raw) {
 }
 
 function fmt(x, digits = 4) { return x == null ? "—" : Number(x).toFixed(digits); }
+/** Four significant digits, grouped: region areas and distances span many magnitudes. */
+function sig(x) { return Number(x).toLocaleString("en", { maximumSignificantDigits: 4 }); }
 
 /** A warning's text: an object {code, message, ...}, or a string in older results. */
 function warningText(w) {
@@ -620,23 +739,45 @@ function fillSummary(job, result, triangles) {
     dl.append(dt, dd);
   }
   const bySize = new Map(result.icr.regions.map((r) => [r.contact, r]));
+  // Sizes in the model's units: the result frame names them when the file or the upload
+  // did (frame.units); the service computes area and max_move, the page only shows them.
+  const units = (result.frame && result.frame.units) || null;
+  $("regions-area-head").textContent = `area (${units ? `${units}²` : "units²"})`;
+  $("regions-move-head").textContent = `may move (${units || "units"})`;
   const tbody = document.querySelector("#regions tbody");
   tbody.replaceChildren();
+  state.regionRows = [];
+  const fixedFaces = [];
   result.fixture.contacts.forEach((c, i) => {
     const tr = document.createElement("tr");
     const r = bySize.get(i);
+    if (c.fixed) fixedFaces.push(c.face);
     const swatch = document.createElement("span");
-    swatch.className = "swatch";
+    swatch.className = c.fixed ? "swatch fixed" : "swatch";
     swatch.style.background = css(contactColor(i));  // CSSOM, allowed by the page's CSP
+    const area = r && r.area != null ? sig(r.area) : "—";
+    const move = r && r.max_move != null ? sig(r.max_move) : "—";
     const cells = [swatch, `${i}${c.fixed ? " (fixed)" : ""}`, String(c.face),
-      r ? `${r.size} candidate${r.size === 1 ? "" : "s"}, ${r.faces.length} face${r.faces.length === 1 ? "" : "s"}` : "—"];
-    for (const cell of cells) {
+      c.fixed ? "fixed" : r ? `${r.size} candidate${r.size === 1 ? "" : "s"}, ${r.faces.length} face${r.faces.length === 1 ? "" : "s"}` : "—",
+      c.fixed ? "—" : area, c.fixed ? "—" : move];
+    const names = ["swatch", "contact", "face", "region", "area", "move"];
+    cells.forEach((cell, k) => {
       const td = document.createElement("td");
+      td.className = `region-${names[k]}`;
       td.append(cell);
       tr.append(td);
-    }
+    });
+    if (c.fixed) tr.className = "fixed";
+    tr.title = "show this contact up close";
+    tr.addEventListener("click", () => focusContact(i));
     tbody.append(tr);
+    state.regionRows.push({ contact: i, fixed: Boolean(c.fixed), face: c.face,
+      area: c.fixed ? "—" : area, maxMove: c.fixed ? "—" : move });
   });
+  // The job's fixed contacts as the solver placed them (faces of the uploaded file).
+  $("fixed-contacts").textContent = fixedFaces.length ?
+    `Fixed contacts: ${fixedFaces.length} (face${fixedFaces.length === 1 ? "" : "s"} ${fixedFaces.join(", ")})` :
+    "Fixed contacts: none";
   const ul = $("warnings");
   ul.replaceChildren(...result.warnings.map((w) => {
     const li = document.createElement("li");
@@ -655,16 +796,24 @@ function fillSummary(job, result, triangles) {
     ["contact-mesh.stl", "contact mesh"], ["view", "link to this view"]];
   $("downloads").replaceChildren(...links.map(([path, label]) => {
     const a = document.createElement("a");
-    a.href = `/v1/jobs/${id}/${path}`;
+    a.href = withToken(`/v1/jobs/${id}/${path}`);
     a.textContent = label;
     return a;
   }));
+  if (job.view_url) {
+    // The shareable link: opens this view without an API key until it expires.
+    const a = document.createElement("a");
+    a.href = job.view_url;
+    a.id = "share-link";
+    a.textContent = "shareable link";
+    $("downloads").append(a);
+  }
   const slider = $("alpha-slider");
   slider.value = String(result.icr.alpha);
   $("alpha-out").value = String(result.icr.alpha);
   $("result-section").hidden = false;
   $("result-section").scrollIntoView({ block: "start" });
-  if (state.mode === "view") history.replaceState(null, "", `/v1/jobs/${id}/view`);
+  if (state.mode === "view") history.replaceState(null, "", withToken(`/v1/jobs/${id}/view`));
 }
 
 // The alpha slider: the same job with a new alpha. The seed makes the search repeat exactly,
@@ -719,7 +868,9 @@ function start() {
       }
       for (const f of job.params.fixed || []) if (Number.isInteger(f)) state.fixed.push(f);
       else if (f && Number.isInteger(f.face)) state.fixed.push(f.face);
+      else if (f && Array.isArray(f.point)) state.fixedPoints.push(f.point);
       state.forbidden = [...((job.params.forbidden || {}).faces || [])];
+      showPickLists();
       followJob(jobId);
     }).catch((err) => showError(`job ${jobId}: ${err.message}`));
   }
