@@ -16,6 +16,7 @@ from enum import StrEnum
 
 from .core.db import Database
 from .core.problems import ProblemError, field_error, validation_problem
+from .job_events import JobEnds
 from .quotas import Quotas, quota_problem
 
 __all__ = ["ACTIVE", "LEASE_S", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
@@ -133,6 +134,8 @@ class JobQueue:
                  inline_max: int = 1 << 20):
         self.db = db
         self.queue_limit = queue_limit
+        #: Told of every job end this process writes (``/v1/solve?wait=`` sleeps on it).
+        self.ends = JobEnds()
         self.quotas = quotas if quotas is not None else Quotas()
         self.inline_max = int(inline_max)
         self._one = (f"SELECT {_COLUMNS}, CASE WHEN result_bytes <= {self.inline_max} "
@@ -279,6 +282,7 @@ class JobQueue:
                 (now, job_id),
             )
             row = tx.execute(f"SELECT {_COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        self.ends.notify(job_id)
         return JobRecord.from_row(row), status is JobStatus.running
 
     def delete(self, job_id: str, *, owner: str) -> None:
@@ -454,7 +458,10 @@ class JobQueue:
                  None if error is None else json.dumps(error),
                  None if progress is None else json.dumps(progress), job_id, attempt),
             )
-            return cur.rowcount == 1
+            written = cur.rowcount == 1
+        if written:
+            self.ends.notify(job_id)
+        return written
 
     def recover(self, max_attempts: int, error: dict,
                 expired_only: bool = False) -> tuple[int, int]:
@@ -483,6 +490,8 @@ class JobQueue:
             requeued = tx.execute(
                 f"UPDATE jobs SET status = 'queued', progress = NULL WHERE {where}", args
             ).rowcount
+        if failed:
+            self.ends.notify(None)
         return requeued, failed
 
     def purge_finished(self, older_than: float) -> list[str]:

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import asyncio
 import time
 from typing import Annotated
 
-import anyio
 from anyio import to_thread
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 
+from ...job_events import FALLBACK_S
+from ...jobs import JobRecord
 from ...models import Job, Units
 from ...validation import parse_settings_json
 from ..deps import ServicesDep, owner_of
@@ -22,7 +24,6 @@ router = APIRouter(tags=["solve"])
 
 #: Longest ``?wait=``; longer holds would outlast common proxy timeouts.
 MAX_WAIT_S = 60.0
-_POLL_S = 0.1
 
 _SOLVE_BODY = {
     "required": True,
@@ -88,11 +89,32 @@ async def solve(
     mesh, _ = await store_stl(services, upload, units, owner)
     job, created = await to_thread.run_sync(submit_job, services, mesh.id, job_settings,
                                             idempotency_key, owner)
-    deadline = time.monotonic() + wait
-    while not job.finished and time.monotonic() < deadline:
-        await anyio.sleep(min(_POLL_S, max(0.0, deadline - time.monotonic())))
-        if await request.is_disconnected():
-            break  # the job stays queued; only the wait is abandoned
-        job = services.queue.require(job.id, owner=owner)  # a WAL read, as a poll
+    if wait > 0 and not job.finished:
+        job = await wait_for_end(request, services.queue, job, owner, wait)
     return job_response(request, job, 200 if job.finished else 202,
                         None if created else {"Idempotent-Replayed": "true"})
+
+
+async def wait_for_end(request: Request, queue, job: JobRecord, owner: str,
+                       wait: float) -> JobRecord:
+    """``job`` as it is when it ends, or after ``wait`` seconds, or when the client leaves.
+
+    Sleeps on the job's end event (:mod:`service.job_events`: the executor's outcome write
+    sets it from its thread), waking every :data:`~service.job_events.FALLBACK_S` seconds
+    to see whether the client is still there and whether another replica ended the job.
+    """
+    deadline = time.monotonic() + wait
+    with queue.ends.watch(job.id) as ended:
+        job = queue.require(job.id, owner=owner)  # after registering: no end is missed
+        while not job.finished:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            try:
+                await asyncio.wait_for(ended.wait(), timeout=min(left, FALLBACK_S))
+            except TimeoutError:
+                if await request.is_disconnected():
+                    break  # the job stays queued; only the wait is abandoned
+            ended.clear()
+            job = queue.require(job.id, owner=owner)  # a WAL read
+    return job
