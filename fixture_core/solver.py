@@ -42,6 +42,7 @@ def solve(
     progress=None,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     max_triangles: int | None = None,
+    cache=None,
 ) -> FixtureResult:
     """Find a high-quality form-closure fixture of a part and its ICRs.
 
@@ -95,6 +96,11 @@ def solve(
     progress : callable, optional
         ``progress(phase, iteration, best_quality)``; returning True stops the solver with
         :class:`SolveCancelled`.
+    cache : MutableMapping, optional
+        What this part and contact set computed before (the default torque scale and the
+        upper limit), read and filled in place; key it by the part and
+        :func:`fixture_core.partcache.contact_set_key` of the parameters. See
+        :mod:`fixture_core.partcache` for why a reused limit stays correct.
 
     Returns
     -------
@@ -112,7 +118,7 @@ def solve(
                                     tolerances=tolerances)
     clock = Clock()
     problem = stages.prepare(source, settings, fixed, forbidden, max_triangles,
-                             Reporter(progress), clock)
+                             Reporter(progress), clock, cache=cache)
     twist = stages.feasibility(problem)
     runs7, failed = stages.starts(problem)
     optimize_iterations = [r.opt.iterations for r in runs7]  # before the kicks
@@ -127,7 +133,7 @@ def solve(
     low = low_quality_warnings(problem, runs7, n, chosen.history[-1])
     problem, chosen, found, rounds = stages.regions(problem, chosen)
     fixture = stages.fixture_of(problem, chosen.best)
-    ub, ub_info = stages.upper_limit(problem, chosen.best, fixture.quality)
+    ub, ub_info = stages.upper_limit(problem, chosen.best, fixture.quality, cache=cache)
     icr = stages.icr_of(problem, found)
     stats = {
         "iterations": {

@@ -28,6 +28,7 @@ from .optimize import (
     optimize_paper,
 )
 from .part import load_part
+from .partcache import cached_upper, store_upper, surface_torque_box
 from .problem import Chosen, Clock, Problem, Reporter, Run, Settings
 from .quality import quality as exact_quality
 from .regions import Regions, contact_regions
@@ -52,12 +53,15 @@ _OPTIMIZERS = {"exact": optimize_exact, "paper": optimize_paper}
 
 
 def prepare(source, settings: Settings, fixed=(), forbidden=None, max_triangles=None,
-            report: Reporter | None = None, clock: Clock | None = None) -> Problem:
+            report: Reporter | None = None, clock: Clock | None = None,
+            cache=None) -> Problem:
     """Load the part, build its contact set and the problem on it.
 
     The default torque scale is the largest distance from the reference point to a *vertex*
     of the contact mesh (of the chosen body), i.e. to any point of its surface: every
-    candidate of any later refinement (a point of a triangle) stays within it.
+    candidate of any later refinement (a point of a triangle) stays within it. It is read
+    from ``cache["torque_scale"]`` when there, and stored there otherwise
+    (:mod:`fixture_core.partcache`).
     """
     report, clock = report or Reporter(), clock or Clock()
     report("load", 0)
@@ -72,7 +76,13 @@ def prepare(source, settings: Settings, fixed=(), forbidden=None, max_triangles=
         cs = refine_for_forbidden(cs, part, forbidden, settings.tolerances)
     center = part.center_of_mass if choice is None else choice.center_of_mass
     mine = cs.faces if choice is None else cs.faces[choice.keep[cs.source_face]]
-    L = settings.torque_scale or default_torque_scale(cs.vertices[mine.ravel()], center)
+    L = settings.torque_scale
+    if not L and cache is not None and cache.get("torque_scale"):
+        L = float(cache["torque_scale"])
+    if not L:
+        L = default_torque_scale(cs.vertices[mine.ravel()], center)
+        if cache is not None and settings.torque_scale is None:
+            cache["torque_scale"] = L
     problem = Problem.build(part, cs, center, L, fixed, forbidden, settings, report, clock,
                             choice)
     fx = problem.fx
@@ -326,10 +336,12 @@ def regions(problem: Problem, chosen: Chosen):
     return problem, chosen, found, rounds
 
 
-def upper_limit(problem: Problem, rows: np.ndarray, quality: float):
+def upper_limit(problem: Problem, rows: np.ndarray, quality: float, cache=None):
     """Section 2.3's limit for 7 contacts: ``(value or None, stats dict or None)``.
 
-    ``rows`` are the best fixture's rows of ``problem.W`` (the optimiser's start).
+    ``rows`` are the best fixture's rows of ``problem.W`` (the optimiser's start). With a
+    ``cache`` (:mod:`fixture_core.partcache`) whose torque box contains this one, its value
+    is reused (``stats["source"] == "cache"``); otherwise the limit is solved and stored.
     """
     if not problem.settings.upper_bound:
         return None, None
@@ -338,16 +350,38 @@ def upper_limit(problem: Problem, rows: np.ndarray, quality: float):
     problem.report("upper_bound", 0, quality)
     torques = problem.W[problem.usable, 3:]
     lo, hi = torques.min(0), torques.max(0)
-    u = upper_quality_bound(lo, hi, start=problem.W[rows], seed=problem.settings.seed,
-                            tolerances=problem.settings.tolerances)
+    if cache is not None:
+        # The box of every point of the allowed surface: the same for every search, and a
+        # relaxation of the candidates' box (mod:`fixture_core.partcache`).
+        cs = problem.cs
+        slo, shi = surface_torque_box(cs.vertices, cs.faces, cs.normals, problem.pool,
+                                      problem.W[problem.fixed_rows, 3:], problem.center,
+                                      problem.L)
+        lo, hi = np.minimum(lo, slo), np.maximum(hi, shi)
+    ceiling = quality_ceiling(lo, hi)
+    hit = cached_upper(cache, lo, hi)
+    if hit is not None:
+        # A relaxation of this solve's problem (its box contains this one): its value is a
+        # limit here too. This fixture is a feasible point, hence the max with its quality.
+        value, method, starts, source = float(hit["value"]), hit["method"], hit["starts"], "cache"
+    else:
+        u = upper_quality_bound(lo, hi, start=problem.W[rows], seed=problem.settings.seed,
+                                tolerances=problem.settings.tolerances)
+        value, method, starts, source = u.value, u.method, u.starts, "computed"
     # The fixture is itself a feasible point of section 2.3's problem and one of the
     # starts, so the optimiser's value is below its quality only by rounding, or by a
     # bug; either way the maximum is at least the quality. stats say when it happened.
-    info = {"method": u.method, "starts": u.starts, "value": u.value,
-            "raised_to_quality": bool(u.value < quality), "ceiling": quality_ceiling(lo, hi),
-            "torque_box": {"min": _list(lo), "max": _list(hi)}}
+    info = {"method": method, "starts": starts, "value": value,
+            "raised_to_quality": bool(value < quality), "ceiling": ceiling,
+            "torque_box": {"min": _list(lo), "max": _list(hi)}, "source": source,
+            "torque_box_of": "candidates" if cache is None else "allowed surface"}
+    if hit is None or value < quality:
+        if hit is not None:  # keep the cached box: it contains this one
+            lo, hi = hit["torque_box"]["min"], hit["torque_box"]["max"]
+        store_upper(cache, max(value, quality), lo, hi, method, starts,
+                    ceiling if hit is None else hit.get("ceiling"))
     problem.clock.lap("upper_bound")
-    return max(u.value, quality), info
+    return max(value, quality), info
 
 
 def fixture_of(problem: Problem, idx) -> Fixture:

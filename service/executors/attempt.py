@@ -27,6 +27,7 @@ superseded attempt finishing last can leave a ``result.json`` a few bytes off th
 
 from __future__ import annotations
 
+import copy
 import errno
 import math
 import os
@@ -39,6 +40,7 @@ from fixture_core import export
 from ..core.disk import is_unwritable
 from ..core.logs import log_worker_exception
 from ..core.problems import problem_body, problem_from_fixture_error
+from ..store import partcache
 from ..store.artefacts import write_atomic
 
 __all__ = ["result_fields", "run_solve", "solver_kwargs", "to_json", "write_artefacts"]
@@ -172,7 +174,13 @@ def run_solve(job_id: str, blob_path: str, params: dict, out_dir: str, *, max_tr
         # submitted past the API, is refused here before it allocates anything job-sized.
         fc.check_job(kwargs, fc.PartMeasure.of(part),
                      fc.JobLimits(**limits) if limits else fc.JobLimits(max_memory_bytes=memory_limit))
-        result = fc.solve(part, progress=progress, **kwargs)
+        # The torque scale and the upper limit of this mesh and contact set, if an earlier
+        # job computed them (service.store.partcache); filled by this solve otherwise.
+        entry_path = partcache.cache_path(partcache.cache_dir_of(out_dir), blob_path, kwargs)
+        before = partcache.load_entry(entry_path)
+        cache = copy.deepcopy(before)
+        result = fc.solve(part, progress=progress, cache=cache, **kwargs)
+        partcache.save_entry(entry_path, cache, before)
         progress("artefacts", 0, float(result.quality))
         return "result", write_artefacts(result, out_dir, inline_max)
     except fc.SolveCancelled:
