@@ -286,5 +286,25 @@ def test_keys_go_through_the_generated_authenticated_client(generated, tmp_path,
             assert stored.status_code == 201 and isinstance(stored.parsed, models.Mesh)
             listed = _api("jobs.list_jobs").sync(client=keyed)
             assert isinstance(listed, models.JobList) and listed.items == []
+            body = models.JobCreate.from_dict({"mesh_id": stored.parsed.id, **FAST})
+            created = _api("jobs.create_job").sync(client=keyed, body=body)
+            get_job = _api("jobs.get_job")
+            job = wait_until(lambda: get_job.sync(created.id, client=keyed),
+                             lambda j: j.status.value in ("succeeded", "failed"), timeout=300)
+            assert job.status.value == "succeeded", job.error
+        # The job's view_url opens it, and its downloads, with no key (the token parameter).
+        from urllib.parse import parse_qs, urlsplit
+
+        assert isinstance(job.view_url, str)
+        token = parse_qs(urlsplit(job.view_url).query)["token"][0]
+        with generated.Client(base_url=proc.base_url, timeout=60,
+                              raise_on_unexpected_status=True) as anonymous:
+            shared = get_job.sync(job.id, client=anonymous, token=token)
+            assert isinstance(shared, models.Job) and shared.status.value == "succeeded"
+            csv_text = _api("exports.download_regions_csv").sync(job.id, client=anonymous,
+                                                                   token=token)
+            assert isinstance(csv_text, str) and csv_text.startswith("contact")
+            refused = get_job.sync_detailed(job.id, client=anonymous)
+            assert refused.status_code == 401 and isinstance(refused.parsed, models.Problem)
     finally:
         proc.stop()

@@ -74,7 +74,8 @@ def test_job_body_schema_names_the_issue_fields():
     schemas = json.loads(openapi_text())["components"]["schemas"]
     assert set(schemas["Job"]["properties"]) == {
         "id", "mesh_id", "params", "status", "progress", "created_at", "started_at",
-        "finished_at", "attempts", "error", "result", "result_bytes", "result_url"}
+        "finished_at", "attempts", "error", "result", "result_bytes", "result_url",
+        "view_url"}
     assert schemas["JobStatus"]["enum"] == ["queued", "running", "succeeded", "failed",
                                             "cancelled"]
 
