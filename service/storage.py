@@ -304,6 +304,16 @@ class MeshStore:
                 os.unlink(self.blob_path(mesh_id))
             except FileNotFoundError:
                 pass
+            self._drop_cache(mesh_id)
+
+    def _drop_cache(self, mesh_id: str) -> None:
+        """Remove the solver cache entries of a mesh whose blob is gone
+        (:mod:`service.store.partcache`: ``data_dir/cache/<mesh id>-<key>.json``)."""
+        for entry in (self.blob_dir.parent / "cache").glob(f"{mesh_id}-*.json"):
+            try:
+                entry.unlink()
+            except OSError:
+                pass
 
     def purge_unreferenced(self, older_than: float) -> list[str]:
         """Retention: drop meshes held since before ``older_than`` that no job references.
@@ -329,6 +339,7 @@ class MeshStore:
                     os.unlink(self.blob_path(mesh_id))
                 except FileNotFoundError:
                     pass
+                self._drop_cache(mesh_id)
         return ids
 
 

@@ -49,3 +49,8 @@ def test_a_second_job_on_a_mesh_reuses_the_upper_limit(service, client):
     assert stats(other)["source"] == "computed"
     entries = sorted(p.name for p in (service.data_dir / "cache").glob("*.json"))
     assert len(entries) == 2 and all(e.startswith(mesh_id) for e in entries), entries
+    # Deleting the mesh (its jobs first) removes its entries with its blob.
+    for job in (first, *later, other):
+        assert client.delete(f"/v1/jobs/{job['id']}").status_code == 204
+    assert client.delete(f"/v1/meshes/{mesh_id}").status_code == 204
+    assert not list((service.data_dir / "cache").glob(f"{mesh_id}-*.json"))
