@@ -97,6 +97,8 @@ def test_view_url_opens_the_job_and_its_downloads_without_a_key(jobs):
         token = {"token": _token(url)}
         body = c.get(f"/v1/jobs/{job['id']}", params=token)
         assert body.status_code == 200 and body.json()["status"] == "succeeded"
+        # The link's own token comes back, not a fresh one: no renewal past its expiry.
+        assert _token(body.json()["view_url"]) == token["token"]
         assert body.json()["result"]["fixture"] == job["result"]["fixture"]
         for name in DOWNLOADS:
             r = c.get(f"/v1/jobs/{job['id']}/{name}", params=token)

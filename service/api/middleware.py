@@ -131,6 +131,10 @@ class RequestContextMiddleware:
                     token = view_token(scope) if key is None else None
                     if token is not None:
                         owner = self._token_owner(scope, token)
+                        if owner is not None:
+                            # Answers hand back this token, never a fresh one: a link must
+                            # not be able to extend its own expiry.
+                            scope["state"]["view_token"] = token
                     if owner is None:
                         client = (scope.get("client") or ("?",))[0]
                         wait = self.auth_failures.take("auth:" + client)

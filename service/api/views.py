@@ -135,13 +135,15 @@ def view_url(request: Request, job: JobRecord) -> str | None:
     """The job's view page with a fresh signed token (:mod:`service.core.viewlinks`).
 
     The token carries the requesting owner (the job's: every job lookup is per owner), so
-    it opens the job for nobody else's key space.
+    it opens the job for nobody else's key space. A request that came in with a view token
+    gets that same token back: a link cannot renew itself past its expiry.
     """
     services = getattr(request.app.state, "services", None)
     signer = getattr(services, "view_signer", None)
     if signer is None:
         return None
-    token = signer.token(job.id, request.scope["state"].get("owner", ""))
+    state = request.scope["state"]
+    token = state.get("view_token") or signer.token(job.id, state.get("owner", ""))
     return resource_url(request, f"/v1/jobs/{job.id}/view?token={token}")
 
 
