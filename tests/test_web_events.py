@@ -113,7 +113,11 @@ def test_keep_alive_comments_on_a_quiet_stream(monkeypatch):
     record = JobRecord(1, "j", "m", {}, 1.0, JobStatus.queued, None, 0.0, None, None, 0, None,
                        None, None, None)
 
+    from service.job_events import JobEnds
+
     class Queue:
+        ends = JobEnds()
+
         def require(self, job_id, *, owner):
             return record
 

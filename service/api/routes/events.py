@@ -2,15 +2,16 @@
 
 The stream watches the job's row (the dispatcher writes each worker's progress there) with a
 short sleep loop, so it costs one primary-key read per tick and needs no in-process broker:
-it sees exactly what ``GET /v1/jobs/{id}`` would.
+it sees exactly what ``GET /v1/jobs/{id}`` would. The sleep also ends on the job's end event
+(:mod:`service.job_events`), so ``end`` follows the job's end at once.
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import time
 
-import anyio
 from fastapi import APIRouter, Request
 from fastapi.responses import StreamingResponse
 
@@ -65,6 +66,11 @@ async def job_events(job_id: str, request: Request, queue: QueueDep) -> Streamin
     first = queue.require(job_id, owner=owner)  # 404 before the stream starts
 
     async def stream():
+        with queue.ends.watch(job_id) as ended:
+            async for chunk in _events(ended):
+                yield chunk
+
+    async def _events(ended):
         seq = 0
         last_status = last_progress = None
         last_sent = time.monotonic()
@@ -102,7 +108,11 @@ async def job_events(job_id: str, request: Request, queue: QueueDep) -> Streamin
                 yield ": keep-alive\n\n"
             if await request.is_disconnected():
                 return
-            await anyio.sleep(POLL_S)
+            try:
+                await asyncio.wait_for(ended.wait(), timeout=POLL_S)
+            except TimeoutError:
+                pass
+            ended.clear()
             job = queue.get(job_id, owner=owner)
 
     return StreamingResponse(stream(), media_type="text/event-stream",
