@@ -11,7 +11,10 @@ Entries (all JSON-ready):
 
 - ``"torque_scale"``: float, the default ``L``;
 - ``"upper_bound"``: ``{"value", "torque_box": {"min", "max"}, "method", "starts",
-  "ceiling"}``, the limit found for that torque box.
+  "ceiling"}``, the limit found for that torque box;
+- ``"signature"``: the candidate count and the reference point of the contact set that
+  filled it: a mapping filled on another part or contact set is refused
+  (:class:`~fixture_core.errors.InvalidParameterError`) rather than misread.
 
 Why a cached limit stays correct. Section 2.3's problem (1)-(8) bounds the torques by a box,
 and every fixture whose torques lie in it is a feasible point, so its maximum is at least
@@ -38,8 +41,8 @@ import json
 
 import numpy as np
 
-__all__ = ["CACHE_VERSION", "CONTACT_SET_PARAMS", "cached_upper", "contact_set_key",
-           "store_upper", "surface_torque_box"]
+__all__ = ["CACHE_VERSION", "CONTACT_SET_PARAMS", "cached_upper", "check_signature",
+           "contact_set_key", "store_upper", "surface_torque_box"]
 
 #: Bumped whenever what an entry means changes, so that old entries are never read.
 CACHE_VERSION = 1
@@ -115,6 +118,23 @@ def surface_torque_box(vertices: np.ndarray, faces: np.ndarray, normals: np.ndar
             tau = np.cross(vertices[faces[r, k]] - c, n) / float(L)
             lo, hi = np.minimum(lo, tau.min(0)), np.maximum(hi, tau.max(0))
     return lo, hi
+
+
+def check_signature(cache, candidates: int, center) -> None:
+    """Refuse a cache filled by another contact set; stamp an empty one with this one's."""
+    if cache is None:
+        return
+    mine = {"v": CACHE_VERSION, "candidates": int(candidates),
+            "center": [float(x) for x in center]}
+    theirs = cache.get("signature")
+    if theirs is None:
+        cache["signature"] = mine
+    elif theirs != mine:
+        from .errors import InvalidParameterError
+
+        raise InvalidParameterError(
+            f"the cache was filled by another part or contact set ({theirs}, this one is "
+            f"{mine}): use one cache per part and contact_set_key", parameter="cache")
 
 
 def cached_upper(cache, lo: np.ndarray, hi: np.ndarray, rel_tol: float = 1e-12) -> dict | None:

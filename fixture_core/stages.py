@@ -28,7 +28,7 @@ from .optimize import (
     optimize_paper,
 )
 from .part import load_part
-from .partcache import cached_upper, store_upper, surface_torque_box
+from .partcache import cached_upper, check_signature, store_upper, surface_torque_box
 from .problem import Chosen, Clock, Problem, Reporter, Run, Settings
 from .quality import quality as exact_quality
 from .regions import Regions, contact_regions
@@ -76,6 +76,7 @@ def prepare(source, settings: Settings, fixed=(), forbidden=None, max_triangles=
         cs = refine_for_forbidden(cs, part, forbidden, settings.tolerances)
     center = part.center_of_mass if choice is None else choice.center_of_mass
     mine = cs.faces if choice is None else cs.faces[choice.keep[cs.source_face]]
+    check_signature(cache, len(cs), center)
     L = settings.torque_scale
     if not L and cache is not None and cache.get("torque_scale"):
         L = float(cache["torque_scale"])

@@ -39,7 +39,7 @@ def test_a_second_solve_reuses_the_limit_and_it_stays_a_limit(part):
     cache: dict = {}
     first = fc.solve(part, seed=0, cache=cache, **PART)
     assert first.to_dict()["stats"]["upper_bound"]["source"] == "computed"
-    assert set(cache) == {"torque_scale", "upper_bound"}
+    assert set(cache) == {"torque_scale", "upper_bound", "signature"}
     second = fc.solve(part, seed=3, cache=cache, **PART)
     d1, d2 = first.to_dict(), second.to_dict()
     assert d2["stats"]["upper_bound"]["source"] == "cache"
@@ -74,3 +74,10 @@ def test_other_contact_set_parameters_do_not_share_an_entry():
               {"target_candidates": 600, "torque_scale": 2.0}]
     keys = {contact_set_key(p) for p in others}
     assert base not in keys and len(keys) == len(others)
+
+
+def test_a_cache_of_another_contact_set_is_refused(part):
+    cache: dict = {}
+    fc.solve(part, seed=0, cache=cache, **{**PART, "upper_bound": False})
+    with pytest.raises(fc.InvalidParameterError, match="another part or contact set"):
+        fc.solve(part, seed=0, cache=cache, **{**PART, "target_candidates": 900})

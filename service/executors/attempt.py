@@ -179,7 +179,15 @@ def run_solve(job_id: str, blob_path: str, params: dict, out_dir: str, *, max_tr
         entry_path = partcache.cache_path(partcache.cache_dir_of(out_dir), blob_path, kwargs)
         before = partcache.load_entry(entry_path)
         cache = copy.deepcopy(before)
-        result = fc.solve(part, progress=progress, cache=cache, **kwargs)
+        try:
+            result = fc.solve(part, progress=progress, cache=cache, **kwargs)
+        except fc.InvalidParameterError as exc:
+            if exc.parameter != "cache":
+                raise
+            # An entry of another contact set under this name (it cannot happen unless the
+            # contact set is not reproducible): solve afresh and replace it.
+            cache, before = {}, None
+            result = fc.solve(part, progress=progress, cache=cache, **kwargs)
         partcache.save_entry(entry_path, cache, before)
         progress("artefacts", 0, float(result.quality))
         return "result", write_artefacts(result, out_dir, inline_max)
