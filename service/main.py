@@ -19,7 +19,6 @@ from .api.errors import install_problem_handler, problem_openapi
 from .api.middleware import RequestContextMiddleware
 from .api.routes import docs, events, exports, health, jobs, meshes, solve, view
 from .core.config import Settings
-from .core.viewlinks import document_token
 
 __all__ = ["create_app"]
 
@@ -100,7 +99,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     def openapi() -> dict:
         if app.openapi_schema is None:
-            app.openapi_schema = document_token(
+            app.openapi_schema = view.document_token(
                 problem_openapi(summaries_from_descriptions(FastAPI.openapi(app))))
         return app.openapi_schema
 

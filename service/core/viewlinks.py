@@ -26,7 +26,7 @@ import secrets
 import time
 from pathlib import Path
 
-__all__ = ["TokenRefused", "ViewSigner", "VIEW_PATH", "document_token", "load_secret"]
+__all__ = ["TokenRefused", "ViewSigner", "VIEW_PATH", "load_secret"]
 
 #: The read-only routes a token opens: ``/v1/jobs/{id}`` and these children of it.
 VIEW_PATH = re.compile(
@@ -138,23 +138,3 @@ class ViewSigner:
                                f"this view token opens job {token_job}, not job {job_id}")
         return owner
 
-
-TOKEN_PARAMETER = {
-    "name": "token", "in": "query", "required": False,
-    "schema": {"type": "string"},
-    "description": "The token of the job's view_url: opens this job's view, JSON, events and "
-                   "downloads without an API key (only this job's; until it expires)",
-}
-
-
-def document_token(spec: dict) -> dict:
-    """Declare the ``token`` query parameter on the GET operations a view token opens."""
-    for path, item in spec.get("paths", {}).items():
-        concrete = path.replace("{job_id}", "x")
-        operation = item.get("get")
-        if operation is None or not VIEW_PATH.match(concrete) or "{job_id}" not in path:
-            continue
-        params = operation.setdefault("parameters", [])
-        if not any(p.get("name") == "token" for p in params):
-            params.append(dict(TOKEN_PARAMETER))
-    return spec

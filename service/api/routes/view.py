@@ -14,8 +14,9 @@ from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, HTMLResponse
 
 from ...core.problems import ProblemError
+from ...core.viewlinks import VIEW_PATH
 from ..deps import QueueDep, owner_of
-from ..errors import problem_responses
+from ..errors import _PROBLEM_REF, PROBLEM_JSON, problem_responses
 
 router = APIRouter(tags=["web"])
 
@@ -83,3 +84,32 @@ def static_file(path: str) -> FileResponse:
     return FileResponse(target, media_type=media_type,
                         headers={"X-Content-Type-Options": "nosniff",
                                  "Cache-Control": "public, max-age=300"})
+
+
+TOKEN_PARAMETER = {
+    "name": "token", "in": "query", "required": False,
+    "schema": {"type": "string"},
+    "description": "The token of the job's view_url: opens this job's view, JSON, events and "
+                   "downloads without an API key (only this job's; until it expires)",
+}
+
+
+def document_token(spec: dict) -> dict:
+    """Declare the ``token`` query parameter, and what it may answer, on the GET operations
+    a view token opens (:data:`service.core.viewlinks.VIEW_PATH`)."""
+    problem = {PROBLEM_JSON: {"schema": {"$ref": _PROBLEM_REF}}}
+    for path, item in spec.get("paths", {}).items():
+        operation = item.get("get")
+        if (operation is None or "{job_id}" not in path
+                or not VIEW_PATH.match(path.replace("{job_id}", "x"))):
+            continue
+        params = operation.setdefault("parameters", [])
+        if not any(p.get("name") == "token" for p in params):
+            params.append(dict(TOKEN_PARAMETER))
+        responses = operation.setdefault("responses", {})
+        responses["401"] = {"description": "Unauthorized: keys are configured and no valid key "
+                                           "was sent, or the view token is altered, expired "
+                                           "or revoked", "content": problem}
+        responses["403"] = {"description": "The view token is another job's",
+                            "content": problem}
+    return spec
