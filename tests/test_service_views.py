@@ -94,6 +94,7 @@ def test_view_url_opens_the_job_and_its_downloads_without_a_key(jobs):
         assert url.startswith(f"/v1/jobs/{job['id']}/view?token=")
         page = c.get(url)
         assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
+        assert page.headers["referrer-policy"] == "same-origin"  # the token stays here
         token = {"token": _token(url)}
         body = c.get(f"/v1/jobs/{job['id']}", params=token)
         assert body.status_code == 200 and body.json()["status"] == "succeeded"

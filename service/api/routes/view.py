@@ -31,8 +31,9 @@ _TYPES = {".js": "text/javascript; charset=utf-8", ".css": "text/css; charset=ut
 CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
        "connect-src 'self'; object-src 'none'; base-uri 'none'; frame-ancestors 'self'")
 
+#: A view link carries its token in the URL: no Referer takes it to another site.
 _PAGE_HEADERS = {"Content-Security-Policy": CSP, "X-Content-Type-Options": "nosniff",
-                 "Cache-Control": "no-cache"}
+                 "Cache-Control": "no-cache", "Referrer-Policy": "same-origin"}
 
 _HTML = {200: {"content": {"text/html": {"schema": {"type": "string"}}},
                "description": "The single-page viewer"}}
