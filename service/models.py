@@ -394,6 +394,15 @@ class UpperBoundInfo(BaseModel):
     method: str
     starts: int | None = None
     torque_box: TorqueBox | None = None
+    source: Literal["computed", "cache"] | None = Field(
+        default=None,
+        description="computed: solved for this job; cache: an earlier job's limit on the same "
+                    "mesh and contact-set parameters, reused (the per-mesh cache)")
+    torque_box_of: Literal["candidates", "allowed surface"] | None = Field(
+        default=None,
+        description="The torques the box bounds: the candidates' (the library without a "
+                    "cache), or every point of the allowed triangles (with the cache: the "
+                    "same box for every search, containing the candidates')")
 
 
 class Stats(BaseModel):
