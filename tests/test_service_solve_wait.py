@@ -52,8 +52,12 @@ def test_wait_returns_the_finished_job_when_it_ends(client):
     answered = time.time()
     assert response.status_code in (200, 202), response.text
     job = response.json()
-    if response.status_code == 202:  # a loaded machine may need more than 60 s
-        pytest.skip("the job took longer than the 60 s wait on this machine")
+    if response.status_code == 202:
+        # A loaded machine may need more than the 60 s: then the answer says it runs on.
+        assert job["status"] in ("queued", "running")
+        job = wait_job(client, job["id"])
+        assert job["status"] == "succeeded"
+        return
     assert job["status"] == "succeeded" and job["result"]["fixture"]["contacts"]
     assert job == {**client.get(f"/v1/jobs/{job['id']}").json(),
                    "view_url": job["view_url"]}
