@@ -15,6 +15,8 @@ from .errors import (
     SnapError,
     SolveCancelled,
 )
+from .evaluate import Evaluation, evaluate
+from .icr import RegionBasis, regions_for
 from .notices import FixtureWarning
 from .params import JobEstimate, JobLimits, PartMeasure, check_job, validate_params
 from .part import Part, load_part
@@ -27,6 +29,7 @@ from .tolerances import DEFAULT_TOLERANCES, Tolerances
 __all__ = [
     "ContactSet",
     "DEFAULT_TOLERANCES",
+    "Evaluation",
     "FixtureError",
     "FixtureResult",
     "FixtureWarning",
@@ -39,15 +42,18 @@ __all__ = [
     "NoFormClosureError",
     "Part",
     "PartMeasure",
+    "RegionBasis",
     "SnapError",
     "SolveCancelled",
     "Tolerances",
     "build_contact_set",
     "check_job",
+    "evaluate",
     "hull_quality",
     "load_part",
     "parse_stl",
     "quality",
+    "regions_for",
     "simplex_quality",
     "solve",
     "validate_params",

@@ -64,6 +64,11 @@ class Region:
     only the contact point itself (its centroid) is guaranteed. A face listed in ``faces`` may
     be only partly covered when the contact mesh refined it; ``whole_faces`` lists the faces
     that are covered entirely, so a locator may go anywhere on them.
+
+    ``area`` (model units squared) is the exact area of what the region guarantees, and
+    ``max_move`` the largest distance from the contact within which every surface point is
+    in the region: how far the locator may move (:mod:`fixture_core.extent`; 0 when
+    ``seed_whole`` is false; ``None`` in JSON when unbounded).
     """
 
     contact: int
@@ -71,6 +76,8 @@ class Region:
     faces: np.ndarray
     whole_faces: np.ndarray
     seed_whole: bool = True
+    area: float = 0.0
+    max_move: float = 0.0
 
     def to_dict(self) -> dict:
         return {
@@ -80,6 +87,8 @@ class Region:
             "whole_faces": [int(x) for x in self.whole_faces],
             "seed_whole": bool(self.seed_whole),
             "size": int(len(self.candidates)),
+            "area": float(self.area),
+            "max_move": float(self.max_move) if np.isfinite(self.max_move) else None,
         }
 
 
@@ -146,6 +155,9 @@ class FixtureResult:
         ``{"contacts": n, "quality": q}`` for each contact count solved, in order: one entry,
         or with ``contacts="auto"`` every count it tried (from 7 up to the first that reaches
         ``min_quality``, or up to 12).
+    basis : fixture_core.icr.RegionBasis or None
+        What Algorithm 3 needs to compute the regions again at another alpha
+        (:func:`fixture_core.regions_for`): the final contact set and the best fixture.
     """
 
     fixture: Fixture
@@ -160,6 +172,7 @@ class FixtureResult:
     part: Part = field(repr=False)
     contact_set: ContactSet = field(repr=False)
     contacts_tried: tuple = ()
+    basis: object = field(default=None, repr=False, compare=False)
 
     @property
     def quality(self) -> float:

@@ -20,6 +20,7 @@ from .constraints import points_in_shapes, refine_for_forbidden
 from .contacts import build_contact_set, refine_around
 from .errors import InvalidParameterError, NoFormClosureError, SolveCancelled
 from .feasibility import infeasibility_certificate, weakest_twist
+from .icr import RegionBasis, icr_from
 from .optimize import (
     Optimized,
     iterated_local_search,
@@ -30,11 +31,11 @@ from .optimize import (
 from .part import load_part
 from .problem import Chosen, Clock, Problem, Reporter, Run, Settings
 from .quality import quality as exact_quality
-from .regions import Regions, contact_regions
-from .result import ICR, Contact, Fixture, FixtureResult, Frame, Region
+from .regions import Regions
+from .result import ICR, Contact, Fixture, FixtureResult, Frame
 from .search import InitialFixture, initial_fixture
 from .upper import quality_ceiling, upper_quality_bound
-from .wrench import TriangleWrenches, default_torque_scale, twist_of_singular_vector
+from .wrench import default_torque_scale, twist_of_singular_vector
 
 __all__ = [
     "assemble", "body_stats", "choose", "feasibility", "fixture_of", "grow", "icr_of", "initial", "kick",
@@ -366,23 +367,17 @@ def fixture_of(problem: Problem, idx) -> Fixture:
     return Fixture(tuple(items), float(q), bool(ok))
 
 
-def icr_of(problem: Problem, found: Regions) -> ICR:
-    """The result's :class:`ICR` from Algorithm 3's regions."""
-    cs, part = problem.cs, problem.part
-    items = []
-    for j, members in enumerate(found.members):
-        if members is None:
-            continue
-        members = np.asarray(members)
-        seed_whole = bool(found.seed_whole[j])
-        faces = np.unique(cs.source_face[members])
-        # A face is whole when every candidate of it is a member whose whole triangle is in
-        # the zone: a locator may then go anywhere on it.
-        whole = members if seed_whole else members[1:]
-        total = np.bincount(cs.source_face, minlength=part.file_triangles)[faces]
-        inside = np.bincount(cs.source_face[whole], minlength=part.file_triangles)[faces]
-        items.append(Region(j, members, faces, faces[inside == total], seed_whole))
-    return ICR(found.alpha, found.min_quality, tuple(items), found.fixture_count, found.zones)
+def icr_of(problem: Problem, found: Regions, rows=None) -> ICR:
+    """The result's :class:`ICR` from Algorithm 3's regions (:func:`fixture_core.icr.icr_from`).
+
+    ``rows`` are the fixture's rows of ``problem.W`` (for each region's ``max_move`` from its
+    contact point); without them each movable contact is taken at its region's seed centroid,
+    which is where a candidate contact is.
+    """
+    if rows is None:
+        seeds = [int(m[0]) if m is not None else -1 for m in found.members]
+        rows = np.asarray([s if s >= 0 else problem.N for s in seeds], np.int64)
+    return icr_from(found, RegionBasis.of_rows(problem, rows))
 
 
 def assemble(problem: Problem, chosen: Chosen, icr: ICR, upper, twist: dict, warnings,
@@ -396,7 +391,8 @@ def assemble(problem: Problem, chosen: Chosen, icr: ICR, upper, twist: dict, war
     return FixtureResult(
         fixture_of(problem, chosen.best), fixture_of(problem, chosen.initial),
         tuple(fixture_of(problem, a) for a in chosen.alternatives), icr, upper, frame,
-        tuple(warnings), stats, twist, part, cs, tuple(contacts_tried))
+        tuple(warnings), stats, twist, part, cs, tuple(contacts_tried),
+        RegionBasis.of_rows(problem, chosen.best))
 
 
 def body_stats(problem: Problem) -> dict:
@@ -407,13 +403,7 @@ def body_stats(problem: Problem) -> dict:
 
 
 def _regions_of(problem: Problem, contacts: np.ndarray) -> Regions:
-    s, cs, N = problem.settings, problem.cs, problem.N
-    movable = contacts < N
-    return contact_regions(
-        problem.Wc, problem.W[contacts], movable, np.where(movable, contacts, -1),
-        problem.allowed, cs.adjacency, s.alpha, cs.points, s.min_distance, s.zones,
-        s.tolerances, TriangleWrenches(cs.vertices, cs.faces, cs.normals, problem.center,
-                                       problem.L), problem.P[contacts])
+    return RegionBasis.of_rows(problem, contacts).regions(problem.settings.alpha)
 
 
 def _chain(first: Optimized, then: Optimized) -> Optimized:

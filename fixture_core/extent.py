@@ -1,0 +1,114 @@
+"""How big an ICR is: its area, and how far its locator may move from the contact.
+
+Both measure only what a region *guarantees* (:class:`fixture_core.regions.Regions`): every
+member triangle, except the contact's own triangle when ``seed_whole`` is false (then only the
+contact point itself is promised on it).
+
+- ``area``: the exact sum of the guaranteed member triangles' areas, in model units squared.
+- ``max_move``: the largest ``r`` such that every point of the part's surface within (3D,
+  Euclidean) distance ``r`` of the contact point lies in the region. The surface is the
+  union of the contact-mesh triangles, so a surface point not in the region lies on a
+  non-member triangle, and ``r`` is the distance from the contact to the nearest non-member
+  triangle (exact point-triangle distance, :func:`fixture_core.tridist.point_triangle_distance`).
+  Every surface point strictly closer than that is on a member triangle, all of whose points
+  are guaranteed. The value is lowered by a rounding margin of ``MOVE_ROUNDING_REL`` times the
+  part size so that floating point can only make it smaller (conservative), never larger.
+  Being Euclidean, it is bounded by wall thickness too: the far side of a 2 mm plate is 2 mm
+  from any contact on the near side, and it is not in the region. A contact whose own
+  triangle is not wholly guaranteed gets 0: the triangle under it is not promised.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .tridist import point_triangle_distance
+
+__all__ = ["MOVE_ROUNDING_REL", "circumradii", "guaranteed", "max_move", "region_area"]
+
+#: ``max_move`` is lowered by this times the part size: point-triangle distances in float64
+#: round at about 1e-15 of the coordinates, so 1e-12 makes the reported value a lower bound.
+MOVE_ROUNDING_REL = 1e-12
+
+#: Exact distances are computed first for this many non-member triangles nearest by a cheap
+#: lower bound, then for every one whose bound is below the best exact distance so far.
+_FIRST = 64
+
+
+def guaranteed(members: np.ndarray, seed_whole: bool) -> np.ndarray:
+    """The member candidates whose every point is promised: (k,) int64."""
+    members = np.asarray(members, np.int64)
+    return members if seed_whole else members[1:]
+
+
+def region_area(areas: np.ndarray, members: np.ndarray, seed_whole: bool) -> float:
+    """Exact area of a region: the sum of its guaranteed triangles' areas.
+
+    Parameters
+    ----------
+    areas : (N,) float64
+        Area of every contact-mesh triangle.
+    members : (k,) int64
+        The region's candidates, its contact's own triangle first.
+    seed_whole : bool
+
+    Returns
+    -------
+    float
+    """
+    idx = guaranteed(members, seed_whole)
+    return float(np.sum(np.asarray(areas, np.float64)[idx])) if len(idx) else 0.0
+
+
+def max_move(triangles: np.ndarray, members: np.ndarray, seed_whole: bool, point: np.ndarray,
+             size: float, centroids: np.ndarray, radii: np.ndarray) -> float:
+    """How far the locator may move from its contact and stay in its region (module docstring).
+
+    Parameters
+    ----------
+    triangles : (N, 3, 3) float64
+        The contact mesh's triangles: every triangle of the part's surface.
+    members : (k,) int64
+        The region's candidates, its contact's own triangle first.
+    seed_whole : bool
+    point : (3,) float64
+        The contact point.
+    size : float
+        The part size (bounding-box diagonal), for the rounding margin.
+    centroids : (N, 3) float64
+    radii : (N,) float64
+        Distance from each triangle's centroid to its farthest corner
+        (:func:`circumradii`).
+
+    Returns
+    -------
+    float
+        0.0 when the contact's own triangle is not wholly guaranteed; ``inf`` when every
+        triangle of the mesh is in the region.
+    """
+    if not seed_whole:
+        return 0.0
+    p = np.asarray(point, np.float64)
+    # A triangle lies in the ball of its circumradius about the centroid, so this bounds its
+    # distance from below; exact distances are then needed only where the bound is small.
+    lower = np.sqrt(np.einsum("ij,ij->i", centroids - p, centroids - p)) - radii
+    lower[np.asarray(members, np.int64)] = np.inf  # members are inside: not candidates
+    count = int(np.count_nonzero(np.isfinite(lower)))
+    if not count:
+        return float("inf")
+    k = min(_FIRST, count)
+    first = np.argpartition(lower, k - 1)[:k]
+    t = triangles[first]
+    best = float(point_triangle_distance(p, t[:, 0], t[:, 1], t[:, 2]).min())
+    rest = np.flatnonzero(lower < best)
+    rest = rest[~np.isin(rest, first)]
+    if len(rest):
+        t = triangles[rest]
+        best = min(best, float(point_triangle_distance(p, t[:, 0], t[:, 1], t[:, 2]).min()))
+    return max(0.0, best - MOVE_ROUNDING_REL * float(size))
+
+
+def circumradii(triangles: np.ndarray, centroids: np.ndarray) -> np.ndarray:
+    """Distance from each centroid ((N, 3)) to the farthest corner of its triangle ((N, 3, 3)): (N,)."""
+    d = triangles - centroids[:, None]
+    return np.sqrt(np.einsum("ijk,ijk->ij", d, d).max(axis=1))
