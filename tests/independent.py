@@ -316,6 +316,11 @@ def _closest_on_segments(p1, q1, p2, q2):
     s = np.where(t < 0, np.clip(-c / np.maximum(a, tiny), 0, 1), s)
     s = np.where(t > 1, np.clip((b - c) / np.maximum(a, tiny), 0, 1), s)
     t = np.clip(t, 0, 1)
+    # The second segment a point (e = 0): the general branch above keeps s = 0, the first
+    # segment's start; the closest point is the point's projection onto the first segment.
+    point2 = e <= tiny
+    s = np.where(point2, np.clip(-c / np.maximum(a, tiny), 0, 1), s)
+    t = np.where(point2, 0.0, t)
     return p1 + s[:, None] * d1, p2 + t[:, None] * d2
 
 

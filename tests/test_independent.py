@@ -98,3 +98,23 @@ def test_triangle_distances_known_cases():
     for other, expected in cases:
         got = ind.triangle_distances(t[None], np.asarray(other, float)[None])[0]
         assert got == pytest.approx(expected, abs=1e-12), (other, got, expected)
+
+
+def test_closest_on_triangles_against_dense_sampling():
+    """The closest point of a triangle to a point off it, edges included (a point's closest
+    point on an edge is its projection, not the edge's start)."""
+    rng = np.random.default_rng(5)
+    T = rng.normal(size=(200, 3, 3))
+    P = 2 * rng.normal(size=(200, 3))
+    d = np.linalg.norm(ind.closest_on_triangles(P, T) - P, axis=1)
+    u = rng.random((200, 20_000, 2))
+    flip = u.sum(-1) > 1
+    u[flip] = 1 - u[flip]
+    pts = T[:, None, 0] + u[..., :1] * (T[:, None, 1] - T[:, None, 0]) \
+        + u[..., 1:] * (T[:, None, 2] - T[:, None, 0])
+    sampled = np.linalg.norm(pts - P[:, None], axis=2).min(axis=1)
+    assert (d <= sampled + 1e-12).all()
+    assert np.median(sampled - d) < 1e-2
+    t = np.array([[[3.125, 11.71875, 10], [2.5, 11.25, 10], [3.75, 11.25, 10]]])
+    p = np.array([[4.0, 12.0, 10.0]])
+    assert np.linalg.norm(ind.closest_on_triangles(p, t) - p) == pytest.approx(0.75)
