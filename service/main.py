@@ -17,7 +17,18 @@ from . import __version__
 from .api.deps import Services
 from .api.errors import install_problem_handler, problem_openapi
 from .api.middleware import RequestContextMiddleware
-from .api.routes import docs, events, exports, health, jobs, meshes, solve, view
+from .api.routes import (
+    docs,
+    evaluations,
+    events,
+    exports,
+    health,
+    jobs,
+    meshes,
+    regions,
+    solve,
+    view,
+)
 from .core.config import Settings
 
 __all__ = ["create_app"]
@@ -94,7 +105,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             allow_headers=["*"],
             expose_headers=EXPOSED_HEADERS,
         )
-    for module in (meshes, jobs, solve, health, events, exports, view, docs):
+    for module in (meshes, jobs, regions, evaluations, solve, health, events, exports, view,
+                   docs):
         app.include_router(module.router)
 
     def openapi() -> dict:

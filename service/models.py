@@ -33,6 +33,7 @@ __all__ = [
     "Cone", "ContactsTried", "FixedFace", "FixedPoint", "FixtureWarning", "Forbidden", "Health",
     "Job", "JobCreate", "JobList", "JobSettings", "JobSummary", "Mesh", "Problem", "ProblemType",
     "Progress", "Readiness", "Sphere", "Box", "Units", "error_location",
+    "Evaluation", "EvaluationCreate", "JobRegions", "JobRegionsList", "RegionsCreate",
 ]
 
 #: Every range below is read from fixture_core.params, the one place a parameter's limits
@@ -131,7 +132,7 @@ def error_location(loc) -> list:
     """
     out: list = []
     for i, part in enumerate(loc):
-        if (part in _FIXED_TAGS and i >= 2 and loc[i - 2] == "fixed"
+        if (part in _FIXED_TAGS and i >= 2 and loc[i - 2] in ("fixed", "contacts")
                 and isinstance(loc[i - 1], int)):
             continue
         out.append(part)
@@ -348,6 +349,15 @@ class Region(BaseModel):
         description="Whether the contact's own triangle is guaranteed everywhere; false on a "
                     "contact mesh too coarse for the zone (a warning says so)")
     size: int
+    area: float | None = Field(
+        default=None,
+        description="Area of what the region guarantees (its triangles; without the "
+                    "contact's own when seed_whole is false), in model units squared")
+    max_move: float | None = Field(
+        default=None,
+        description="How far the locator may move: every surface point closer than this to "
+                    "the contact (straight-line distance) lies in the region; 0 when "
+                    "seed_whole is false, null when unbounded")
 
 
 class ICR(BaseModel):
@@ -518,3 +528,94 @@ class Health(BaseModel):
 class Readiness(BaseModel):
     status: Literal["ready", "not ready"]
     checks: dict[str, str]
+
+
+class RegionsCreate(_Strict):
+    """Body of ``POST /v1/jobs/{id}/regions``."""
+
+    alpha: Annotated[FiniteFloat, Field(
+        gt=P.ALPHA[0], lt=P.ALPHA[1],
+        description="ICR quality ratio: every fixture drawn from the regions has at least "
+                    "alpha x the fixture's quality")]
+
+
+class JobRegions(BaseModel):
+    """The regions of a succeeded job's fixture at another alpha (Algorithm 3 only)."""
+
+    id: str = Field(description="The alpha's shortest decimal form: /regions/{id} names them")
+    job_id: str
+    alpha: float
+    icr: ICR = Field(description="In the shape of the result's icr, on the job's contact mesh")
+    seconds: float = Field(description="Server time spent computing them")
+    url: str
+    regions_csv_url: str
+
+
+class JobRegionsList(BaseModel):
+    items: list[dict[str, Any]] = Field(description="{id, alpha, url} of each set computed")
+
+
+class EvaluationCreate(_Strict):
+    """Body of ``POST /v1/evaluations``: a fixture to check on an uploaded mesh."""
+
+    mesh_id: MeshId
+    contacts: list[FixedItem] = Field(
+        min_length=P.CONTACTS[0], max_length=P.CONTACTS[1],
+        description="The fixture: face indices (the face's centroid), {face} or {point} "
+                    "(snapped to the surface, at most the snap tolerance, 2% of the part "
+                    "size, away)")
+    alpha: Annotated[FiniteFloat, Field(gt=P.ALPHA[0], lt=P.ALPHA[1],
+                                        description="ICR quality ratio")] = 0.75
+    optimise: StrictBool = Field(
+        default=False, description="Also run Algorithm 2 from these contacts (all movable)")
+    forbidden: Forbidden | None = None
+    min_distance: Annotated[FiniteFloat, Field(ge=0)] = 0.0
+    torque_scale: Annotated[FiniteFloat, Field(gt=0)] | None = None
+    target_candidates: Annotated[StrictInt, Field(
+        ge=P.TARGET_CANDIDATES[0], le=P.TARGET_CANDIDATES[1])] = 20_000
+    max_edge: Annotated[FiniteFloat, Field(gt=0)] | None = None
+    upper_bound: StrictBool = True
+    zones: Literal[P.ZONES] = "paper"
+    body: Annotated[StrictInt, Field(ge=P.BODY[0], le=P.BODY[1])] | None = None
+    bodies: Literal[P.BODY_MODES] = "one"
+    seed: Annotated[StrictInt, Field(ge=P.SEED[0], le=P.SEED[1])] = 0
+
+
+class Certificate(BaseModel):
+    """Why a fixture is not form closure: ``w . vector >= 0`` for every contact wrench."""
+
+    model_config = ConfigDict(extra="allow")
+
+    kind: str
+    vector: list[float]
+    margin: float
+    twist: dict[str, Any] = Field(description="The motion the certificate describes")
+
+
+class Optimised(BaseModel):
+    fixture: Fixture
+    icr: ICR
+    moved: list[bool] = Field(description="Per given contact, whether Algorithm 2 moved it")
+    iterations: int
+    quality_ratio: float | None
+
+
+class Evaluation(BaseModel):
+    """``fixture_core.evaluate(...).to_dict()``."""
+
+    model_config = ConfigDict(extra="allow")
+
+    form_closure: bool
+    quality: float
+    upper_bound: float | None
+    quality_ratio: float | None
+    certificate: Certificate | None = Field(description="Without form closure")
+    weakest_twist: WeakestTwist
+    fixture: Fixture
+    snap_distance: list[float]
+    icr: ICR | None = Field(description="The regions around the given contacts; null "
+                                        "without form closure")
+    optimised: Optimised | None
+    frame: Frame
+    stats: dict[str, Any]
+    mesh: MeshSummary

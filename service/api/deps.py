@@ -51,6 +51,9 @@ class Services:
     keys_configured: bool = False
     probe: WriteProbe | None = None
     reserve: DiskReserve | None = None
+    #: Regions at a new alpha and evaluations running at once in this process (numpy in
+    #: the thread pool: a slot each, so that a burst cannot take every thread).
+    analysis_limiter: anyio.CapacityLimiter | None = None
 
     @classmethod
     def open(cls, settings: Settings) -> Services:
@@ -87,6 +90,7 @@ class Services:
         services = cls(settings, db, store, queue, dispatcher, metrics,
                        anyio.CapacityLimiter(max(1, settings.workers)), lock_fd)
         services.inspector = Inspector(settings)
+        services.analysis_limiter = anyio.CapacityLimiter(settings.analysis_concurrency)
         services.keys_configured = bool(settings.api_key_hashes())
         services.probe = WriteProbe(settings.tmp_dir, db)
         services.reserve = DiskReserve(settings.data_dir / "disk-reserve",

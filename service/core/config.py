@@ -185,6 +185,11 @@ class Settings(BaseSettings):
         Failed API-key checks allowed per client address: a token bucket, ``429`` with
         ``Retry-After`` past it, so keys cannot be guessed at line rate. Active only when
         keys are configured; ``0`` disables it.
+    analysis_concurrency : int
+        New-alpha region computations (``POST /v1/jobs/{id}/regions``) and evaluations
+        (``POST /v1/evaluations``) that run at once in the API process's thread pool; more
+        wait for a slot. Regions are tens of milliseconds of numpy on a job's stored arrays;
+        an evaluation builds a contact set (and the upper limit), like a small solve.
     executor : str
         Where solves run: ``local`` (the default: ``workers`` processes of this machine) or
         a Dask scheduler address (``tcp://host:8786``). With Dask, ``data_dir`` must be one
@@ -244,6 +249,7 @@ class Settings(BaseSettings):
     trusted_proxies: Annotated[list[str], NoDecode] = Field(default_factory=list)
     auth_failure_rate_per_s: float = Field(default=1.0, ge=0)
     auth_failure_burst: int = Field(default=20, ge=1)
+    analysis_concurrency: int = Field(default=2, ge=1, le=64)
 
     @field_validator("cors_origins", "api_keys", "trusted_proxies", mode="before")
     @classmethod

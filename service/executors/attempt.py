@@ -39,7 +39,7 @@ from fixture_core import export
 from ..core.disk import is_unwritable
 from ..core.logs import log_worker_exception
 from ..core.problems import problem_body, problem_from_fixture_error
-from ..store.artefacts import write_atomic
+from ..store.artefacts import BASIS_FILE, write_atomic
 
 __all__ = ["result_fields", "run_solve", "solver_kwargs", "to_json", "write_artefacts"]
 
@@ -116,6 +116,8 @@ def write_artefacts(result: fc.FixtureResult, out_dir: str, inline_max: int) -> 
         ("result.ply", lambda: export.to_ply(doc, mesh)),
         ("regions.csv", lambda: export.regions_csv_chunks(doc, tris, source_face=source_face)),
         ("source-faces.csv", lambda: _source_faces_chunks(source_face)),
+        # Not a download: what POST /v1/jobs/{id}/regions needs for a new alpha.
+        (BASIS_FILE, lambda: result.basis.to_bytes()),
     ):
         written += write_atomic(os.path.join(out, name), content())
     size = write_atomic(os.path.join(out, "result.json"), text)

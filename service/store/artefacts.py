@@ -17,7 +17,13 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["ARTEFACTS", "Artefact", "artefact_path", "job_dir", "write_atomic"]
+__all__ = ["ARTEFACTS", "Artefact", "BASIS_FILE", "REGION_ARTEFACTS", "artefact_path", "job_dir",
+           "regions_dir", "write_atomic"]
+
+#: The arrays Algorithm 3 needs again for a new alpha (``fixture_core.RegionBasis.save``):
+#: written by the worker beside the downloads, read by ``POST /v1/jobs/{id}/regions``; not
+#: itself a download.
+BASIS_FILE = "regions-basis.npz"
 
 
 @dataclass(frozen=True)
@@ -51,6 +57,22 @@ ARTEFACTS: dict[str, Artefact] = {a.name: a for a in [
              "Header candidate,face; one row per contact-mesh triangle, in order: the "
              "uploaded file's triangle that candidate lies in"),
 ]}
+
+
+#: The files of one set of regions computed at a new alpha, in ``regions/<id>/`` of the job.
+REGION_ARTEFACTS: dict[str, Artefact] = {a.name: a for a in [
+    Artefact("regions.json", "application/json",
+             "The regions at this alpha: id, alpha, and icr in the shape of a result's icr"),
+    Artefact("regions.csv", "text/csv; charset=utf-8",
+             "Header contact,candidate,face,x,y,z; one row per region candidate, as the "
+             "job's regions.csv"),
+]}
+
+
+def regions_dir(jobs_dir: Path | str, job_id: str, regions_id: str | None = None) -> Path:
+    """The folder of a job's regions at new alphas (of one set when ``regions_id`` is given)."""
+    base = job_dir(jobs_dir, job_id) / "regions"
+    return base if regions_id is None else base / regions_id
 
 
 def job_dir(jobs_dir: Path | str, job_id: str) -> Path:

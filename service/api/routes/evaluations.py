@@ -1,0 +1,93 @@
+"""``/v1/evaluations``: is an existing fixture good, and how far may each locator move?
+
+Synchronous: the answer is the evaluation (:func:`fixture_core.evaluate`). The request is
+checked like a job first (face indices against the mesh, then
+:func:`fixture_core.check_job` with the service's job limits: part-relative ranges and the
+predicted contact-set size), so an evaluation can be no larger than a job may be. It runs in
+the API process's thread pool under :attr:`Services.analysis_limiter` (the
+``analysis_concurrency`` setting): a contact set build, the quality, Algorithm 3, and the
+upper limit unless ``upper_bound`` is false; about a second on a 20,000-candidate part.
+"""
+
+from __future__ import annotations
+
+import time
+
+from anyio import to_thread
+from fastapi import APIRouter, Request
+from fastapi.responses import Response
+
+import fixture_core as fc
+
+from ...core.problems import field_error, validation_problem
+from ...executors.attempt import solver_kwargs, to_json
+from ...models import Evaluation, EvaluationCreate, FixedFace, FixedPoint
+from ...validation import check_size
+from ..deps import Services, ServicesDep, owner_of
+from ..errors import problem_responses
+from ..views import JSONBytes
+
+router = APIRouter(tags=["evaluations"])
+
+
+def _check(services: Services, body: EvaluationCreate, owner: str) -> tuple[dict, object]:
+    """The evaluation's keyword arguments and the mesh's file; 422s naming the field."""
+    mesh = services.store.get(body.mesh_id, owner=owner)
+    if mesh is None:
+        raise validation_problem([field_error(["mesh_id"], f"no mesh with id {body.mesh_id}")])
+    n = mesh.triangles
+    errors = []
+    for i, item in enumerate(body.contacts):
+        if isinstance(item, FixedPoint):
+            continue
+        face, path = (item.face, ["contacts", i, "face"]) if isinstance(item, FixedFace) else (
+            item, ["contacts", i])
+        if face >= n:
+            errors.append(field_error(path, f"face {face} is out of range: the mesh has {n} "
+                                            f"triangles (0..{n - 1})"))
+    for k, face in enumerate((body.forbidden.faces if body.forbidden else None) or []):
+        if face >= n:
+            errors.append(field_error(["forbidden", "faces", k], f"face {face} is out of "
+                                      f"range: the mesh has {n} triangles (0..{n - 1})"))
+    if errors:
+        raise validation_problem(errors)
+    params = body.model_dump(mode="json", exclude={"mesh_id", "contacts", "optimise"})
+    contacts = body.model_dump(mode="json")["contacts"]
+    # The job limits, for a "job" of as many movable contacts: the same size prediction.
+    check_size({**params, "contacts": len(contacts), "fixed": []}, mesh, services.settings,
+               services.store.blob_path(body.mesh_id))
+    kwargs = solver_kwargs(params)
+    kwargs.update(contacts=contacts, optimise=body.optimise)
+    return kwargs, services.store.blob_path(body.mesh_id)
+
+
+def _evaluate(services: Services, kwargs: dict, blob_path) -> tuple[str, float]:
+    t0 = time.perf_counter()
+    part = fc.load_part(blob_path, max_triangles=services.settings.max_triangles)
+    result = fc.evaluate(part, **kwargs)
+    return to_json(result.to_dict()), 1e3 * (time.perf_counter() - t0)
+
+
+@router.post(
+    "/v1/evaluations",
+    operation_id="createEvaluation",
+    name="createEvaluation",
+    response_model=Evaluation,
+    responses=problem_responses("validation-error", "invalid-parameter", "snap-too-far",
+                                "limit-exceeded", "multiple-bodies"),
+)
+async def create_evaluation(body: EvaluationCreate, request: Request,
+                            services: ServicesDep) -> Response:
+    """Evaluate a given fixture of 7 or more contacts on an uploaded mesh (synchronous).
+
+    The answer says whether it is form closure (else ``certificate``: a twist no contact
+    resists), its quality, the upper limit and ``quality_ratio``, the weakest twist, the
+    ICRs around the given contacts at ``alpha`` with each region's ``area`` and
+    ``max_move`` (how far its locator may move), and with ``optimise`` the fixture
+    Algorithm 2 reaches from it. Checked against the same limits as a job.
+    """
+    owner = owner_of(request)
+    kwargs, blob = await to_thread.run_sync(_check, services, body, owner)
+    async with services.analysis_limiter:
+        text, ms = await to_thread.run_sync(_evaluate, services, kwargs, blob)
+    return JSONBytes(text.encode(), headers={"Server-Timing": f"evaluate;dur={ms:.3f}"})
