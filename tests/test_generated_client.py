@@ -288,3 +288,36 @@ def test_keys_go_through_the_generated_authenticated_client(generated, tmp_path,
             assert isinstance(listed, models.JobList) and listed.items == []
     finally:
         proc.stop()
+
+
+def test_new_alpha_regions_and_evaluation(generated, client, walk_through):
+    """POST /v1/jobs/{id}/regions and POST /v1/evaluations through the generated client."""
+    models = _models()
+    mesh, job = walk_through
+    assert job.status.value == "succeeded"
+    created = _api("regions.create_job_regions").sync_detailed(
+        job.id, client=client, body=models.RegionsCreate(alpha=0.5))
+    assert created.status_code == 201, created.content
+    regions = created.parsed
+    assert isinstance(regions, models.JobRegions) and isinstance(regions.icr, models.ICR)
+    assert regions.id == "0.5" and regions.icr.alpha == 0.5
+    assert all(isinstance(r.max_move, float) and r.area >= 0 for r in regions.icr.regions)
+    fetched = _api("regions.get_job_regions").sync(job.id, "0.5", client=client)
+    assert fetched.icr.to_dict() == regions.icr.to_dict()
+    csv_text = _api("regions.download_job_regions_csv").sync(job.id, "0.5", client=client)
+    assert isinstance(csv_text, str) and csv_text.startswith("contact,candidate,face")
+    bad = _api("regions.create_job_regions").sync_detailed(
+        job.id, client=client, body=models.RegionsCreate(alpha=1.5))
+    assert bad.status_code == 422 and isinstance(bad.parsed, models.Problem)
+
+    result = job.result.to_dict()
+    contacts = [{"point": c["point"]} for c in result["fixture"]["contacts"]]
+    body = models.EvaluationCreate.from_dict({
+        "mesh_id": mesh.id, "contacts": contacts, "alpha": 0.5,
+        "forbidden": {"faces": [1, 2, 3]}, **FAST})
+    evaluated = _api("evaluations.create_evaluation").sync_detailed(client=client, body=body)
+    assert evaluated.status_code == 200, evaluated.content
+    e = evaluated.parsed
+    assert isinstance(e, models.Evaluation) and e.form_closure
+    assert abs(e.quality - result["fixture"]["quality"]) <= 1e-9
+    assert isinstance(e.icr, models.ICR) and len(e.icr.regions) == len(contacts)

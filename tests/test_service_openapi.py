@@ -37,6 +37,12 @@ OPERATIONS = {
     ("get", "/v1/jobs/{job_id}/source-faces.csv"): "downloadSourceFacesCsv",
     # issue 11: a tenant frees space (also on a full disk)
     ("delete", "/v1/jobs/{job_id}"): "deleteJob",
+    # issue 13: a new alpha without a new search; issue 14: evaluating a fixture
+    ("post", "/v1/jobs/{job_id}/regions"): "createJobRegions",
+    ("get", "/v1/jobs/{job_id}/regions"): "listJobRegions",
+    ("get", "/v1/jobs/{job_id}/regions/{regions_id}"): "getJobRegions",
+    ("get", "/v1/jobs/{job_id}/regions/{regions_id}/regions.csv"): "downloadJobRegionsCsv",
+    ("post", "/v1/evaluations"): "createEvaluation",
 }
 
 
