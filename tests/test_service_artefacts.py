@@ -23,7 +23,7 @@ import pytest
 import fixture_core as fc
 from service.core.db import Database
 from service.jobs import JobQueue, JobStatus
-from service.store.artefacts import ARTEFACTS
+from service.store.artefacts import ARTEFACTS, BASIS_FILE
 from tests.service_support.api import FAST, get_job, submit, upload_id, wait_job
 from tests.service_support.checks import _inside
 from tests.service_support.fixtures import (
@@ -98,6 +98,8 @@ def test_the_store_keeps_sizes_not_the_large_result(service, client, solved):
     """The job's row: no result text (it is past the limit), its size, its files' size."""
     job, _ = solved
     on_disk = sum(len(client.get(url_of(job["id"], n)).content) for n in ARTEFACTS)
+    # The regions basis (for a new alpha) is not a download, but it is the tenant's storage.
+    on_disk += (service.data_dir / "jobs" / job["id"] / BASIS_FILE).stat().st_size
     conn = sqlite3.connect(f"file:{service.data_dir / 'fixture.sqlite3'}?mode=ro", uri=True)
     try:
         row = conn.execute("SELECT result, result_bytes, artefact_bytes FROM jobs WHERE id = ?",
@@ -254,8 +256,10 @@ def test_request_handlers_build_nothing():
 
     The route modules and the body builders they use are read: none imports trimesh, numpy,
     fixture_core (the solver, the STL parser, the exporters), the worker or an executor, and
-    none calls a ``loads``. (Uploads are validated in a one-shot process of
-    ``service.executors.inspect``, not in the API process.)
+    none calls a ``loads``. (Uploads are validated, and fixtures evaluated, in a one-shot
+    process of ``service.executors.inspect``, not in the API process. The one computation
+    the API process does is a job's regions at a new alpha, :mod:`service.analysis`: tens
+    of milliseconds of numpy on arrays the worker stored, see its docstring.)
     """
     found = []
     api = REPO / "service" / "api"

@@ -1,4 +1,5 @@
-"""Upload inspection in a process of its own: the API process never holds a parsed mesh.
+"""Upload inspection (and fixture evaluation) in a process of its own: the API process never
+holds a parsed mesh.
 
 Parsing and checking an STL (:func:`service.storage.inspect_stl`) costs about 1 kB a
 triangle. Done in an API thread, four concurrent uploads of a million triangles each took the
@@ -6,6 +7,10 @@ API process 2 GB above idle, and most of it stayed allocated afterwards (the all
 not give it back). Here each inspection runs in a fresh process from the forkserver (one task
 per process, so its memory goes back to the system when it exits), at most ``workers`` at
 once, with an address-space limit derived from ``upload_memory_bytes``.
+
+``POST /v1/evaluations`` (:meth:`Inspector.evaluate`) runs the same way: it parses the stored
+mesh and builds a contact set, as a small solve does, and its size was checked against the
+job limits before it got here.
 """
 
 from __future__ import annotations
@@ -53,6 +58,28 @@ def _inspect(path: str, max_triangles: int):
                                  "use (the upload_memory_bytes setting)")
 
 
+def _evaluate(path: str, kwargs: dict, max_triangles: int):
+    """In the child: ``("ok", json_text, milliseconds)`` or ``("problem", body)``."""
+    import time
+
+    import fixture_core as fc
+
+    from ..core.problems import problem_from_fixture_error
+    from .attempt import to_json
+
+    t0 = time.perf_counter()
+    try:
+        part = fc.load_part(path, max_triangles=max_triangles)
+        text = to_json(fc.evaluate(part, **kwargs).to_dict())
+        return "ok", text, 1e3 * (time.perf_counter() - t0)
+    except fc.FixtureError as exc:
+        return "problem", problem_from_fixture_error(exc)
+    except MemoryError:
+        return "problem", problem_body(
+            "limit-exceeded", "the evaluation needs more memory than this service gives one "
+                              "(the upload_memory_bytes setting); submit a job instead")
+
+
 def _problem(body: dict) -> ProblemError:
     code = body["type"].rsplit("/", 1)[-1]
     extensions = {k: v for k, v in body.items()
@@ -98,6 +125,29 @@ class Inspector:
             raise ProblemError("payload-too-large",
                                "the mesh could not be inspected within the memory an upload "
                                "may use (the upload_memory_bytes setting)") from None
+        if outcome[0] == "problem":
+            raise _problem(outcome[1])
+        return outcome[1], outcome[2]
+
+    async def evaluate(self, path, kwargs: dict, max_triangles: int) -> tuple[str, float]:
+        """``fixture_core.evaluate`` of the STL at ``path`` in a one-shot process.
+
+        Returns the evaluation's JSON text and the milliseconds it took in the child; a
+        problem for an evaluation the core refuses.
+        """
+        with self._lock:
+            pool = self._pool
+        try:
+            outcome = await asyncio.wrap_future(
+                pool.submit(_evaluate, os.fspath(path), kwargs, max_triangles))
+        except BrokenProcessPool:
+            with self._lock:
+                if self._pool is pool:
+                    self._pool = self._new_pool()
+            raise ProblemError("limit-exceeded",
+                               "the evaluation could not finish within the memory an upload "
+                               "may use (the upload_memory_bytes setting); submit a job "
+                               "instead") from None
         if outcome[0] == "problem":
             raise _problem(outcome[1])
         return outcome[1], outcome[2]

@@ -1,26 +1,22 @@
 """``/v1/evaluations``: is an existing fixture good, and how far may each locator move?
 
-Synchronous: the answer is the evaluation (:func:`fixture_core.evaluate`). The request is
-checked like a job first (face indices against the mesh, then
-:func:`fixture_core.check_job` with the service's job limits: part-relative ranges and the
-predicted contact-set size), so an evaluation can be no larger than a job may be. It runs in
-the API process's thread pool under :attr:`Services.analysis_limiter` (the
-``analysis_concurrency`` setting): a contact set build, the quality, Algorithm 3, and the
-upper limit unless ``upper_bound`` is false; about a second on a 20,000-candidate part.
+Synchronous: the answer is the evaluation (``fixture_core.evaluate``). The request is checked
+like a job first (face indices against the mesh, then ``fixture_core.check_job`` with the
+service's job limits: part-relative ranges and the predicted contact-set size), so an
+evaluation can be no larger than a job may be. It runs like an upload inspection, in a
+one-shot process (:meth:`service.executors.inspect.Inspector.evaluate`), so that the API
+process never holds a parsed mesh, and at most ``analysis_concurrency`` at once: a contact
+set, the quality, Algorithm 3, and the upper limit unless ``upper_bound`` is false (about a
+second on a 20,000-candidate part).
 """
 
 from __future__ import annotations
-
-import time
 
 from anyio import to_thread
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
-import fixture_core as fc
-
 from ...core.problems import field_error, validation_problem
-from ...executors.attempt import solver_kwargs, to_json
 from ...models import Evaluation, EvaluationCreate, FixedFace, FixedPoint
 from ...validation import check_size
 from ..deps import Services, ServicesDep, owner_of
@@ -56,16 +52,11 @@ def _check(services: Services, body: EvaluationCreate, owner: str) -> tuple[dict
     # The job limits, for a "job" of as many movable contacts: the same size prediction.
     check_size({**params, "contacts": len(contacts), "fixed": []}, mesh, services.settings,
                services.store.blob_path(body.mesh_id))
-    kwargs = solver_kwargs(params)
-    kwargs.update(contacts=contacts, optimise=body.optimise)
-    return kwargs, services.store.blob_path(body.mesh_id)
-
-
-def _evaluate(services: Services, kwargs: dict, blob_path) -> tuple[str, float]:
-    t0 = time.perf_counter()
-    part = fc.load_part(blob_path, max_triangles=services.settings.max_triangles)
-    result = fc.evaluate(part, **kwargs)
-    return to_json(result.to_dict()), 1e3 * (time.perf_counter() - t0)
+    if params.get("forbidden") is not None:
+        # Empty kinds are left out, as for jobs: "cones: []" must not mean "no approach".
+        params["forbidden"] = {k: v for k, v in params["forbidden"].items() if v}
+    return {**params, "contacts": contacts, "optimise": body.optimise}, \
+        services.store.blob_path(body.mesh_id)
 
 
 @router.post(
@@ -89,5 +80,6 @@ async def create_evaluation(body: EvaluationCreate, request: Request,
     owner = owner_of(request)
     kwargs, blob = await to_thread.run_sync(_check, services, body, owner)
     async with services.analysis_limiter:
-        text, ms = await to_thread.run_sync(_evaluate, services, kwargs, blob)
+        text, ms = await services.inspector.evaluate(blob, kwargs,
+                                                     services.settings.max_triangles)
     return JSONBytes(text.encode(), headers={"Server-Timing": f"evaluate;dur={ms:.3f}"})
