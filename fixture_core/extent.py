@@ -24,7 +24,8 @@ import numpy as np
 
 from .tridist import point_triangle_distance
 
-__all__ = ["MOVE_ROUNDING_REL", "circumradii", "guaranteed", "max_move", "region_area"]
+__all__ = ["MOVE_ROUNDING_REL", "circumradii", "guaranteed", "max_move", "max_moves",
+           "region_area"]
 
 #: ``max_move`` is lowered by this times the part size: point-triangle distances in float64
 #: round at about 1e-15 of the coordinates, so 1e-12 makes the reported value a lower bound.
@@ -86,26 +87,67 @@ def max_move(triangles: np.ndarray, members: np.ndarray, seed_whole: bool, point
         0.0 when the contact's own triangle is not wholly guaranteed; ``inf`` when every
         triangle of the mesh is in the region.
     """
-    if not seed_whole:
-        return 0.0
-    p = np.asarray(point, np.float64)
-    # A triangle lies in the ball of its circumradius about the centroid, so this bounds its
-    # distance from below; exact distances are then needed only where the bound is small.
-    lower = np.sqrt(np.einsum("ij,ij->i", centroids - p, centroids - p)) - radii
-    lower[np.asarray(members, np.int64)] = np.inf  # members are inside: not candidates
-    count = int(np.count_nonzero(np.isfinite(lower)))
-    if not count:
-        return float("inf")
-    k = min(_FIRST, count)
-    first = np.argpartition(lower, k - 1)[:k]
-    t = triangles[first]
-    best = float(point_triangle_distance(p, t[:, 0], t[:, 1], t[:, 2]).min())
-    rest = np.flatnonzero(lower < best)
-    rest = rest[~np.isin(rest, first)]
-    if len(rest):
-        t = triangles[rest]
-        best = min(best, float(point_triangle_distance(p, t[:, 0], t[:, 1], t[:, 2]).min()))
-    return max(0.0, best - MOVE_ROUNDING_REL * float(size))
+    return max_moves(triangles, [members], [seed_whole], np.asarray(point)[None], size,
+                     centroids, radii)[0]
+
+
+def max_moves(triangles: np.ndarray, members: list, seed_whole: list, points: np.ndarray,
+              size: float, centroids: np.ndarray, radii: np.ndarray) -> list[float]:
+    """:func:`max_move` of several regions of one mesh, their exact distances in two batches.
+
+    Parameters
+    ----------
+    members : list of (k_i,) int64
+    seed_whole : list of bool
+    points : (n, 3) float64
+        Each region's contact point.
+
+    Returns
+    -------
+    list of float
+    """
+    out = [0.0] * len(members)
+    lowers, firsts = {}, {}
+    for i, (m, whole) in enumerate(zip(members, seed_whole, strict=True)):
+        if not whole:
+            continue
+        p = np.asarray(points[i], np.float64)
+        d = centroids - p
+        # A triangle lies in the ball of its circumradius about the centroid, so this bounds
+        # its distance from below; exact distances are needed only where the bound is small.
+        lower = np.sqrt(np.einsum("ij,ij->i", d, d)) - radii
+        lower[np.asarray(m, np.int64)] = np.inf  # members are inside: not candidates
+        count = len(lower) - len(np.unique(m))
+        if count <= 0:
+            out[i] = float("inf")
+            continue
+        k = min(_FIRST, count)
+        lowers[i], firsts[i] = lower, np.argpartition(lower, k - 1)[:k]
+    best = _batched(triangles, points, firsts)
+    rest = {}
+    for i, lower in lowers.items():
+        r = np.flatnonzero(lower < best[i])
+        rest[i] = r[~np.isin(r, firsts[i])]
+    for i, d in _batched(triangles, points, rest).items():
+        best[i] = min(best[i], d)
+    for i, d in best.items():
+        out[i] = max(0.0, d - MOVE_ROUNDING_REL * float(size))
+    return out
+
+
+def _batched(triangles: np.ndarray, points: np.ndarray, rows: dict) -> dict:
+    """``{i: least distance from points[i] to triangles[rows[i]]}`` in one vectorised call."""
+    rows = {i: r for i, r in rows.items() if len(r)}
+    if not rows:
+        return {}
+    idx = np.concatenate(list(rows.values()))
+    owner = np.repeat(np.arange(len(rows)), [len(r) for r in rows.values()])
+    p = np.asarray(points, np.float64)[np.fromiter(rows, np.int64)][owner]
+    t = triangles[idx]
+    d = point_triangle_distance(p, t[:, 0], t[:, 1], t[:, 2])
+    least = np.full(len(rows), np.inf)
+    np.minimum.at(least, owner, d)
+    return {i: float(v) for i, v in zip(rows, least, strict=True)}
 
 
 def circumradii(triangles: np.ndarray, centroids: np.ndarray) -> np.ndarray:

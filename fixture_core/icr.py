@@ -26,7 +26,7 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from .extent import circumradii, max_move, region_area
+from .extent import circumradii, max_moves, region_area
 from .regions import Regions, contact_regions
 from .result import ICR, Region
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
@@ -191,20 +191,18 @@ def icr_from(found: Regions, basis: RegionBasis) -> ICR:
     """
     source_face = basis.source_face
     total_per_face = np.bincount(source_face, minlength=basis.file_triangles)
+    regions = [(j, np.asarray(m), bool(found.seed_whole[j]))
+               for j, m in enumerate(found.members) if m is not None]
+    moves = max_moves(basis.triangles, [m for _, m, _ in regions], [w for _, _, w in regions],
+                      basis.contact_points[[j for j, _, _ in regions]], basis.size,
+                      basis.points, basis.radii)
     items = []
-    for j, members in enumerate(found.members):
-        if members is None:
-            continue
-        members = np.asarray(members)
-        seed_whole = bool(found.seed_whole[j])
+    for (j, members, seed_whole), move in zip(regions, moves, strict=True):
         faces = np.unique(source_face[members])
         whole = members if seed_whole else members[1:]
         inside = np.bincount(source_face[whole], minlength=basis.file_triangles)[faces]
-        items.append(Region(
-            j, members, faces, faces[inside == total_per_face[faces]], seed_whole,
-            region_area(basis.areas, members, seed_whole),
-            max_move(basis.triangles, members, seed_whole, basis.contact_points[j], basis.size,
-                     basis.points, basis.radii)))
+        items.append(Region(j, members, faces, faces[inside == total_per_face[faces]],
+                            seed_whole, region_area(basis.areas, members, seed_whole), move))
     return ICR(found.alpha, found.min_quality, tuple(items), found.fixture_count, found.zones)
 
 

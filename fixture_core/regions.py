@@ -340,7 +340,9 @@ def contact_regions(
             # The centroid passing is necessary (it is a mean of the corners), so only those
             # candidates need their corners checked.
             idx = np.flatnonzero(mask)
-            corner_ok = np.all(triangles.corners(idx) @ normals[facets].T >= q_r, axis=(1, 2))
+            # One (3k, 6) x (6, F) product: a stacked (k, 3, 6) one runs k tiny products.
+            support = triangles.corners(idx).reshape(-1, 6) @ normals[facets].T
+            corner_ok = np.all((support >= q_r).reshape(len(idx), -1), axis=1)
             whole = bool(corner_ok[np.searchsorted(idx, seed)])
             if not whole:
                 refine.append(grow(adjacency, mask, seed))  # judged at centroids
