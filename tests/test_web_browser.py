@@ -280,6 +280,8 @@ def test_job_view_page_shows_one_job(page, client, finished_job):
 
 
 def test_alpha_slider_recomputes_the_regions_for_the_same_fixture(page, client, finished_job):
+    """The slider asks for the regions at the new alpha (Algorithm 3 only): no new job."""
+    jobs_before = len(client.get("/v1/jobs", params={"limit": 200}).json()["items"])
     page.goto(f"/v1/jobs/{finished_job['id']}/view")
     page.wait("window.fixtureState.jobStatus === 'succeeded' && window.fixtureState.markers > 0")
     page.page.evaluate("""() => {
@@ -288,29 +290,27 @@ def test_alpha_slider_recomputes_the_regions_for_the_same_fixture(page, client, 
         s.dispatchEvent(new Event("input"));
         s.dispatchEvent(new Event("change"));
     }""")
-    page.wait(f"window.fixtureState.jobId !== {finished_job['id']!r} && "
-              "window.fixtureState.jobStatus === 'succeeded' && window.fixtureState.alpha === 0.4")
+    page.wait("window.fixtureState.alpha === 0.4")
     state = page.state()
-    job = wait_job(client, state["jobId"])
-    assert job["params"]["alpha"] == 0.4
-    assert {k: v for k, v in job["params"].items() if k != "alpha"} == {
-        k: v for k, v in finished_job["params"].items() if k != "alpha"}
-    before, after = finished_job["result"], job["result"]
-    # The same seed, the same fixture: the same points on the same faces. (Candidate numbers
-    # may differ: the contact mesh is refined around the contacts as far as alpha needs.)
-    assert [(c["face"], c["point"]) for c in after["fixture"]["contacts"]] == [
-        (c["face"], c["point"]) for c in before["fixture"]["contacts"]]
-    # Lower alpha, larger regions: compared by area, on each job's own contact mesh.
+    assert state["jobId"] == finished_job["id"]
+    assert len(client.get("/v1/jobs", params={"limit": 200}).json()["items"]) == jobs_before
+    stored = client.get(f"/v1/jobs/{finished_job['id']}/regions/0.4")
+    assert stored.status_code == 200
+    assert state["regionsUrl"].endswith(f"/v1/jobs/{finished_job['id']}/regions/0.4")
+    before, after = finished_job["result"], {**finished_job["result"], "icr": stored.json()["icr"]}
+    # Lower alpha, larger regions, on the job's own contact mesh.
     import fixture_core as fc
 
-    def region_area(job_id, result):
-        tris = fc.parse_stl(client.get(f"/v1/jobs/{job_id}/contact-mesh.stl").content)
-        areas = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]),
-                                     axis=1)
+    tris = fc.parse_stl(client.get(f"/v1/jobs/{finished_job['id']}/contact-mesh.stl").content)
+    areas = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]),
+                                 axis=1)
+
+    def region_area(result):
         return sum(areas[r["candidates"]].sum() for r in result["icr"]["regions"])
 
-    assert region_area(job["id"], after) > region_area(finished_job["id"], before)
-    assert_result_shown(state, job)
+    assert region_area(after) > region_area(before)
+    assert state["coloredTriangles"] == len({c for r in after["icr"]["regions"]
+                                             for c in r["candidates"]})
     assert page.page.locator("#alpha-out").inner_text() == "0.4"
     assert_drawn(page.canvas_pixels("web-alpha"))
     assert not page.errors, page.errors

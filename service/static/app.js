@@ -501,6 +501,7 @@ async function showResult(jobId) {
     const meshResponse = await api(`/v1/jobs/${jobId}/contact-mesh.stl`);
     const buffer = await meshResponse.arrayBuffer();
     if (jobId !== state.jobId) return;
+    shown = { job, buffer };
     renderResult(job, buffer, raw);
   } catch (err) {
     showError(`could not show the result: ${err.message}`);
@@ -667,15 +668,39 @@ function fillSummary(job, result, triangles) {
   if (state.mode === "view") history.replaceState(null, "", `/v1/jobs/${id}/view`);
 }
 
-// The alpha slider: the same job with a new alpha. The seed makes the search repeat exactly,
-// so the fixture is the same and only the regions (Algorithm 3) change.
+// The alpha slider: the same fixture's regions at a new alpha. Only Algorithm 3 runs
+// (POST /v1/jobs/{id}/regions, milliseconds on the job's stored arrays): the fixture, the
+// contact mesh and its candidate numbers stay the job's, so the mesh already shown is reused.
+// A job finished before the service stored what that needs (404) is solved again instead:
+// the seed makes the search repeat exactly.
+let shown = null;  // {job, buffer} of the job on show, for the slider
+let sliderSeq = 0;  // only the latest slider move is drawn
 $("alpha-slider").addEventListener("input", (e) => { $("alpha-out").value = e.target.value; });
-$("alpha-slider").addEventListener("change", (e) => {
+$("alpha-slider").addEventListener("change", async (e) => {
   if (!lastParams) return;
   const alpha = Number(e.target.value);
   if (alpha === state.alpha) return;
   $("alpha").value = String(alpha);
-  submit({ ...lastParams, alpha });
+  const on = shown;
+  if (!on || on.job.id !== state.jobId) return submit({ ...lastParams, alpha });
+  const seq = ++sliderSeq;
+  clearError();
+  try {
+    const response = await fetch(`/v1/jobs/${on.job.id}/regions`, { method: "POST",
+      headers: headers({ "Content-Type": "application/json" }),
+      body: JSON.stringify({ alpha }) });
+    if (response.status === 404) return submit({ ...lastParams, alpha });
+    const raw = await response.text();
+    if (!response.ok) throw new Error(JSON.parse(raw).detail || response.statusText);
+    if (seq !== sliderSeq || on.job.id !== state.jobId) return;  // superseded
+    const regions = JSON.parse(raw);
+    state.regionsUrl = regions.url;
+    const job = { ...on.job, result: { ...on.job.result, icr: regions.icr } };
+    renderResult(job, on.buffer, raw);
+    shown = on;  // the job's own result stays the base of the next move
+  } catch (err) {
+    showError(`could not compute the regions at alpha ${alpha}: ${err.message}`);
+  }
 });
 
 // For tests and scripted use: up to n faces of the uploaded part that a click at (x, y), in
