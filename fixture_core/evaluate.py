@@ -12,8 +12,11 @@ and answers, on the same contact set a solve would build:
 - the ICRs around those contacts at ``alpha`` (Algorithm 3 with the given contacts as the
   fixture: every contact is movable and its region grows from the contact-mesh triangle
   under it, :mod:`fixture_core.icr`), each with its ``area`` and ``max_move``
-  (:mod:`fixture_core.extent`);
-- with ``optimise=True``, Algorithm 2 started from the given contacts, and its regions.
+  (:mod:`fixture_core.extent`). As in a solve, the contact mesh is refined around a contact
+  whose own triangle is larger than its zone; ``candidate`` indices refer to the final
+  contact mesh (``Evaluation.contact_set``);
+- with ``optimise=True``, Algorithm 2 started from the given contacts, and its regions (on
+  the same contact mesh, without a further refinement).
 """
 
 from __future__ import annotations
@@ -23,9 +26,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import stages
+from .contacts import refine_around
 from .errors import FixtureError, InvalidParameterError
 from .feasibility import infeasibility_certificate, weakest_twist
-from .icr import RegionBasis, regions_for
+from .icr import RegionBasis, icr_from, regions_for
 from .optimize import optimize_exact, optimize_hull
 from .params import MAX_CONTACTS, validate_params
 from .problem import Clock, Reporter, Settings
@@ -205,12 +209,18 @@ def evaluate(
                                  clock)
     except InvalidParameterError as exc:
         raise _as_contacts(exc) from None
-    n, N = len(contacts), problem.N
-    rows = N + np.arange(n)
-    fx = problem.fx
-    seeds = _seed_triangles(problem.cs, fx.points, fx.faces)
+    n = len(contacts)
+    rows = problem.N + np.arange(n)
     Wf = problem.W[rows]
     q, ok = exact_quality(Wf, tolerances)
+    clock.lap("quality")
+    if ok:
+        problem, basis, icr, rounds = _regions(problem, params["alpha"])
+    else:
+        basis, icr, rounds = _basis(problem), None, 0
+    clock.lap("regions")
+    N, fx, seeds = problem.N, problem.fx, basis.seeds
+    rows = N + np.arange(n)
     q = float(q) if ok else 0.0
     items = tuple(Contact(int(seeds[j]), int(fx.faces[j]), tuple(fx.points[j]),
                           tuple(fx.normals[j]), False) for j in range(n))
@@ -226,15 +236,12 @@ def evaluate(
                            "margin": float(cert.margin),
                            "twist": twist_of_singular_vector(cert.vector, problem.center,
                                                              problem.L)}
-    clock.lap("quality")
-    basis = RegionBasis.of(problem, fx.points, fx.normals, np.ones(n, bool), seeds)
-    icr = regions_for(basis, params["alpha"]) if ok else None
-    clock.lap("regions")
     ub, ub_info = stages.upper_limit(problem, rows, q)
     optimised = _optimise(problem, rows, seeds, params["alpha"], ub) if optimise and ok else None
     if optimised is not None:
         clock.lap("optimize")
     stats = {"seconds": clock.total(), "upper_bound": ub_info,
+             "region_refinement_rounds": rounds,
              "candidates_allowed": int(len(problem.pool)), "optimise": bool(optimise),
              **({"optimise_skipped": "the fixture is not form closure"}
                 if optimise and not ok else {})}
@@ -244,6 +251,39 @@ def evaluate(
     return Evaluation(fixture, icr, certificate, twist, ub,
                       tuple(float(d) for d in fx.snap_distance), optimised, frame, stats,
                       problem.part, problem.cs, basis)
+
+
+def _basis(problem) -> RegionBasis:
+    """The basis of the given contacts (every one movable) on the problem's contact set."""
+    fx = problem.fx
+    seeds = _seed_triangles(problem.cs, fx.points, fx.faces)
+    return RegionBasis.of(problem, fx.points, fx.normals, np.ones(len(fx), bool), seeds)
+
+
+def _regions(problem, alpha: float):
+    """Algorithm 3 around the given contacts, refining the contact mesh where a seed is too big.
+
+    As :func:`fixture_core.stages.regions` does for a solve: the triangles that
+    :attr:`Regions.to_refine` names are split (at most ``REGION_REFINE_ROUNDS`` times) and the
+    regions judged again, so that a contact whose own triangle is larger than its zone still
+    gets a region (and a ``max_move``). The contacts are exact points, so they stay as they
+    are; only the triangles under them change.
+
+    Returns
+    -------
+    problem, basis, icr, rounds
+    """
+    me = problem.settings.max_edge
+    keep_input = me is not None and not np.isfinite(me)
+    rounds = 0
+    while True:
+        basis = _basis(problem)
+        found = basis.regions(alpha)
+        if not len(found.to_refine) or rounds >= stages.REGION_REFINE_ROUNDS or keep_input:
+            return problem, basis, icr_from(found, basis), rounds
+        new_cs, _ = refine_around(problem.cs, found.to_refine)
+        problem = problem.on(new_cs)
+        rounds += 1
 
 
 def _as_contacts(exc: InvalidParameterError) -> FixtureError:

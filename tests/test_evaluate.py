@@ -225,3 +225,18 @@ def test_errors_name_the_contacts(box):
     for bad in (0.0, 1.0, -1, float("nan"), True):
         with pytest.raises(fc.InvalidParameterError):
             fc.regions_for(r, bad)
+
+
+def test_the_contact_mesh_is_refined_under_contacts_whose_triangle_exceeds_the_zone():
+    """On a coarse contact mesh a contact's own triangle can be larger than its zone: the
+    triangles under it are split (as a solve does) until every region holds its seed."""
+    box = trimesh.creation.box((30, 20, 10))
+    pts = [[-10, 10, -3], [8, -10, -3], [2, 6, 5], [-15, 4, 2], [12, -7, -5], [15, -5, -2],
+           [10, 10, 3]]
+    coarse = fc.evaluate(box, [{"point": p} for p in pts], upper_bound=False, max_edge=float("inf"))
+    e = fc.evaluate(box, [{"point": p} for p in pts], upper_bound=False)
+    assert not all(r.seed_whole for r in coarse.icr.regions)  # the 12 input triangles
+    assert e.stats["region_refinement_rounds"] >= 1
+    assert all(r.seed_whole and r.max_move > 0 for r in e.icr.regions)
+    q, _ = sample_guarantee(e, box.triangles, 3000, seed=1)
+    assert q.min() >= e.icr.min_quality - ind.QUALITY_TOL
