@@ -5,7 +5,8 @@ part, runs one job with ``target_candidates=20000`` (one start, no kicks, no upp
 search is not what is measured), then posts ``--alphas`` distinct alphas to
 ``POST /v1/jobs/{id}/regions``. For each it records the server's own time (the
 ``Server-Timing: regions;dur=`` header: reading the stored basis, Algorithm 3, ``area`` and
-``max_move``, writing ``regions.csv`` and ``regions.json``) and the client's round trip.
+``max_move``, writing ``regions.csv`` and ``regions.json``; ``regions-cpu`` is the same
+thread's CPU time, which a busy machine inflates less) and the client's round trip.
 Then the same for the library alone (:func:`fixture_core.regions_for` on a loaded
 :class:`fixture_core.RegionBasis`), and the time to re-post a stored alpha.
 
@@ -69,13 +70,16 @@ def main() -> None:
                 if job["status"] != "succeeded":
                     raise SystemExit(f"job {job['status']}: {job['error']}")
                 result = c.get(f"/v1/jobs/{job['id']}/result").json()
-                server_ms, client_ms, repost_ms = [], [], []
+                server_ms, cpu_ms, client_ms, repost_ms = [], [], [], []
                 for a in alphas:
                     t = time.perf_counter()
                     r = c.post(f"/v1/jobs/{job['id']}/regions", json={"alpha": a})
                     client_ms.append(1e3 * (time.perf_counter() - t))
                     assert r.status_code == 201, r.text
-                    server_ms.append(float(r.headers["server-timing"].split("dur=")[1]))
+                    timing = dict(part.strip().split(";dur=")
+                                  for part in r.headers["server-timing"].split(","))
+                    server_ms.append(float(timing["regions"]))
+                    cpu_ms.append(float(timing["regions-cpu"]))
                 for a in alphas[:5]:
                     t = time.perf_counter()
                     r = c.post(f"/v1/jobs/{job['id']}/regions", json={"alpha": a})
@@ -90,11 +94,12 @@ def main() -> None:
                 fc.RegionBasis.load(basis_path)
                 load_ms.append(1e3 * (time.perf_counter() - t))
             fc.regions_for(basis, 0.5)  # first call fills the basis's cached arrays
-            core_ms = []
+            core_ms, core_cpu_ms = [], []
             for a in alphas:
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 fc.regions_for(basis, a)
                 core_ms.append(1e3 * (time.perf_counter() - t))
+                core_cpu_ms.append(1e3 * (time.process_time() - c))
         finally:
             server.stop()
     print(json.dumps({
@@ -102,9 +107,12 @@ def main() -> None:
         "job_seconds": result["stats"]["seconds"]["total"],
         "alphas": len(alphas),
         "server_side (Server-Timing)": _stats(server_ms),
+        "server_side_first_alpha_ms (basis read from disk)": round(server_ms[0], 2),
+        "server_side_cpu (Server-Timing regions-cpu)": _stats(cpu_ms),
         "client_round_trip": _stats(client_ms),
         "stored_alpha_again": _stats(repost_ms),
         "library_regions_for": _stats(core_ms),
+        "library_regions_for_cpu": _stats(core_cpu_ms),
         "basis_load_from_disk": _stats(load_ms),
         "basis_bytes": basis_bytes,
         "cpu_count": os.cpu_count(),

@@ -71,7 +71,8 @@ def _basis(jobs_dir: Path, job_id: str) -> fc.RegionBasis:
     return _load_basis(os.fspath(path), st.st_mtime_ns, st.st_size)
 
 
-def compute_regions(jobs_dir: Path, job_id: str, alpha: float, links: dict) -> float:
+def compute_regions(jobs_dir: Path, job_id: str, alpha: float,
+                    links: dict) -> tuple[float, float]:
     """Algorithm 3 at ``alpha`` on the job's stored basis, written beside the job.
 
     Parameters
@@ -85,14 +86,15 @@ def compute_regions(jobs_dir: Path, job_id: str, alpha: float, links: dict) -> f
 
     Returns
     -------
-    float
-        Milliseconds spent, reading the arrays and writing the files included.
+    wall_ms, cpu_ms : float
+        Milliseconds spent, reading the arrays and writing the files included: wall-clock,
+        and this thread's CPU time (what a busy machine does not inflate).
 
     Raises
     ------
     BasisMissing
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     basis = _basis(jobs_dir, job_id)
     icr = fc.regions_for(basis, alpha).to_dict()
     rid = regions_id(alpha)
@@ -106,7 +108,7 @@ def compute_regions(jobs_dir: Path, job_id: str, alpha: float, links: dict) -> f
     # Finite by construction (an unbounded max_move is already null): strict JSON.
     write_atomic(folder / "regions.json", json.dumps(doc, allow_nan=False,
                                                      separators=(",", ":")))
-    return 1e3 * (time.perf_counter() - t0)
+    return 1e3 * (time.perf_counter() - t0), 1e3 * (time.thread_time() - c0)
 
 
 def stored_sets(jobs_dir: Path, job_id: str) -> list[str]:

@@ -3,8 +3,8 @@
 The computation is :func:`service.analysis.compute_regions` (Algorithm 3 on the arrays the
 job's worker stored; tens of milliseconds), run in the thread pool under
 ``Services.analysis_limiter``. Each set is kept beside the job, named by its alpha, and its
-files are served as they are. ``Server-Timing: regions;dur=<ms>`` says how long the
-computation took.
+files are served as they are. ``Server-Timing: regions;dur=<ms>, regions-cpu;dur=<ms>``
+says how long the computation took (wall clock, and its thread's CPU time).
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ async def create_regions(job_id: str, body: RegionsCreate, request: Request,
         return _set_file(request, services, job_id, rid, headers={"Location": links["url"]})
     try:
         async with services.analysis_limiter:
-            ms = await to_thread.run_sync(compute_regions, services.settings.jobs_dir, job_id,
+            ms, cpu = await to_thread.run_sync(compute_regions, services.settings.jobs_dir, job_id,
                                           body.alpha, links)
     except BasisMissing:
         raise ProblemError(
@@ -95,7 +95,8 @@ async def create_regions(job_id: str, body: RegionsCreate, request: Request,
             f"before the service's workers wrote one; submit the job again",
             job_id=job_id, artefact=BASIS_FILE) from None
     return _set_file(request, services, job_id, rid, 201,
-                     {"Location": links["url"], "Server-Timing": f"regions;dur={ms:.3f}"})
+                     {"Location": links["url"],
+                      "Server-Timing": f"regions;dur={ms:.3f}, regions-cpu;dur={cpu:.3f}"})
 
 
 @router.get(
