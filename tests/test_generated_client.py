@@ -314,7 +314,8 @@ def test_new_alpha_regions_and_evaluation(generated, client, walk_through):
     contacts = [{"point": c["point"]} for c in result["fixture"]["contacts"]]
     body = models.EvaluationCreate.from_dict({
         "mesh_id": mesh.id, "contacts": contacts, "alpha": 0.5,
-        "forbidden": {"faces": [1, 2, 3]}, **FAST})
+        "forbidden": {"faces": [1, 2, 3]}, "target_candidates": FAST["target_candidates"],
+        "upper_bound": False})
     evaluated = _api("evaluations.create_evaluation").sync_detailed(client=client, body=body)
     assert evaluated.status_code == 200, evaluated.content
     e = evaluated.parsed

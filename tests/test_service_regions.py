@@ -16,11 +16,12 @@ import pytest
 
 from tests import independent as ind
 from tests.service_support.api import FAST, submit, upload_id, wait_job
-from tests.service_support.fixtures import client_fixture, service_fixture
+from tests.service_support.fixtures import client_fixture, server_factory_fixture, service_fixture
 from tests.service_support.stl import binary_stl, box_triangles
 
 service = service_fixture()
 client = client_fixture()
+server = server_factory_fixture()
 
 EXTENTS = (3.0, 2.0, 1.0)
 
@@ -173,3 +174,32 @@ def test_evaluation_optimise_and_errors(client, job):
     r = client.post("/v1/evaluations", json={**base, "contacts": [0, 1, 2, 3, 4, 5, 6]})
     if r.status_code == 200 and not r.json()["form_closure"]:
         assert r.json()["certificate"]["vector"] and r.json()["icr"] is None
+
+
+@pytest.mark.e2e
+def test_another_tenants_job_and_mesh_are_not_found(server):
+    """With API keys, a tenant can neither see another's regions nor evaluate its mesh."""
+    a, b = {"X-API-Key": "tenant-a-key-01"}, {"X-API-Key": "tenant-b-key-02"}
+    svc = server(workers=1, api_keys=f"{a['X-API-Key']},{b['X-API-Key']}")
+    data = binary_stl(box_triangles(EXTENTS, 1))
+    with svc.client() as c:
+        mesh_id = c.post("/v1/meshes", content=data,
+                         headers={**a, "Content-Type": "model/stl"}).json()["id"]
+        job_id = c.post("/v1/jobs", json={"mesh_id": mesh_id, **FAST}, headers=a).json()["id"]
+        from tests.service_support.api import wait_until
+
+        wait_until(lambda: c.get(f"/v1/jobs/{job_id}", headers=a).json(),
+                   lambda j: j["status"] in ("succeeded", "failed", "cancelled"))
+        assert c.post(f"/v1/jobs/{job_id}/regions", json={"alpha": 0.5},
+                      headers=a).status_code == 201
+        for method, path, body in (("post", f"/v1/jobs/{job_id}/regions", {"alpha": 0.4}),
+                                   ("get", f"/v1/jobs/{job_id}/regions/0.5", None),
+                                   ("get", f"/v1/jobs/{job_id}/regions/0.5/regions.csv", None),
+                                   ("get", f"/v1/jobs/{job_id}/regions", None)):
+            r = c.request(method, path, json=body, headers=b)
+            assert r.status_code == 404, (path, r.text)
+            assert r.json()["type"].endswith("job-not-found")
+            assert c.request(method, path, json=body).status_code == 401
+        r = c.post("/v1/evaluations", json={"mesh_id": mesh_id, "contacts": list(range(7)),
+                                            "target_candidates": 2000}, headers=b)
+        assert r.status_code == 422 and "mesh_id" in r.text
