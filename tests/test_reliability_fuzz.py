@@ -38,6 +38,9 @@ OPERATIONS = [
     "uploadMesh", "getMesh", "downloadMeshStl", "deleteMesh", "createJob", "listJobs",
     "getJob", "cancelJob", "downloadContactMeshStl", "downloadContactMeshPly", "solve",
     "healthz", "readyz", "metrics", "getProblemType",
+    # issue 13 and 14: regions at a new alpha, evaluations
+    "createJobRegions", "listJobRegions", "getJobRegions", "downloadJobRegionsCsv",
+    "createEvaluation",
 ]
 
 _TETRA = np.array([[[0, 0, 0], [0, 1, 0], [1, 0, 0]], [[0, 0, 0], [1, 0, 0], [0, 0, 1]],
