@@ -26,6 +26,7 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
+from .errors import InvalidParameterError
 from .extent import circumradii, max_moves, region_area
 from .regions import Regions, contact_regions
 from .result import ICR, Region
@@ -228,8 +229,6 @@ def regions_for(source, alpha: float) -> ICR:
     InvalidParameterError
         ``alpha`` outside (0, 1), or a source without a basis.
     """
-    from .errors import InvalidParameterError
-
     basis = source if isinstance(source, RegionBasis) else getattr(source, "basis", None)
     if basis is None:
         raise InvalidParameterError(
