@@ -54,6 +54,9 @@ class Services:
     reserve: DiskReserve | None = None
     #: Signs and checks the jobs' ``view_url`` tokens (:mod:`service.core.viewlinks`).
     view_signer: ViewSigner | None = None
+    #: Regions at a new alpha and evaluations running at once in this process (numpy in
+    #: the thread pool: a slot each, so that a burst cannot take every thread).
+    analysis_limiter: anyio.CapacityLimiter | None = None
 
     @classmethod
     def open(cls, settings: Settings) -> Services:
@@ -90,6 +93,7 @@ class Services:
         services = cls(settings, db, store, queue, dispatcher, metrics,
                        anyio.CapacityLimiter(max(1, settings.workers)), lock_fd)
         services.inspector = Inspector(settings)
+        services.analysis_limiter = anyio.CapacityLimiter(settings.analysis_concurrency)
         services.keys_configured = bool(settings.api_key_hashes())
         services.view_signer = ViewSigner(
             load_secret(settings.view_secret, settings.data_dir), settings.view_link_ttl_s,
