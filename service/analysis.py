@@ -36,6 +36,10 @@ __all__ = ["BasisMissing", "compute_regions", "parse_regions_id", "regions_id"]
 #: Bases kept in memory (a 20,000-candidate job's is about 3 MB): a slider moved back and
 #: forth reads its job's arrays once.
 CACHED_BASES = 8
+#: Sets kept per job. Each POST of a new alpha writes one, so without a bound a client (or a
+#: view link) could fill the disk one alpha at a time; the oldest go first, and any of them
+#: is recomputed by posting its alpha again.
+MAX_STORED_SETS = 32
 
 
 class BasisMissing(LookupError):
@@ -98,6 +102,7 @@ def compute_regions(jobs_dir: Path, job_id: str, alpha: float,
     basis = _basis(jobs_dir, job_id)
     icr = fc.regions_for(basis, alpha).to_dict()
     rid = regions_id(alpha)
+    _evict_oldest(jobs_dir, job_id, MAX_STORED_SETS - 1)
     folder = regions_dir(jobs_dir, job_id, rid)
     write_atomic(folder / "regions.csv",
                  export.regions_csv_chunks({"icr": icr}, basis.triangles,
@@ -118,3 +123,17 @@ def stored_sets(jobs_dir: Path, job_id: str) -> list[str]:
         return []
     ids = [e.name for e in base.iterdir() if (e / "regions.json").is_file()]
     return sorted(ids, key=float)
+
+
+def _evict_oldest(jobs_dir: Path, job_id: str, keep: int) -> None:
+    """Remove the oldest sets of a job until at most ``keep`` remain."""
+    import shutil
+
+    base = regions_dir(jobs_dir, job_id)
+    if not base.is_dir():
+        return
+    sets = sorted((e for e in base.iterdir() if e.is_dir()),
+                  key=lambda e: (e / "regions.json").stat().st_mtime_ns
+                  if (e / "regions.json").is_file() else 0)
+    for old in sets[:max(0, len(sets) - keep)]:
+        shutil.rmtree(old, ignore_errors=True)

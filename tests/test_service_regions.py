@@ -203,3 +203,20 @@ def test_another_tenants_job_and_mesh_are_not_found(server):
         r = c.post("/v1/evaluations", json={"mesh_id": mesh_id, "contacts": list(range(7)),
                                             "target_candidates": 2000}, headers=b)
         assert r.status_code == 422 and "mesh_id" in r.text
+
+
+@pytest.mark.e2e
+def test_stored_sets_per_job_are_bounded(client, job):
+    from service.analysis import MAX_STORED_SETS
+
+    jid = job[0]["id"]
+    alphas = [round(0.05 + 0.9 * k / (MAX_STORED_SETS + 4), 6) for k in range(MAX_STORED_SETS + 5)]
+    for a in alphas:
+        r = client.post(f"/v1/jobs/{jid}/regions", json={"alpha": a})
+        assert r.status_code in (200, 201), r.text[:300]
+    kept = client.get(f"/v1/jobs/{jid}/regions").json()["items"]
+    assert len(kept) == MAX_STORED_SETS
+    # The newest are kept, the oldest can be computed again.
+    assert {i["alpha"] for i in kept} >= set(alphas[-5:])
+    assert client.get(f"/v1/jobs/{jid}/regions/{alphas[0]}").status_code == 404
+    assert client.post(f"/v1/jobs/{jid}/regions", json={"alpha": alphas[0]}).status_code == 201

@@ -128,6 +128,22 @@ def test_a_token_opens_no_other_job_and_no_other_route(jobs):
         assert c.get(f"/v1/jobs/{job['id']}", headers=A).json()["status"] == "succeeded"
 
 
+def test_a_token_moves_the_alpha_slider_of_its_job_only(jobs):
+    proc, (job, other, beta_job) = jobs
+    token = {"token": _token(job["view_url"])}
+    with proc.client() as c:
+        made = c.post(f"/v1/jobs/{job['id']}/regions", params=token, json={"alpha": 0.4})
+        assert made.status_code in (200, 201), made.text[:300]
+        assert made.json()["alpha"] == 0.4
+        got = c.get(f"/v1/jobs/{job['id']}/regions/0.4", params=token)
+        assert got.status_code == 200 and got.json()["icr"] == made.json()["icr"]
+        assert c.get(f"/v1/jobs/{job['id']}/regions/0.4/regions.csv",
+                     params=token).status_code == 200
+        assert c.get(f"/v1/jobs/{job['id']}/regions", params=token).status_code == 200
+        _problem(c.post(f"/v1/jobs/{other['id']}/regions", params=token, json={"alpha": 0.4}),
+                 403, "token-wrong-job")
+
+
 def test_tampered_expired_and_foreign_tokens_are_refused(jobs):
     proc, (job, other, beta_job) = jobs
     token = _token(job["view_url"])

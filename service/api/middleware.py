@@ -37,7 +37,7 @@ from ..core.security import (
     request_id_var,
     sane_request_id,
 )
-from ..core.viewlinks import VIEW_PATH, TokenRefused
+from ..core.viewlinks import VIEW_PATH, VIEW_POST, TokenRefused
 
 __all__ = ["RequestContextMiddleware"]
 
@@ -185,8 +185,11 @@ class RequestContextMiddleware:
     def _token_owner(self, scope, token: str) -> str | None:
         """The owner a view token speaks for here; ``None`` off its routes (a key is then
         needed as usual); :class:`_Refused` for a bad, expired or other job's token."""
-        match = VIEW_PATH.match(scope["path"])
-        if match is None or scope["method"] not in _READ_METHODS:
+        if scope["method"] in _READ_METHODS:
+            match = VIEW_PATH.match(scope["path"])
+        else:
+            match = VIEW_POST.match(scope["path"]) if scope["method"] == "POST" else None
+        if match is None:
             return None
         services = getattr(scope["app"].state, "services", None)
         signer = getattr(services, "view_signer", None)

@@ -26,12 +26,16 @@ import secrets
 import time
 from pathlib import Path
 
-__all__ = ["TokenRefused", "ViewSigner", "VIEW_PATH", "load_secret"]
+__all__ = ["TokenRefused", "ViewSigner", "VIEW_PATH", "VIEW_POST", "load_secret"]
 
 #: The read-only routes a token opens: ``/v1/jobs/{id}`` and these children of it.
 VIEW_PATH = re.compile(
     r"^/v1/jobs/(?P<job>[^/:]+)(?:/(?P<child>view|events|result|result\.glb|result\.ply|"
-    r"regions\.csv|source-faces\.csv|contact-mesh\.stl|contact-mesh\.ply))?/?$")
+    r"regions\.csv|source-faces\.csv|contact-mesh\.stl|contact-mesh\.ply|regions|"
+    r"regions/[^/]+|regions/[^/]+/regions\.csv))?/?$")
+#: The one write a view token allows: the page's alpha slider (regions at a new alpha of the
+#: same fixture, no search; the sets kept per job are bounded).
+VIEW_POST = re.compile(r"^/v1/jobs/(?P<job>[^/:]+)/regions/?$")
 
 _SECRET_FILE = "view-secret"
 

@@ -14,7 +14,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, HTMLResponse
 
 from ...core.problems import ProblemError
-from ...core.viewlinks import VIEW_PATH
+from ...core.viewlinks import VIEW_PATH, VIEW_POST
 from ..deps import QueueDep, owner_of
 from ..errors import _PROBLEM_REF, PROBLEM_JSON, problem_responses
 
@@ -96,21 +96,26 @@ TOKEN_PARAMETER = {
 
 
 def document_token(spec: dict) -> dict:
-    """Declare the ``token`` query parameter, and what it may answer, on the GET operations
-    a view token opens (:data:`service.core.viewlinks.VIEW_PATH`)."""
+    """Declare the ``token`` query parameter, and what it may answer, on the operations a
+    view token opens (:data:`service.core.viewlinks.VIEW_PATH` for GET,
+    :data:`~service.core.viewlinks.VIEW_POST` for the alpha slider's POST)."""
     problem = {PROBLEM_JSON: {"schema": {"$ref": _PROBLEM_REF}}}
     for path, item in spec.get("paths", {}).items():
-        operation = item.get("get")
-        if (operation is None or "{job_id}" not in path
-                or not VIEW_PATH.match(path.replace("{job_id}", "x"))):
+        if "{job_id}" not in path:
             continue
-        params = operation.setdefault("parameters", [])
-        if not any(p.get("name") == "token" for p in params):
-            params.append(dict(TOKEN_PARAMETER))
-        responses = operation.setdefault("responses", {})
-        responses["401"] = {"description": "Unauthorized: keys are configured and no valid key "
-                                           "was sent, or the view token is altered, expired "
-                                           "or revoked", "content": problem}
-        responses["403"] = {"description": "The view token is another job's",
-                            "content": problem}
+        for method, pattern in (("get", VIEW_PATH), ("post", VIEW_POST)):
+            operation = item.get(method)
+            if operation is not None and pattern.match(path.replace("{job_id}", "x")):
+                _declare_token(operation, problem)
     return spec
+
+
+def _declare_token(operation: dict, problem: dict) -> None:
+    params = operation.setdefault("parameters", [])
+    if not any(p.get("name") == "token" for p in params):
+        params.append(dict(TOKEN_PARAMETER))
+    responses = operation.setdefault("responses", {})
+    responses["401"] = {"description": "Unauthorized: keys are configured and no valid key "
+                                       "was sent, or the view token is altered, expired "
+                                       "or revoked", "content": problem}
+    responses["403"] = {"description": "The view token is another job's", "content": problem}
