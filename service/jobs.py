@@ -11,13 +11,14 @@ from __future__ import annotations
 import json
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 from .core.db import Database
 from .core.problems import ProblemError, field_error, validation_problem
 from .job_events import JobEnds
 from .quotas import Quotas, quota_problem
+from .summaries import iso, job_summary, webhook_view
 
 __all__ = ["ACTIVE", "LEASE_S", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
 
@@ -65,6 +66,10 @@ class JobRecord:
     idempotency_key: str | None
     request_hash: str | None
     result_bytes: int | None = None
+    #: Where the job's end is posted (``None``: nowhere), and the delivery's record
+    #: (:func:`service.summaries.webhook_view`; only the single-job reads fill it in).
+    callback_url: str | None = None
+    webhook: dict | None = None
 
     @classmethod
     def from_row(cls, row) -> JobRecord:
@@ -86,6 +91,7 @@ class JobRecord:
             idempotency_key=row["idempotency_key"],
             request_hash=row["request_hash"],
             result_bytes=row["result_bytes"],
+            callback_url=row["callback_url"] if "callback_url" in row.keys() else None,
         )
 
     @property
@@ -131,8 +137,12 @@ class JobQueue:
     """
 
     def __init__(self, db: Database, queue_limit: int, quotas: Quotas | None = None,
-                 inline_max: int = 1 << 20):
+                 inline_max: int = 1 << 20, public_base_url: str = ""):
         self.db = db
+        #: Prefix of the ``result_url`` in webhook payloads (relative when empty).
+        self.public_base_url = public_base_url.rstrip("/")
+        #: Called after a transaction that queued webhook deliveries (the sender's wake-up).
+        self.on_webhook = None
         self.queue_limit = queue_limit
         #: Told of every job end this process writes (``/v1/solve?wait=`` sleeps on it).
         self.ends = JobEnds()
@@ -151,8 +161,12 @@ class JobQueue:
         request_hash: str | None = None,
         *,
         owner: str,
+        callback_url: str | None = None,
     ) -> tuple[JobRecord, bool]:
         """Enqueue a job; returns it and whether it was created (``False``: idempotent replay).
+
+        ``callback_url`` (already checked against the allow-list) gets the job's end as a
+        webhook: the transaction that ends the job queues its delivery.
 
         Raises
         ------
@@ -202,9 +216,10 @@ class JobQueue:
             job_id = str(uuid.uuid4())
             tx.execute(
                 "INSERT INTO jobs (id, mesh_id, params, time_limit_s, status, created_at,"
-                " idempotency_key, request_hash, owner) VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?)",
+                " idempotency_key, request_hash, owner, callback_url)"
+                " VALUES (?, ?, ?, ?, 'queued', ?, ?, ?, ?, ?)",
                 (job_id, mesh_id, json.dumps(params), time_limit_s, time.time(),
-                 idempotency_key, request_hash, owner),
+                 idempotency_key, request_hash, owner, callback_url),
             )
             row = tx.execute(self._one + " WHERE id = ?", (job_id,)).fetchone()
         return JobRecord.from_row(row), True
@@ -212,8 +227,18 @@ class JobQueue:
     def get(self, job_id: str, *, owner: str) -> JobRecord | None:
         """``owner``'s job (another tenant's job is ``None``, as a missing one)."""
         sql, args = _scoped(self._one + " WHERE id = ?", (job_id,), owner)
-        row = self.db.connect().execute(sql, args).fetchone()
-        return None if row is None else JobRecord.from_row(row)
+        conn = self.db.connect()
+        row = conn.execute(sql, args).fetchone()
+        if row is None:
+            return None
+        job = JobRecord.from_row(row)
+        if job.callback_url is None:
+            return job
+        delivery = conn.execute(f"SELECT {_DELIVERY_COLUMNS} FROM webhook_deliveries "
+                                "WHERE job_id = ?", (job_id,)).fetchone()
+        return replace(job, webhook=webhook_view(
+            job.callback_url, None if delivery is None else dict(zip(
+                delivery.keys(), tuple(delivery), strict=True))))
 
     def stored_result(self, job_id: str, *, owner: str) -> str | None:
         """The result text kept in the job store, whatever its size (``None``: none kept).
@@ -281,7 +306,9 @@ class JobQueue:
                 "UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE id = ?",
                 (now, job_id),
             )
+            queued_webhook = self._queue_webhooks(tx, [job_id])
             row = tx.execute(f"SELECT {_COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        self._webhooks_queued(queued_webhook)
         self.ends.notify(job_id)
         return JobRecord.from_row(row), status is JobStatus.running
 
@@ -303,6 +330,9 @@ class JobQueue:
                     "job-active", f"job {job_id} is {row['status']}: cancel it first "
                     f"(POST /v1/jobs/{job_id}:cancel)", job_id=job_id, status=row["status"])
             tx.execute("DELETE FROM jobs WHERE id = ?", (job_id,))
+            # A delivery still being tried goes on (its payload is in its row).
+            tx.execute("DELETE FROM webhook_deliveries WHERE job_id = ? AND status <> 'pending'",
+                       (job_id,))
 
     def counts(self) -> dict[JobStatus, int]:
         rows = self.db.connect().execute("SELECT status, COUNT(*) FROM jobs GROUP BY status")
@@ -459,6 +489,8 @@ class JobQueue:
                  None if progress is None else json.dumps(progress), job_id, attempt),
             )
             written = cur.rowcount == 1
+            queued_webhook = written and self._queue_webhooks(tx, [job_id])
+        self._webhooks_queued(queued_webhook)
         if written:
             self.ends.notify(job_id)
         return written
@@ -482,14 +514,19 @@ class JobQueue:
             where += " AND (lease_until IS NULL OR lease_until < ?)"
             args = (now,)
         with self.db.transaction() as tx:
+            ending = [r["id"] for r in tx.execute(
+                f"SELECT id FROM jobs WHERE {where} AND attempts >= ? "
+                "AND callback_url IS NOT NULL", (*args, max_attempts))]
             failed = tx.execute(
                 "UPDATE jobs SET status = 'failed', finished_at = ?, error = ? "
                 f"WHERE {where} AND attempts >= ?",
                 (now, json.dumps(error), *args, max_attempts),
             ).rowcount
+            queued_webhook = self._queue_webhooks(tx, ending)
             requeued = tx.execute(
                 f"UPDATE jobs SET status = 'queued', progress = NULL WHERE {where}", args
             ).rowcount
+        self._webhooks_queued(queued_webhook)
         if failed:
             self.ends.notify(None)
         return requeued, failed
@@ -504,14 +541,59 @@ class JobQueue:
             ).fetchall()
             ids = [r["id"] for r in rows]
             tx.executemany("DELETE FROM jobs WHERE id = ?", [(i,) for i in ids])
+            # Finished deliveries go with their jobs (or after them, when still being tried
+            # as their job went).
+            tx.execute("DELETE FROM webhook_deliveries WHERE status <> 'pending' AND NOT EXISTS "
+                       "(SELECT 1 FROM jobs j WHERE j.id = webhook_deliveries.job_id)")
         return ids
+
+    # -- webhooks: the outbox ---------------------------------------------------------------
+    def _queue_webhooks(self, tx, job_ids: list[str]) -> bool:
+        """Queue the delivery of each just-ended job of ``job_ids`` that has a callback_url,
+        inside the transaction that ended it: a job's end and its delivery are stored
+        together or not at all. The payload is fixed here, so every retry sends the same
+        body, and a job deleted before its delivery succeeds still gets it delivered.
+        """
+        if not job_ids:
+            return False
+        rows = tx.execute(
+            f"SELECT {_COLUMNS}, owner FROM jobs WHERE id IN ({','.join('?' * len(job_ids))}) "
+            "AND callback_url IS NOT NULL", tuple(job_ids)).fetchall()
+        now = time.time()
+        for row in rows:
+            job = JobRecord.from_row(row)
+            event = f"job.{job.status.value}"
+            tx.execute(
+                "INSERT INTO webhook_deliveries (id, job_id, owner, url, event, status, "
+                "attempts, next_attempt_at, payload, created_at) "
+                "VALUES (?, ?, ?, ?, ?, 'pending', 0, ?, ?, ?) ON CONFLICT (job_id) DO NOTHING",
+                (f"msg_{uuid.uuid4().hex}", job.id, row["owner"], job.callback_url, event, now,
+                 json.dumps(self.webhook_payload(job, event), separators=(",", ":")), now))
+        return bool(rows)
+
+    def _webhooks_queued(self, queued: bool) -> None:
+        if queued and self.on_webhook is not None:
+            self.on_webhook()
+
+    def webhook_payload(self, job: JobRecord, event: str) -> dict:
+        """The body of a job's webhook: Standard Webhooks' ``type``, ``timestamp`` and
+        ``data``, the job as ``GET /v1/jobs/{id}`` shows it without ``result``."""
+        succeeded = job.status is JobStatus.succeeded
+        data = job_summary(job)
+        data["result_bytes"] = job.result_bytes if succeeded else None
+        data["result_url"] = (f"{self.public_base_url}/v1/jobs/{job.id}/result"
+                              if succeeded else None)
+        return {"type": event, "timestamp": iso(job.finished_at), "data": data}
 
 
 #: Every column of ``jobs`` but ``result`` (a result may be megabytes: only the single-job
 #: reads select it, and only when it is small enough to embed).
 _COLUMNS = ("seq, id, mesh_id, params, time_limit_s, status, progress, created_at, "
             "started_at, finished_at, attempts, error, idempotency_key, request_hash, "
-            "result_bytes")
+            "result_bytes, callback_url")
+#: What a job's ``webhook`` member shows of its delivery.
+_DELIVERY_COLUMNS = ("id, url, event, status, attempts, next_attempt_at, last_status_code, "
+                     "last_error, delivered_at")
 
 
 def _owner(owner) -> str:

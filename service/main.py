@@ -28,6 +28,7 @@ from .api.routes import (
     regions,
     solve,
     view,
+    webhooks,
 )
 from .core.config import Settings
 
@@ -106,7 +107,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             expose_headers=EXPOSED_HEADERS,
         )
     for module in (meshes, jobs, regions, evaluations, solve, health, events, exports, view,
-                   docs):
+                   docs, webhooks):
         app.include_router(module.router)
 
     def openapi() -> dict:

@@ -32,7 +32,8 @@ from .jobs import JobStatus
 __all__ = [
     "Cone", "ContactsTried", "FixedFace", "FixedPoint", "FixtureWarning", "Forbidden", "Health",
     "Job", "JobCreate", "JobList", "JobSettings", "JobSummary", "Mesh", "Problem", "ProblemType",
-    "Progress", "Readiness", "Sphere", "Box", "Units", "error_location",
+    "Progress", "Readiness", "Sphere", "Box", "Units", "WebhookDelivery", "WebhookSecret",
+    "error_location",
     "Evaluation", "EvaluationCreate", "JobRegions", "JobRegionsList", "RegionsCreate",
 ]
 
@@ -218,6 +219,14 @@ class JobSettings(_Strict):
     time_limit_s: Annotated[FiniteFloat, Field(gt=0)] | None = Field(
         default=None, description="Wall-clock limit; default and maximum are service settings"
     )
+    callback_url: Annotated[str, Field(min_length=1, max_length=2048)] | None = Field(
+        default=None,
+        description="When the job ends (succeeded, failed or cancelled), its summary is "
+                    "POSTed here, signed the Standard Webhooks way (webhook-id, "
+                    "webhook-timestamp, webhook-signature; secret: GET /v1/webhooks/secret) "
+                    "and retried with back-off until a 2xx answer. Must match the service's "
+                    "webhook_allow setting (this machine only by default); never stored in "
+                    "params")
 
 
 class JobCreate(JobSettings):
@@ -498,6 +507,32 @@ class FixtureResult(BaseModel):
                     "count tried)")
 
 
+class WebhookDelivery(BaseModel):
+    """The delivery of a job's end to its ``callback_url``."""
+
+    url: str
+    status: Literal["waiting", "pending", "delivered", "failed"] = Field(
+        description="waiting: the job has not ended; pending: being sent or retried; "
+                    "delivered: a 2xx answer came; failed: given up after "
+                    "webhook_max_attempts sends")
+    id: str | None = Field(description="The webhook-id header, the same on every retry "
+                                       "(null while waiting)")
+    event: Literal["job.succeeded", "job.failed", "job.cancelled"] | None = Field(
+        description="The payload's type (null while waiting)")
+    attempts: int = Field(description="Sends so far")
+    last_status_code: int | None = Field(description="HTTP status of the last answer")
+    last_error: str | None = Field(description="Why the last send failed (null after a 2xx)")
+    next_attempt_at: datetime | None = Field(description="When it is sent next (pending)")
+    delivered_at: datetime | None
+
+
+class WebhookSecret(BaseModel):
+    """The secret that signs the caller's webhooks."""
+
+    secret: str = Field(description="whsec_<base64>: HMAC-SHA256 key, base64 after the prefix")
+    signature: str = Field(description="How deliveries are signed")
+
+
 class JobSummary(BaseModel):
     """A job without its result (list entries)."""
 
@@ -511,6 +546,8 @@ class JobSummary(BaseModel):
     finished_at: datetime | None
     attempts: int
     error: Problem | None
+    callback_url: str | None = Field(default=None,
+                                     description="Where the job's end is posted (webhook)")
 
 
 class Job(JobSummary):
@@ -528,6 +565,8 @@ class Job(JobSummary):
         description="The result, embedded when it is at most the service's "
                     "result_inline_max_bytes (1 MiB by default); null for a larger one: "
                     "fetch result_url")
+    webhook: WebhookDelivery | None = Field(
+        default=None, description="The delivery to callback_url (null without one)")
 
 
 class JobList(BaseModel):

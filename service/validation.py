@@ -27,7 +27,7 @@ from .core.problems import field_error, validation_problem
 from .models import FixedFace, FixedPoint, JobSettings, Units, error_location
 from .storage import MeshRecord, mesh_geometry
 
-__all__ = ["check_size", "check_units", "parse_settings_json", "request_hash", "resolve_job"]
+__all__ = ["check_callback", "check_size", "check_units", "parse_settings_json", "request_hash", "resolve_job"]
 
 
 def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
@@ -57,7 +57,8 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
     """
     n = mesh.triangles
     errors: list[dict] = []
-    params = settings_in.model_dump(mode="json", exclude={"mesh_id"})
+    # callback_url is the job's, not the solver's: stored in its own column.
+    params = settings_in.model_dump(mode="json", exclude={"mesh_id", "callback_url"})
 
     fixed_faces: dict[int, int] = {}
     for i, item in enumerate(settings_in.fixed):
@@ -111,6 +112,8 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
     elif limit > settings.job_time_max_s:
         errors.append(field_error(["time_limit_s"], f"{limit} s exceeds this service's maximum "
                                                     f"of {settings.job_time_max_s} s"))
+    if settings_in.callback_url is not None:
+        errors.extend(check_callback(settings_in.callback_url, settings))
     if errors:
         raise validation_problem(errors)
     if refuse_bodies:
@@ -118,6 +121,21 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
         raise multiple_bodies_error(listed or [], count)
     check_size(params, mesh, settings, blob_path)
     return params
+
+
+def check_callback(url: str, settings: Settings) -> list[dict]:
+    """The field errors of a job's ``callback_url`` (empty when the allow-list admits it).
+
+    Resolves the host (blocking): every address must be allowed, see
+    :mod:`service.webhooks.targets`.
+    """
+    from .webhooks.targets import AllowList, TargetRefused
+
+    try:
+        AllowList.parse(settings.webhook_allow).check(url)
+    except TargetRefused as exc:
+        return [field_error(["callback_url"], f"refused by the {exc.rule} rule: {exc}")]
+    return []
 
 
 def check_size(params: dict, mesh: MeshRecord, settings: Settings,
@@ -154,14 +172,17 @@ def _bbox_measure(mesh: MeshRecord) -> fc.PartMeasure:
     return fc.PartMeasure(mesh.triangles, 0.0, 0.0, size)
 
 
-def request_hash(mesh_id: str, params: dict) -> str:
+def request_hash(mesh_id: str, params: dict, callback_url: str | None = None) -> str:
     """Fingerprint of a job request, for Idempotency-Key comparisons.
 
     Taken over the normalised parameters, so that spelling a default out or leaving it away
-    is the same request.
+    is the same request. A ``callback_url`` counts too (left out when absent, so that the
+    fingerprints of requests without one are those stored before webhooks existed).
     """
-    canonical = json.dumps({"mesh_id": mesh_id, "params": params}, sort_keys=True,
-                           separators=(",", ":"))
+    request = {"mesh_id": mesh_id, "params": params}
+    if callback_url is not None:
+        request["callback_url"] = callback_url
+    canonical = json.dumps(request, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(canonical.encode()).hexdigest()
 
 

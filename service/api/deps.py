@@ -26,6 +26,7 @@ from ..executors.inspect import Inspector
 from ..jobs import JobQueue, JobStatus
 from ..quotas import Quotas
 from ..storage import MeshStore
+from ..webhooks import AllowList, WebhookSender, load_server_secret
 
 __all__ = [
     "DispatcherDep", "MeshStoreDep", "QueueDep", "Services", "ServicesDep", "SettingsDep",
@@ -57,6 +58,9 @@ class Services:
     #: Regions at a new alpha and evaluations running at once in this process (numpy in
     #: the thread pool: a slot each, so that a burst cannot take every thread).
     analysis_limiter: anyio.CapacityLimiter | None = None
+    #: Posts the webhook outbox (see service.webhooks); its allow-list checks callback_url.
+    webhooks: WebhookSender | None = None
+    webhook_allow: AllowList | None = None
 
     @classmethod
     def open(cls, settings: Settings) -> Services:
@@ -88,7 +92,8 @@ class Services:
         quotas = Quotas.from_settings(settings)
         store = MeshStore(db, settings.blob_dir, quotas)
         queue = JobQueue(db, settings.queue_limit, quotas,
-                         inline_max=settings.result_inline_max_bytes)
+                         inline_max=settings.result_inline_max_bytes,
+                         public_base_url=settings.public_base_url)
         dispatcher = make_executor(settings, queue, store, metrics)
         services = cls(settings, db, store, queue, dispatcher, metrics,
                        anyio.CapacityLimiter(max(1, settings.workers)), lock_fd)
@@ -103,6 +108,13 @@ class Services:
                                        settings.disk_reserve_bytes)
         services.reserve.ensure()
         services._register_gauges()
+        # Before the dispatcher: its recovery may end jobs, and their deliveries wake it.
+        services.webhooks = WebhookSender(
+            settings, db, load_server_secret(settings.webhook_secret, settings.data_dir),
+            metrics)
+        services.webhook_allow = services.webhooks.allow
+        queue.on_webhook = services.webhooks.wake
+        services.webhooks.start()
         dispatcher.start()
         log.info("data directory %s, %s store, executor %s, %d workers (%s)",
                  settings.data_dir.resolve(), db.dialect.name, settings.executor,
@@ -139,6 +151,8 @@ class Services:
         if self.inspector is not None:
             self.inspector.close()
         self.dispatcher.stop()
+        if self.webhooks is not None:
+            self.webhooks.stop()
         self.db.close()
         if self.lock_fd is not None:
             os.close(self.lock_fd)  # releases the data-directory lock

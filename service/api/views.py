@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import base64
 import json
-from datetime import UTC, datetime
 
 from fastapi import Request
 from fastapi.responses import Response
@@ -21,6 +20,7 @@ from fastapi.responses import Response
 from ..core.problems import field_error, validation_problem
 from ..jobs import JobRecord, JobStatus
 from ..storage import MeshRecord
+from ..summaries import iso, job_summary
 
 __all__ = [
     "JSONBytes", "decode_cursor", "encode_cursor", "iso", "job_body", "job_headers",
@@ -32,14 +32,6 @@ def _warning(w) -> dict:
     """A stored mesh warning as an object: summaries stored before warnings had codes hold
     plain strings (the API process does not import the core to guess their codes)."""
     return w if isinstance(w, dict) else {"code": "legacy", "message": str(w)}
-
-
-def iso(ts: float | None) -> str | None:
-    """RFC 3339 UTC timestamp with milliseconds."""
-    if ts is None:
-        return None
-    return datetime.fromtimestamp(ts, UTC).isoformat(timespec="milliseconds").replace(
-        "+00:00", "Z")
 
 
 class JSONBytes(Response):
@@ -72,34 +64,6 @@ def mesh_body(mesh: MeshRecord) -> dict:
     }
 
 
-def _progress(progress: dict | None) -> dict | None:
-    if progress is None:
-        return None
-    return {
-        "phase": progress.get("phase"),
-        "iteration": progress.get("iteration"),
-        "best_quality": progress.get("best_quality"),
-        "updated_at": iso(progress.get("updated_at")),
-        "worker_pid": progress.get("worker_pid"),
-    }
-
-
-def job_summary(job: JobRecord) -> dict:
-    """The job body without ``result`` (list entries)."""
-    return {
-        "id": job.id,
-        "mesh_id": job.mesh_id,
-        "params": job.params,
-        "status": job.status.value,
-        "progress": _progress(job.progress),
-        "created_at": iso(job.created_at),
-        "started_at": iso(job.started_at),
-        "finished_at": iso(job.finished_at),
-        "attempts": job.attempts,
-        "error": job.error,
-    }
-
-
 def job_body(job: JobRecord, url: str | None = None, view_url: str | None = None) -> bytes:
     """The full job body as JSON bytes, the stored result text spliced in unchanged.
 
@@ -111,6 +75,7 @@ def job_body(job: JobRecord, url: str | None = None, view_url: str | None = None
     summary["result_bytes"] = job.result_bytes if succeeded else None
     summary["result_url"] = f"{url}/result" if succeeded and url is not None else None
     summary["view_url"] = view_url
+    summary["webhook"] = job.webhook
     head = json.dumps(summary, separators=(",", ":"))
     return (head[:-1] + ',"result":' + (job.result_json or "null") + "}").encode()
 

@@ -190,6 +190,30 @@ class Settings(BaseSettings):
         (``POST /v1/evaluations``) that run at once in the API process's thread pool; more
         wait for a slot. Regions are tens of milliseconds of numpy on a job's stored arrays;
         an evaluation builds a contact set (and the upper limit), like a small solve.
+    webhook_allow : list of str
+        Where a job's ``callback_url`` may point (comma-separated or a JSON list): networks
+        (``10.0.0.0/8``; any host whose addresses all lie in them), host names or
+        ``*.domain`` patterns and URL prefixes (``https://plm.example/hooks/``; those hosts
+        when they resolve to public addresses only). Default: this machine only
+        (``127.0.0.0/8``, ``::1/128``, ``localhost``). Checked at job creation (``422``)
+        and again at every send, against the resolved addresses.
+    webhook_secret : str
+        The server's webhook secret, ``whsec_<base64 of 24-64 bytes>``. Empty (the
+        default): one is generated on first start and kept in ``<data_dir>/webhook-secret``.
+        Without API keys it signs every delivery; with keys each tenant's secret is derived
+        from it (``GET /v1/webhooks/secret``), so changing it rotates them all.
+    webhook_max_attempts : int
+        Sends of one delivery before it is given up (``failed``).
+    webhook_backoff_s, webhook_backoff_max_s : float
+        Wait after the first failed send, doubled after each further one up to the maximum,
+        each scaled by a random factor in [0.5, 1] (jitter).
+    webhook_timeout_s : float
+        Connect and read timeout of one send.
+    webhook_poll_s : float
+        Longest sleep of the sender between looks at the outbox (a job's end wakes it at
+        once in the same process; other replicas' ends are seen within this).
+    webhook_concurrency : int
+        Sends in flight at once.
     executor : str
         Where solves run: ``local`` (the default: ``workers`` processes of this machine) or
         a Dask scheduler address (``tcp://host:8786``). With Dask, ``data_dir`` must be one
@@ -262,8 +286,18 @@ class Settings(BaseSettings):
     view_secret_previous: str = Field(default="", repr=False)
     view_link_ttl_s: float = Field(default=7 * 24 * 3600.0, gt=0)
     analysis_concurrency: int = Field(default=2, ge=1, le=64)
+    webhook_allow: Annotated[list[str], NoDecode] = Field(
+        default_factory=lambda: ["127.0.0.0/8", "::1/128", "localhost"])
+    webhook_secret: str = Field(default="", repr=False)
+    webhook_max_attempts: int = Field(default=8, ge=1, le=100)
+    webhook_backoff_s: float = Field(default=5.0, gt=0)
+    webhook_backoff_max_s: float = Field(default=3600.0, gt=0)
+    webhook_timeout_s: float = Field(default=10.0, gt=0, le=300)
+    webhook_poll_s: float = Field(default=2.0, gt=0)
+    webhook_concurrency: int = Field(default=4, ge=1, le=64)
 
-    @field_validator("cors_origins", "api_keys", "trusted_proxies", mode="before")
+    @field_validator("cors_origins", "api_keys", "trusted_proxies", "webhook_allow",
+                     mode="before")
     @classmethod
     def _split_origins(cls, value):
         # Environment variables are strings: accept "a,b" as well as a JSON list.
@@ -281,6 +315,23 @@ class Settings(BaseSettings):
     def _check_public_base_url(cls, value: str) -> str:
         if value and not value.startswith(("http://", "https://")):
             raise ValueError(f"public_base_url must be empty or an http(s) URL, not {value!r}")
+        return value
+
+    @field_validator("webhook_allow")
+    @classmethod
+    def _check_webhook_allow(cls, value: list[str]) -> list[str]:
+        from ..webhooks.targets import AllowList
+
+        AllowList.parse(value)  # a bad entry is a start-up error naming it
+        return value
+
+    @field_validator("webhook_secret")
+    @classmethod
+    def _check_webhook_secret(cls, value: str) -> str:
+        if value:
+            from ..webhooks.signing import decode_secret
+
+            decode_secret(value)
         return value
 
     @field_validator("executor")

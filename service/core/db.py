@@ -119,6 +119,27 @@ MIGRATIONS: list[list[str]] = [
         # job holds on disk, for the tenant's storage quota.
         "ALTER TABLE jobs ADD COLUMN artefact_bytes INTEGER",
     ],
+    # 5: webhooks. A job may name a callback_url; when it ends, the same transaction that
+    # writes its end state inserts its delivery (the outbox), which the API process's sender
+    # posts, retries and records, and resumes after a restart.
+    [
+        "ALTER TABLE jobs ADD COLUMN callback_url TEXT",
+        """CREATE TABLE IF NOT EXISTS webhook_deliveries (
+            id               TEXT PRIMARY KEY,  -- the webhook-id header, same on every retry
+            job_id           TEXT NOT NULL UNIQUE,  -- one delivery per job (it ends once)
+            owner            TEXT NOT NULL,     -- whose secret signs it
+            url              TEXT NOT NULL,
+            event            TEXT NOT NULL,     -- job.succeeded, job.failed, job.cancelled
+            status           TEXT NOT NULL,     -- pending, delivered, failed
+            attempts         INTEGER NOT NULL DEFAULT 0,
+            next_attempt_at  {real},            -- a claim pushes it past the send's timeout
+            last_status_code INTEGER,
+            last_error       TEXT,
+            payload          TEXT,              -- the JSON body, fixed at the first attempt
+            created_at       {real} NOT NULL,
+            delivered_at     {real}
+        )""",
+    ],
 ]
 
 SCHEMA_VERSION = len(MIGRATIONS)
@@ -131,6 +152,8 @@ _INDEXES = [
     # The dispatcher counts each tenant's running jobs (fair share, quotas).
     "CREATE INDEX IF NOT EXISTS jobs_status_owner ON jobs (status, owner)",
     "CREATE INDEX IF NOT EXISTS jobs_owner_started ON jobs (owner, started_at)",
+    # The webhook sender's scan for due deliveries.
+    "CREATE INDEX IF NOT EXISTS webhook_due ON webhook_deliveries (status, next_attempt_at)",
 ]
 
 #: The advisory lock that serialises PostgreSQL write transactions the way SQLite's

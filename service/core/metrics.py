@@ -82,6 +82,9 @@ class ServiceMetrics:
             ["outcome"], buckets=SOLVE_BUCKETS, registry=r))
         self.worker_crashes = Counter("fixture_worker_crashes",
                                       "Worker processes that died mid-job", registry=r)
+        self.webhook_sends = Counter("fixture_webhook_sends",
+                                     "Webhook sends by outcome (delivered: a 2xx answer)",
+                                     ["outcome"], registry=r)
         self._gauges = CallbackGauges()
         r.register(self._gauges)
         ProcessCollector(registry=r)

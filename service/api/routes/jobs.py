@@ -49,9 +49,11 @@ def submit_job(services: Services, mesh_id: str, job_settings: JobSettings,
         raise validation_problem([field_error(["mesh_id"], f"no mesh with id {mesh_id}")])
     params = resolve_job(job_settings, mesh, services.settings,
                          services.store.blob_path(mesh_id))
+    callback = job_settings.callback_url
     job, created = services.queue.submit(
         mesh_id, params, params["time_limit_s"], idempotency_key,
-        request_hash(mesh_id, params) if idempotency_key is not None else None, owner=owner,
+        request_hash(mesh_id, params, callback) if idempotency_key is not None else None,
+        owner=owner, callback_url=callback,
     )
     if created:
         services.metrics.jobs_submitted.inc()

@@ -1,0 +1,251 @@
+"""The webhook sender: a thread of the API process that posts the outbox's deliveries.
+
+The deliveries are rows of ``webhook_deliveries``, written by the job store in the very
+transaction that ends a job (:meth:`service.jobs.JobQueue.finish`, ``cancel``,
+``recover``). The sender takes each due ``pending`` row, posts its payload signed
+(:mod:`.signing`) and records the outcome on the row:
+
+- a 2xx answer: ``delivered``, never sent again;
+- anything else (another status, a redirect, which is never followed, a refused or timed
+  out connection, a URL the allow-list no longer admits): tried again after an exponential
+  back-off with jitter, ``webhook_backoff_s * 2**(n-1)`` capped at ``webhook_backoff_max_s``
+  and scaled by a random factor in [0.5, 1]; after ``webhook_max_attempts`` sends it is
+  ``failed``.
+
+Delivery is at least once: a process killed after the receiver answered but before the row
+was updated sends it again after its restart, with the same ``webhook-id``. Each send first
+*claims* its row (one more attempt, ``next_attempt_at`` pushed past the send's timeout) with
+a conditional update, so two replicas never send a row at once, and a claim that a killed
+process left is taken again once that time has passed.
+"""
+
+from __future__ import annotations
+
+import http.client
+import json
+import logging
+import random
+import socket
+import ssl
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+from .signing import sign, tenant_secret
+from .targets import AllowList, Target, TargetRefused
+
+__all__ = ["WebhookSender", "backoff_s", "post"]
+
+log = logging.getLogger("service.webhooks")
+
+#: Bytes of a receiver's answer read (and ignored) before the connection is closed.
+_READ_MAX = 64 * 1024
+#: A claim outlives the send's timeout by this much (connect, then the answer).
+_CLAIM_MARGIN_S = 5.0
+USER_AGENT = "fixture-service-webhooks/1"
+
+
+def backoff_s(attempt: int, base: float, cap: float, rand=random.random) -> float:
+    """The wait after failed send ``attempt`` (1, 2, ...): exponential, capped, jittered."""
+    return min(cap, base * 2 ** (attempt - 1)) * (0.5 + 0.5 * rand())
+
+
+class _PinnedHTTP(http.client.HTTPConnection):
+    """Connects to one checked address; ``Host`` stays the URL's host."""
+
+    def __init__(self, host, port, address, timeout):
+        super().__init__(host, port, timeout=timeout)
+        self._address = address
+
+    def connect(self):
+        self.sock = socket.create_connection((self._address, self.port), self.timeout)
+
+
+class _PinnedHTTPS(http.client.HTTPSConnection):
+    """As :class:`_PinnedHTTP`, with TLS verified against the URL's host name."""
+
+    def __init__(self, host, port, address, timeout):
+        super().__init__(host, port, timeout=timeout, context=ssl.create_default_context())
+        self._address = address
+
+    def connect(self):
+        sock = socket.create_connection((self._address, self.port), self.timeout)
+        self.sock = self._context.wrap_socket(sock, server_hostname=self.host)
+
+
+def post(target: Target, body: bytes, headers: dict, timeout: float) -> int:
+    """POST ``body`` to ``target`` (its first reachable checked address); the status code.
+
+    Raises ``OSError`` (``http.client`` errors included) when no answer came.
+    """
+    last: Exception | None = None
+    for address in target.addresses:
+        cls = _PinnedHTTPS if target.scheme == "https" else _PinnedHTTP
+        conn = cls(target.host, target.port, address, timeout)
+        try:
+            conn.request("POST", target.path, body=body, headers=headers)
+            response = conn.getresponse()
+            response.read(_READ_MAX)
+            return response.status
+        except (OSError, http.client.HTTPException) as exc:
+            last = exc
+            if not isinstance(exc, ConnectionRefusedError | socket.gaierror):
+                break  # it was reached (or timed out): do not post twice on one attempt
+        finally:
+            conn.close()
+    raise last if isinstance(last, OSError) else OSError(str(last))
+
+
+class WebhookSender:
+    """Posts due deliveries from the job store, in a thread of its own.
+
+    Parameters
+    ----------
+    settings : Settings
+        ``webhook_*`` settings.
+    db : Database or PostgresDatabase
+    server_secret : str
+        ``whsec_...``; tenants' secrets derive from it (:func:`.signing.tenant_secret`).
+    metrics : ServiceMetrics, optional
+    """
+
+    def __init__(self, settings, db, server_secret: str, metrics=None):
+        self.settings = settings
+        self.db = db
+        self.server_secret = server_secret
+        self.allow = AllowList.parse(settings.webhook_allow)
+        self.metrics = metrics
+        self._wake = threading.Event()
+        self._stopping = threading.Event()
+        self._inflight: set[str] = set()
+        self._lock = threading.Lock()
+        self._pool = ThreadPoolExecutor(max(1, settings.webhook_concurrency),
+                                        thread_name_prefix="webhook-send")
+        self._thread: threading.Thread | None = None
+
+    # -- life cycle -------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start the loop; it resumes every pending delivery left by a previous run."""
+        self._thread = threading.Thread(target=self._loop, name="webhook-sender", daemon=True)
+        self._thread.start()
+
+    def wake(self) -> None:
+        self._wake.set()
+
+    def stop(self, timeout: float = 10.0) -> None:
+        self._stopping.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    # -- the loop ---------------------------------------------------------------------------
+    def _loop(self) -> None:
+        while not self._stopping.is_set():
+            try:
+                wait = self._round()
+            except Exception:  # a store outage, a bug: the loop must outlive it
+                log.exception("webhook sender round failed")
+                wait = self.settings.webhook_poll_s
+            self._wake.wait(wait)
+            self._wake.clear()
+
+    def _round(self) -> float:
+        """Hand every due delivery to the pool; the seconds until the next is due."""
+        now = time.time()
+        with self._lock:
+            busy = set(self._inflight)
+        rows = self.db.connect().execute(
+            "SELECT id, attempts FROM webhook_deliveries WHERE status = 'pending' "
+            "AND next_attempt_at <= ? ORDER BY next_attempt_at LIMIT 100", (now,)).fetchall()
+        for row in rows:
+            if row["id"] in busy or self._stopping.is_set():
+                continue
+            if not self._claim(row["id"], row["attempts"], now):
+                continue  # another replica took it
+            with self._lock:
+                self._inflight.add(row["id"])
+            self._pool.submit(self._send, row["id"])
+        nxt = self.db.connect().execute(
+            "SELECT MIN(next_attempt_at) FROM webhook_deliveries WHERE status = 'pending'"
+        ).fetchone()[0]
+        poll = self.settings.webhook_poll_s
+        return poll if nxt is None else max(0.01, min(poll, nxt - time.time()))
+
+    def _claim(self, delivery_id: str, attempts: int, now: float) -> bool:
+        lease = now + self.settings.webhook_timeout_s + _CLAIM_MARGIN_S
+        with self.db.transaction() as tx:
+            cur = tx.execute(
+                "UPDATE webhook_deliveries SET attempts = attempts + 1, next_attempt_at = ? "
+                "WHERE id = ? AND status = 'pending' AND attempts = ?",
+                (lease, delivery_id, attempts))
+            return cur.rowcount == 1
+
+    def _send(self, delivery_id: str) -> None:
+        try:
+            self._send_one(delivery_id)
+        except Exception:
+            log.exception("webhook %s: sending failed unexpectedly", delivery_id)
+        finally:
+            with self._lock:
+                self._inflight.discard(delivery_id)
+            self._wake.set()
+
+    def _send_one(self, delivery_id: str) -> None:
+        row = self.db.connect().execute(
+            "SELECT id, job_id, owner, url, event, attempts, payload FROM webhook_deliveries "
+            "WHERE id = ?", (delivery_id,)).fetchone()
+        if row is None:
+            return
+        body = (row["payload"] or json.dumps({"type": row["event"], "data": {
+            "id": row["job_id"]}})).encode()
+        code, error = None, None
+        try:
+            target = self.allow.check(row["url"])  # again: settings and DNS may have moved
+            timestamp = int(time.time())
+            headers = {
+                "Content-Type": "application/json",
+                "User-Agent": USER_AGENT,
+                "webhook-id": row["id"],
+                "webhook-timestamp": str(timestamp),
+                "webhook-signature": sign(tenant_secret(self.server_secret, row["owner"]),
+                                          row["id"], timestamp, body),
+            }
+            code = post(target, body, headers, self.settings.webhook_timeout_s)
+            if not 200 <= code < 300:
+                error = (f"HTTP {code}: redirects are not followed" if 300 <= code < 400
+                         else f"HTTP {code}")
+        except TargetRefused as exc:
+            error = f"refused ({exc.rule}): {exc}"
+        except OSError as exc:
+            error = f"{type(exc).__name__}: {exc}"[:500]
+        self._record(row, code, error)
+
+    def _record(self, row, code: int | None, error: str | None) -> None:
+        attempt = row["attempts"]
+        now = time.time()
+        s = self.settings
+        if error is None:
+            status, next_at, delivered_at = "delivered", None, now
+        elif attempt >= s.webhook_max_attempts:
+            status, next_at, delivered_at = "failed", None, None
+        else:
+            status, delivered_at = "pending", None
+            next_at = now + backoff_s(attempt, s.webhook_backoff_s, s.webhook_backoff_max_s)
+        with self.db.transaction() as tx:
+            tx.execute(
+                "UPDATE webhook_deliveries SET status = ?, next_attempt_at = ?, "
+                "last_status_code = ?, last_error = ?, delivered_at = ? "
+                "WHERE id = ? AND attempts = ? AND status = 'pending'",
+                (status, next_at, code, error, delivered_at, row["id"], attempt))
+        if self.metrics is not None:
+            outcome = "delivered" if error is None else "failed"
+            self.metrics.webhook_sends.labels(outcome=outcome).inc()
+        level = logging.INFO if error is None or status == "pending" else logging.WARNING
+        log.log(level, "webhook %s for job %s (%s) attempt %d: %s", row["id"], row["job_id"],
+                row["event"], attempt, "delivered" if error is None else
+                f"{error}; " + ("given up" if status == "failed" else "will retry"))
