@@ -192,7 +192,7 @@ class JobQueue:
                             f"with a different request body",
                             job_id=row["id"],
                         )
-                    return JobRecord.from_row(row), False
+                    return _with_webhook(tx, JobRecord.from_row(row)), False
             held = tx.execute("SELECT 1 FROM mesh_owners WHERE mesh_id = ? AND owner = ?",
                               (mesh_id, owner))
             if held.fetchone() is None:
@@ -222,23 +222,14 @@ class JobQueue:
                  idempotency_key, request_hash, owner, callback_url),
             )
             row = tx.execute(self._one + " WHERE id = ?", (job_id,)).fetchone()
-        return JobRecord.from_row(row), True
+        return _with_webhook(None, JobRecord.from_row(row)), True
 
     def get(self, job_id: str, *, owner: str) -> JobRecord | None:
         """``owner``'s job (another tenant's job is ``None``, as a missing one)."""
         sql, args = _scoped(self._one + " WHERE id = ?", (job_id,), owner)
         conn = self.db.connect()
         row = conn.execute(sql, args).fetchone()
-        if row is None:
-            return None
-        job = JobRecord.from_row(row)
-        if job.callback_url is None:
-            return job
-        delivery = conn.execute(f"SELECT {_DELIVERY_COLUMNS} FROM webhook_deliveries "
-                                "WHERE job_id = ?", (job_id,)).fetchone()
-        return replace(job, webhook=webhook_view(
-            job.callback_url, None if delivery is None else dict(zip(
-                delivery.keys(), tuple(delivery), strict=True))))
+        return None if row is None else _with_webhook(conn, JobRecord.from_row(row))
 
     def stored_result(self, job_id: str, *, owner: str) -> str | None:
         """The result text kept in the job store, whatever its size (``None``: none kept).
@@ -301,16 +292,17 @@ class JobQueue:
                     job_id=job_id, status=status.value,
                 )
             if status is JobStatus.cancelled:
-                return JobRecord.from_row(row), False
+                return _with_webhook(tx, JobRecord.from_row(row)), False
             tx.execute(
                 "UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE id = ?",
                 (now, job_id),
             )
             queued_webhook = self._queue_webhooks(tx, [job_id])
             row = tx.execute(f"SELECT {_COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            job = _with_webhook(tx, JobRecord.from_row(row))
         self._webhooks_queued(queued_webhook)
         self.ends.notify(job_id)
-        return JobRecord.from_row(row), status is JobStatus.running
+        return job, status is JobStatus.running
 
     def delete(self, job_id: str, *, owner: str) -> None:
         """Delete the caller's finished job (its row; the caller removes its folder).
@@ -594,6 +586,18 @@ _COLUMNS = ("seq, id, mesh_id, params, time_limit_s, status, progress, created_a
 #: What a job's ``webhook`` member shows of its delivery.
 _DELIVERY_COLUMNS = ("id, url, event, status, attempts, next_attempt_at, last_status_code, "
                      "last_error, delivered_at")
+
+
+def _with_webhook(conn, job: JobRecord) -> JobRecord:
+    """``job`` with its ``webhook`` member (``conn`` ``None``: it has no delivery yet)."""
+    if job.callback_url is None:
+        return job
+    delivery = None if conn is None else conn.execute(
+        f"SELECT {_DELIVERY_COLUMNS} FROM webhook_deliveries WHERE job_id = ?",
+        (job.id,)).fetchone()
+    return replace(job, webhook=webhook_view(job.callback_url, None if delivery is None else
+                                             dict(zip(delivery.keys(), tuple(delivery),
+                                                      strict=True))))
 
 
 def _owner(owner) -> str:
