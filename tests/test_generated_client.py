@@ -342,3 +342,30 @@ def test_new_alpha_regions_and_evaluation(generated, client, walk_through):
     assert isinstance(e, models.Evaluation) and e.form_closure
     assert abs(e.quality - result["fixture"]["quality"]) <= 1e-9
     assert isinstance(e.icr, models.ICR) and len(e.icr.regions) == len(contacts)
+
+
+def test_a_webhook_through_the_generated_client(generated, client, walk_through):
+    """Issue 14: callback_url on a job, the caller's secret, the typed delivery record."""
+    from tests.service_support.webhooks import Receiver, verified
+
+    models = _models()
+    mesh, _ = walk_through
+    receiver = Receiver()
+    receiver.status = 200
+    try:
+        secret = _api("webhooks.get_webhook_secret").sync(client=client)
+        assert isinstance(secret, models.WebhookSecret) and secret.secret.startswith("whsec_")
+        body = models.JobCreate.from_dict({"mesh_id": mesh.id, "seed": 4, **FAST,
+                                           "callback_url": receiver.url})
+        created = _api("jobs.create_job").sync(client=client, body=body)
+        assert created.callback_url == receiver.url
+        get_job = _api("jobs.get_job")
+        job = wait_until(lambda: get_job.sync(created.id, client=client),
+                         lambda j: isinstance(j.webhook, models.WebhookDelivery)
+                         and j.webhook.status.value == "delivered")
+        assert job.webhook.event.value == f"job.{job.status.value}"
+        (delivery,) = receiver.of_job(job.id)
+        assert delivery["headers"]["webhook-id"] == job.webhook.id
+        assert verified(secret.secret, delivery["headers"], delivery["body"])
+    finally:
+        receiver.down()

@@ -43,6 +43,8 @@ OPERATIONS = {
     ("get", "/v1/jobs/{job_id}/regions/{regions_id}"): "getJobRegions",
     ("get", "/v1/jobs/{job_id}/regions/{regions_id}/regions.csv"): "downloadJobRegionsCsv",
     ("post", "/v1/evaluations"): "createEvaluation",
+    # issue 14: webhooks, signed with the caller's secret
+    ("get", "/v1/webhooks/secret"): "getWebhookSecret",
 }
 
 
@@ -81,7 +83,9 @@ def test_job_body_schema_names_the_issue_fields():
     assert set(schemas["Job"]["properties"]) == {
         "id", "mesh_id", "params", "status", "progress", "created_at", "started_at",
         "finished_at", "attempts", "error", "result", "result_bytes", "result_url",
-        "view_url"}
+        "view_url", "callback_url", "webhook"}  # issue 14: views, webhooks
+    assert schemas["WebhookDelivery"]["properties"]["status"]["enum"] == [
+        "waiting", "pending", "delivered", "failed"]
     assert schemas["JobStatus"]["enum"] == ["queued", "running", "succeeded", "failed",
                                             "cancelled"]
 

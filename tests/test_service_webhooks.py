@@ -1,8 +1,8 @@
 """End to end: webhooks to a real receiver on loopback, across a killed and restarted server.
 
-The receiver is a small HTTP server thread of this test. It checks every delivery's
-signature with its own code, written from the Standard Webhooks specification (hmac and
-base64 here, nothing imported from the service), and answers as the test tells it: 500,
+The receiver (tests/service_support/webhooks.py) is a small HTTP server thread of this test.
+Every delivery's signature is checked with the tests' own code, written from the Standard
+Webhooks specification (hmac and base64, nothing imported from the service); it answers as the test tells it: 500,
 not at all (its port closed), then 200. The assertion of issue 14: each job's end reaches
 the receiver with exactly one successful (2xx) delivery, correctly signed, whatever
 happened to the server and the receiver in between.
@@ -15,9 +15,6 @@ import hashlib
 import hmac
 import json
 import secrets
-import threading
-import time
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 
@@ -32,6 +29,7 @@ from tests.service_support.api import (
 )
 from tests.service_support.fixtures import server_factory_fixture, service_fixture
 from tests.service_support.stl import binary_stl, box_triangles
+from tests.service_support.webhooks import Receiver, verified
 
 pytestmark = pytest.mark.server
 
@@ -43,73 +41,6 @@ QUICK = {"webhook_backoff_s": 0.2, "webhook_backoff_max_s": 0.5, "webhook_max_at
 server = server_factory_fixture()
 #: One server for the refusal cases: they only need it to answer.
 service = service_fixture(workers=1)
-
-
-# -- the receiver's own Standard Webhooks verification ---------------------------------------
-def expected_signature(secret: str, msg_id: str, timestamp: str, body: bytes) -> str:
-    """``v1,`` + base64(HMAC-SHA256(base64-decoded secret after ``whsec_``, id.ts.body))."""
-    assert secret.startswith("whsec_")
-    key = base64.b64decode(secret[len("whsec_"):])
-    mac = hmac.new(key, msg_id.encode() + b"." + timestamp.encode() + b"." + body,
-                   hashlib.sha256).digest()
-    return "v1," + base64.b64encode(mac).decode()
-
-
-def verified(secret: str, headers: dict, body: bytes, tolerance_s: float = 300) -> bool:
-    """The receiver's check: some listed v1 signature matches, the timestamp is recent."""
-    msg_id, ts = headers["webhook-id"], headers["webhook-timestamp"]
-    if abs(time.time() - int(ts)) > tolerance_s:
-        return False
-    want = expected_signature(secret, msg_id, ts, body)
-    return any(hmac.compare_digest(want, sig) for sig in headers["webhook-signature"].split())
-
-
-class Receiver:
-    """A loopback HTTP server that records every POST and answers ``self.status``."""
-
-    def __init__(self, port: int = 0):
-        self.status = 500
-        self.requests: list[dict] = []
-        self._lock = threading.Lock()
-        self.port = port
-        self._server = None
-        self.up()
-
-    def up(self) -> None:
-        receiver = self
-
-        class Handler(BaseHTTPRequestHandler):
-            def do_POST(self):  # noqa: N802 (http.server's naming)
-                body = self.rfile.read(int(self.headers.get("Content-Length", 0)))
-                status = receiver.status
-                with receiver._lock:
-                    receiver.requests.append({
-                        "path": self.path, "body": body, "answered": status,
-                        "headers": {k.lower(): v for k, v in self.headers.items()}})
-                self.send_response(status)
-                self.send_header("Content-Length", "2")
-                self.end_headers()
-                self.wfile.write(b"ok")
-
-            def log_message(self, *args):
-                pass
-
-        self._server = ThreadingHTTPServer(("127.0.0.1", self.port), Handler)
-        self.port = self._server.server_address[1]
-        threading.Thread(target=self._server.serve_forever, daemon=True).start()
-
-    def down(self) -> None:
-        """Close the port: sends are refused until :meth:`up`."""
-        self._server.shutdown()
-        self._server.server_close()
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}/hooks/fixture?tenant=plant-7"
-
-    def of_job(self, job_id: str) -> list[dict]:
-        with self._lock:
-            return [r for r in self.requests if json.loads(r["body"])["data"]["id"] == job_id]
 
 
 @pytest.fixture
