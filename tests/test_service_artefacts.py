@@ -196,6 +196,9 @@ def test_a_job_from_before_artefacts(server, tmp_path):
         conn.execute("UPDATE jobs SET result = ? WHERE id = ?", (text, job["id"]))
         conn.execute("ALTER TABLE jobs DROP COLUMN result_bytes")
         conn.execute("ALTER TABLE jobs DROP COLUMN artefact_bytes")
+        # ... and nothing of the later steps (5: webhooks).
+        conn.execute("DROP TABLE webhook_deliveries")
+        conn.execute("ALTER TABLE jobs DROP COLUMN callback_url")
         conn.execute("UPDATE meta SET value = '3' WHERE key = 'schema_version'")
     conn.close()
     second = server(data_dir)
