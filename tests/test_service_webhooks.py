@@ -27,7 +27,9 @@ from tests.service_support.api import (
     wait_job,
     wait_until,
 )
+from tests.service_support.cluster import PostgresServer, postgres_unavailable
 from tests.service_support.fixtures import server_factory_fixture, service_fixture
+from tests.service_support.server import ServiceProcess
 from tests.service_support.stl import binary_stl, box_triangles
 from tests.service_support.webhooks import Receiver, verified
 
@@ -191,3 +193,66 @@ def test_a_callback_url_outside_the_allow_list_is_a_422(service, url, rule):
         assert solved.json()["errors"][0]["field"].endswith("callback_url")
         assert c.get("/v1/jobs").json()["items"] == []  # nothing was accepted
 
+
+
+@pytest.mark.postgres
+def test_two_replicas_on_postgres_deliver_each_job_once(receiver, tmp_path):
+    """Both replicas' senders scan one outbox: each delivery is claimed by one at a time, so
+    the receiver still gets exactly one 2xx per job, signed with the shared secret."""
+    reason = postgres_unavailable()
+    if reason:
+        pytest.skip(reason)
+    pg = PostgresServer().start()
+    procs = []
+    try:
+        url = pg.create_database("webhooks")
+        shared = tmp_path / "shared"
+        for name in ("a", "b"):
+            proc = ServiceProcess(shared, database_url=url, workers=1, **QUICK)
+            proc.log_path = tmp_path / f"replica-{name}.log"
+            procs.append(proc.start())
+        a, b = procs
+        with a.client() as ca, b.client() as cb:
+            secret = ca.get("/v1/webhooks/secret").json()["secret"]
+            assert cb.get("/v1/webhooks/secret").json()["secret"] == secret  # one file
+            mesh_id = upload_id(ca, BOX)
+            jobs = [submit(c, mesh_id, **FAST, seed=s, callback_url=receiver.url)
+                    for s, c in enumerate((ca, cb, ca, cb))]
+            for job in jobs:
+                wait_until(lambda j=job: get_job(cb, j["id"]),
+                           lambda j: (j["webhook"] or {}).get("attempts", 0) >= 3)
+            receiver.status = 200
+            final = [wait_until(lambda j=job: get_job(ca, j["id"]),
+                                lambda j: j["webhook"]["status"] == "delivered")
+                     for job in jobs]
+            for job in final:
+                check_deliveries(receiver, job, secret)
+            assert 'fixture_webhook_deliveries{status="delivered"} 4.0' in ca.get(
+                "/metrics").text
+            assert ca.get("/readyz").json()["checks"]["webhooks"] == "ok"
+    finally:
+        for proc in procs:
+            proc.stop()
+        pg.stop()
+
+
+def test_redirects_are_not_followed_and_attempts_are_bounded(server, receiver):
+    elsewhere = Receiver()
+    elsewhere.status = 200
+    try:
+        receiver.status = 307
+        receiver.answer_headers = {"Location": elsewhere.url}
+        svc = server(workers=1, **{**QUICK, "webhook_max_attempts": 3})
+        with svc.client() as c:
+            job = submit(c, upload_id(c, BOX), **FAST, callback_url=receiver.url)
+            final = wait_until(lambda: get_job(c, job["id"]),
+                               lambda j: (j["webhook"] or {}).get("status") == "failed")
+            assert final["webhook"]["attempts"] == 3
+            assert final["webhook"]["last_status_code"] == 307
+            assert "redirects are not followed" in final["webhook"]["last_error"]
+            assert final["webhook"]["next_attempt_at"] is None
+            assert 'fixture_webhook_deliveries{status="failed"} 1.0' in c.get("/metrics").text
+        assert len(receiver.of_job(job["id"])) == 3
+        assert elsewhere.requests == []
+    finally:
+        elsewhere.down()

@@ -137,6 +137,16 @@ class Services:
         m.add_gauge("fixture_workers_busy", "Worker slots running a job",
                     lambda: self.dispatcher.busy)
 
+        def deliveries_by_status():
+            rows = self.db.connect().execute(
+                "SELECT status, COUNT(*) FROM webhook_deliveries GROUP BY status")
+            counts = dict.fromkeys(("pending", "delivered", "failed"), 0)
+            counts.update({status: n for status, n in rows})
+            return {(("status", s),): n for s, n in counts.items()}
+
+        m.add_gauge("fixture_webhook_deliveries", "Webhook deliveries by status",
+                    deliveries_by_status)
+
     def unwritable(self, cached: bool = True, database: bool = True) -> str | None:
         """What keeps the data folder (and the database) from taking writes now, or ``None``.
 

@@ -40,6 +40,8 @@ class Receiver:
 
     def __init__(self, port: int = 0):
         self.status = 500
+        #: Extra headers of every answer (a Location for a redirect).
+        self.answer_headers: dict[str, str] = {}
         self.requests: list[dict] = []
         self._lock = threading.Lock()
         self.port = port
@@ -58,6 +60,8 @@ class Receiver:
                         "path": self.path, "body": body, "answered": status,
                         "headers": {k.lower(): v for k, v in self.headers.items()}})
                 self.send_response(status)
+                for name, value in receiver.answer_headers.items():
+                    self.send_header(name, value)
                 self.send_header("Content-Length", "2")
                 self.end_headers()
                 self.wfile.write(b"ok")

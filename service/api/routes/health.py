@@ -38,6 +38,10 @@ def readyz(services: ServicesDep) -> JSONResponse:
                           f"ok ({services.dispatcher.busy}/{services.settings.workers} busy)")
     else:
         ok, checks["pool"] = False, "the dispatcher thread is not running"
+    if services.webhooks is None or services.webhooks.alive:
+        checks["webhooks"] = "ok"
+    else:
+        ok, checks["webhooks"] = False, "the webhook sender thread is not running"
     failure = services.unwritable(cached=False)
     if failure is None:
         checks["storage"] = "ok"
