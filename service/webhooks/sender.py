@@ -42,6 +42,8 @@ log = logging.getLogger("service.webhooks")
 _READ_MAX = 64 * 1024
 #: A claim outlives the send's timeout by this much (connect, then the answer).
 _CLAIM_MARGIN_S = 5.0
+#: Least time between two log lines about one failing stretch of rounds (a store outage).
+_FAILURE_LOG_S = 10.0
 USER_AGENT = "fixture-service-webhooks/1"
 
 
@@ -145,36 +147,52 @@ class WebhookSender:
 
     # -- the loop ---------------------------------------------------------------------------
     def _loop(self) -> None:
+        next_log = 0.0
         while not self._stopping.is_set():
+            # Cleared before the round: a wake-up during it makes the wait below return.
+            self._wake.clear()
             try:
                 wait = self._round()
             except Exception:  # a store outage, a bug: the loop must outlive it
-                log.exception("webhook sender round failed")
+                # One traceback now and then, not one a poll, while the store is down.
+                if time.monotonic() >= next_log:
+                    next_log = time.monotonic() + _FAILURE_LOG_S
+                    log.exception("webhook sender round failed (retrying)")
                 wait = self.settings.webhook_poll_s
             self._wake.wait(wait)
-            self._wake.clear()
 
     def _round(self) -> float:
-        """Hand every due delivery to the pool; the seconds until the next is due."""
+        """Hand due deliveries to the free senders; the seconds until the next is due.
+
+        Only as many are claimed as there are free senders, so that a claim is not left
+        waiting in the pool while its time runs out (another replica would take it again).
+        """
         now = time.time()
         with self._lock:
             busy = set(self._inflight)
-        rows = self.db.connect().execute(
+        free = self.settings.webhook_concurrency - len(busy)
+        rows = [] if free <= 0 else self.db.connect().execute(
             "SELECT id, attempts FROM webhook_deliveries WHERE status = 'pending' "
-            "AND next_attempt_at <= ? ORDER BY next_attempt_at LIMIT 100", (now,)).fetchall()
+            f"AND next_attempt_at <= ? ORDER BY next_attempt_at LIMIT {free + len(busy)}",
+            (now,)).fetchall()
         for row in rows:
-            if row["id"] in busy or self._stopping.is_set():
+            if free <= 0 or self._stopping.is_set():
+                break
+            if row["id"] in busy:
                 continue
             if not self._claim(row["id"], row["attempts"], now):
                 continue  # another replica took it
             with self._lock:
                 self._inflight.add(row["id"])
+            free -= 1
             self._pool.submit(self._send, row["id"])
+        poll = self.settings.webhook_poll_s
+        if free <= 0:
+            return poll  # every sender busy: each one wakes the loop when it is done
         nxt = self.db.connect().execute(
             "SELECT MIN(next_attempt_at) FROM webhook_deliveries WHERE status = 'pending'"
         ).fetchone()[0]
-        poll = self.settings.webhook_poll_s
-        return poll if nxt is None else max(0.01, min(poll, nxt - time.time()))
+        return poll if nxt is None else max(0.05, min(poll, nxt - time.time()))
 
     def _claim(self, delivery_id: str, attempts: int, now: float) -> bool:
         lease = now + self.settings.webhook_timeout_s + _CLAIM_MARGIN_S
