@@ -563,6 +563,33 @@ class JobQueue:
                  json.dumps(self.webhook_payload(job, event), separators=(",", ":")), now))
         return bool(rows)
 
+    def retry_webhook(self, job_id: str, *, owner: str) -> JobRecord:
+        """Send a failed delivery again: pending at once, with a new round of attempts.
+
+        Raises
+        ------
+        ProblemError
+            ``job-not-found`` (404); ``webhook-not-failed`` (409) for any other state.
+        """
+        with self.db.transaction() as tx:
+            row = tx.execute(*_scoped(self._one + " WHERE id = ?", (job_id,), owner)).fetchone()
+            if row is None:
+                raise ProblemError("job-not-found", f"no job with id {job_id!r}", job_id=job_id)
+            job = _with_webhook(tx, JobRecord.from_row(row))
+            state = None if job.webhook is None else job.webhook["status"]
+            if state != "failed":
+                raise ProblemError(
+                    "webhook-not-failed",
+                    f"job {job_id} has no webhook delivery to retry" if state is None else
+                    f"the webhook delivery of job {job_id} is {state}, not failed",
+                    job_id=job_id, webhook_status=state)
+            tx.execute("UPDATE webhook_deliveries SET status = 'pending', attempts = 0, "
+                       "next_attempt_at = ? WHERE job_id = ? AND status = 'failed'",
+                       (time.time(), job_id))
+            job = _with_webhook(tx, job)
+        self._webhooks_queued(True)
+        return job
+
     def _webhooks_queued(self, queued: bool) -> None:
         if queued and self.on_webhook is not None:
             self.on_webhook()

@@ -41,7 +41,7 @@ OPERATIONS = [
     # issue 13 and 14: regions at a new alpha, evaluations
     "createJobRegions", "listJobRegions", "getJobRegions", "downloadJobRegionsCsv",
     "createEvaluation",
-    "getWebhookSecret",  # issue 14 (createJob's callback_url is fuzzed with createJob)
+    "getWebhookSecret", "retryJobWebhook",  # issue 14 (callback_url: with createJob)
 ]
 
 _TETRA = np.array([[[0, 0, 0], [0, 1, 0], [1, 0, 0]], [[0, 0, 0], [1, 0, 0], [0, 0, 1]],

@@ -45,6 +45,7 @@ OPERATIONS = {
     ("post", "/v1/evaluations"): "createEvaluation",
     # issue 14: webhooks, signed with the caller's secret
     ("get", "/v1/webhooks/secret"): "getWebhookSecret",
+    ("post", "/v1/jobs/{job_id}/webhook:retry"): "retryJobWebhook",
 }
 
 

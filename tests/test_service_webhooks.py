@@ -252,7 +252,25 @@ def test_redirects_are_not_followed_and_attempts_are_bounded(server, receiver):
             assert "redirects are not followed" in final["webhook"]["last_error"]
             assert final["webhook"]["next_attempt_at"] is None
             assert 'fixture_webhook_deliveries{status="failed"} 1.0' in c.get("/metrics").text
-        assert len(receiver.of_job(job["id"])) == 3
-        assert elsewhere.requests == []
+            assert len(receiver.of_job(job["id"])) == 3
+            assert elsewhere.requests == []
+            # Once the receiver is fixed, the integrator sends the failed delivery again.
+            receiver.status, receiver.answer_headers = 200, {}
+            retried = c.post(f"/v1/jobs/{job['id']}/webhook:retry")
+            assert retried.status_code == 202, retried.text
+            assert retried.json()["webhook"]["status"] == "pending"
+            assert retried.json()["webhook"]["attempts"] == 0
+            delivered = wait_until(lambda: get_job(c, job["id"]),
+                                   lambda j: j["webhook"]["status"] == "delivered")
+            assert delivered["webhook"]["id"] == final["webhook"]["id"]
+            check_deliveries(receiver, delivered, c.get("/v1/webhooks/secret").json()["secret"])
+            again = c.post(f"/v1/jobs/{job['id']}/webhook:retry")
+            assert again.status_code == 409
+            assert again.json()["type"].endswith("/webhook-not-failed")
+            assert again.json()["webhook_status"] == "delivered"
+            plain = submit(c, delivered["mesh_id"], **FAST, seed=3)
+            none = c.post(f"/v1/jobs/{plain['id']}/webhook:retry")
+            assert none.status_code == 409 and none.json()["webhook_status"] is None
+            assert c.post("/v1/jobs/nope/webhook:retry").status_code == 404
     finally:
         elsewhere.down()

@@ -77,6 +77,11 @@ PROBLEM_TYPES: dict[str, ProblemType] = {
                     "A queued or running job cannot be deleted: cancel it first."),
         ProblemType("job-finished", 409, "Job already finished",
                     "Only queued or running jobs can be cancelled."),
+        ProblemType("webhook-not-failed", 409, "Webhook delivery not failed",
+                    "Only a webhook delivery that failed (given up after the service's "
+                    "webhook_max_attempts sends) can be retried: a pending one is still being "
+                    "tried, a delivered one was answered 2xx, and a job that has not ended or "
+                    "has no callback_url has none. 'webhook_status' says which."),
         ProblemType("artefact-missing", 404, "Artefact missing",
                     "The job succeeded, but this download is not in its folder: the job "
                     "finished before the service's workers wrote every download, or its "

@@ -178,6 +178,26 @@ def cancel_job(job_id: str, request: Request, services: ServicesDep):
     return job_response(request, job)
 
 
+@router.post(
+    "/{job_id}/webhook:retry",
+    operation_id="retryJobWebhook",
+    name="retryJobWebhook",
+    status_code=202,
+    response_model=Job,
+    responses={202: {"description": "The delivery is pending again; poll the job's webhook"},
+               **problem_responses("job-not-found", "webhook-not-failed")},
+)
+def retry_webhook(job_id: str, request: Request, services: ServicesDep):
+    """Send a failed webhook delivery again (after the receiver's outage outlasted it).
+
+    The delivery keeps its ``webhook-id`` and body and gets a new round of
+    ``webhook_max_attempts`` sends, starting now; ``409 webhook-not-failed`` unless the job's
+    ``webhook.status`` is ``failed``.
+    """
+    job = services.queue.retry_webhook(job_id, owner=owner_of(request))
+    return job_response(request, job, 202)
+
+
 @router.get(
     "/{job_id}/contact-mesh.stl",
     operation_id="downloadContactMeshStl",
