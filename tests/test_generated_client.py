@@ -367,5 +367,9 @@ def test_a_webhook_through_the_generated_client(generated, client, walk_through)
         (delivery,) = receiver.of_job(job.id)
         assert delivery["headers"]["webhook-id"] == job.webhook.id
         assert verified(secret.secret, delivery["headers"], delivery["body"])
+        # Only a failed delivery can be retried: a delivered one is a typed 409 problem.
+        retry = _api("jobs.retry_job_webhook").sync_detailed(job.id, client=client)
+        assert retry.status_code == 409 and isinstance(retry.parsed, models.Problem)
+        assert retry.parsed.type_.endswith("/webhook-not-failed")
     finally:
         receiver.down()
