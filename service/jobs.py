@@ -18,7 +18,8 @@ from .core.db import Database
 from .core.problems import ProblemError, field_error, validation_problem
 from .job_events import JobEnds
 from .quotas import Quotas, quota_problem
-from .summaries import iso, job_summary, webhook_view
+from .summaries import webhook_event, webhook_view
+from .webhooks import outbox
 
 __all__ = ["ACTIVE", "LEASE_S", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
 
@@ -323,8 +324,7 @@ class JobQueue:
                     f"(POST /v1/jobs/{job_id}:cancel)", job_id=job_id, status=row["status"])
             tx.execute("DELETE FROM jobs WHERE id = ?", (job_id,))
             # A delivery still being tried goes on (its payload is in its row).
-            tx.execute("DELETE FROM webhook_deliveries WHERE job_id = ? AND status <> 'pending'",
-                       (job_id,))
+            outbox.forget(tx, job_id)
 
     def counts(self) -> dict[JobStatus, int]:
         rows = self.db.connect().execute("SELECT status, COUNT(*) FROM jobs GROUP BY status")
@@ -535,32 +535,22 @@ class JobQueue:
             tx.executemany("DELETE FROM jobs WHERE id = ?", [(i,) for i in ids])
             # Finished deliveries go with their jobs (or after them, when still being tried
             # as their job went).
-            tx.execute("DELETE FROM webhook_deliveries WHERE status <> 'pending' AND NOT EXISTS "
-                       "(SELECT 1 FROM jobs j WHERE j.id = webhook_deliveries.job_id)")
+            outbox.purge_orphans(tx)
         return ids
 
     # -- webhooks: the outbox ---------------------------------------------------------------
     def _queue_webhooks(self, tx, job_ids: list[str]) -> bool:
         """Queue the delivery of each just-ended job of ``job_ids`` that has a callback_url,
-        inside the transaction that ended it: a job's end and its delivery are stored
-        together or not at all. The payload is fixed here, so every retry sends the same
-        body, and a job deleted before its delivery succeeds still gets it delivered.
-        """
+        inside the transaction that ended it (:func:`service.webhooks.outbox.insert`)."""
         if not job_ids:
             return False
         rows = tx.execute(
             f"SELECT {_COLUMNS}, owner FROM jobs WHERE id IN ({','.join('?' * len(job_ids))}) "
             "AND callback_url IS NOT NULL", tuple(job_ids)).fetchall()
-        now = time.time()
         for row in rows:
             job = JobRecord.from_row(row)
-            event = f"job.{job.status.value}"
-            tx.execute(
-                "INSERT INTO webhook_deliveries (id, job_id, owner, url, event, status, "
-                "attempts, next_attempt_at, payload, created_at) "
-                "VALUES (?, ?, ?, ?, ?, 'pending', 0, ?, ?, ?) ON CONFLICT (job_id) DO NOTHING",
-                (f"msg_{uuid.uuid4().hex}", job.id, row["owner"], job.callback_url, event, now,
-                 json.dumps(self.webhook_payload(job, event), separators=(",", ":")), now))
+            event = webhook_event(job, self.public_base_url)
+            outbox.insert(tx, job.id, row["owner"], job.callback_url, event["type"], event)
         return bool(rows)
 
     def retry_webhook(self, job_id: str, *, owner: str) -> JobRecord:
@@ -583,9 +573,7 @@ class JobQueue:
                     f"job {job_id} has no webhook delivery to retry" if state is None else
                     f"the webhook delivery of job {job_id} is {state}, not failed",
                     job_id=job_id, webhook_status=state)
-            tx.execute("UPDATE webhook_deliveries SET status = 'pending', attempts = 0, "
-                       "next_attempt_at = ? WHERE job_id = ? AND status = 'failed'",
-                       (time.time(), job_id))
+            outbox.restart_failed(tx, job_id)
             job = _with_webhook(tx, job)
         self._webhooks_queued(True)
         return job
@@ -594,37 +582,20 @@ class JobQueue:
         if queued and self.on_webhook is not None:
             self.on_webhook()
 
-    def webhook_payload(self, job: JobRecord, event: str) -> dict:
-        """The body of a job's webhook: Standard Webhooks' ``type``, ``timestamp`` and
-        ``data``, the job as ``GET /v1/jobs/{id}`` shows it without ``result``."""
-        succeeded = job.status is JobStatus.succeeded
-        data = job_summary(job)
-        data["result_bytes"] = job.result_bytes if succeeded else None
-        data["result_url"] = (f"{self.public_base_url}/v1/jobs/{job.id}/result"
-                              if succeeded else None)
-        return {"type": event, "timestamp": iso(job.finished_at), "data": data}
-
 
 #: Every column of ``jobs`` but ``result`` (a result may be megabytes: only the single-job
 #: reads select it, and only when it is small enough to embed).
 _COLUMNS = ("seq, id, mesh_id, params, time_limit_s, status, progress, created_at, "
             "started_at, finished_at, attempts, error, idempotency_key, request_hash, "
             "result_bytes, callback_url")
-#: What a job's ``webhook`` member shows of its delivery.
-_DELIVERY_COLUMNS = ("id, url, event, status, attempts, next_attempt_at, last_status_code, "
-                     "last_error, delivered_at")
 
 
 def _with_webhook(conn, job: JobRecord) -> JobRecord:
     """``job`` with its ``webhook`` member (``conn`` ``None``: it has no delivery yet)."""
     if job.callback_url is None:
         return job
-    delivery = None if conn is None else conn.execute(
-        f"SELECT {_DELIVERY_COLUMNS} FROM webhook_deliveries WHERE job_id = ?",
-        (job.id,)).fetchone()
-    return replace(job, webhook=webhook_view(job.callback_url, None if delivery is None else
-                                             dict(zip(delivery.keys(), tuple(delivery),
-                                                      strict=True))))
+    delivery = None if conn is None else outbox.delivery_of(conn, job.id)
+    return replace(job, webhook=webhook_view(job.callback_url, delivery))
 
 
 def _owner(owner) -> str:

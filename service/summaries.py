@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from .jobs import JobRecord
 
-__all__ = ["iso", "job_summary", "webhook_view"]
+__all__ = ["iso", "job_summary", "webhook_event", "webhook_view"]
 
 
 def iso(ts: float | None) -> str | None:
@@ -52,6 +52,18 @@ def job_summary(job: JobRecord) -> dict:
         "error": job.error,
         "callback_url": job.callback_url,
     }
+
+
+def webhook_event(job: JobRecord, base_url: str = "") -> dict:
+    """The body of a job's webhook: Standard Webhooks' ``type`` (``job.<status>``),
+    ``timestamp`` and ``data``, the job as ``GET /v1/jobs/{id}`` shows it without
+    ``result`` and ``webhook``. ``base_url`` prefixes ``result_url`` (relative when empty).
+    """
+    succeeded = job.status.value == "succeeded"
+    data = job_summary(job)
+    data["result_bytes"] = job.result_bytes if succeeded else None
+    data["result_url"] = f"{base_url}/v1/jobs/{job.id}/result" if succeeded else None
+    return {"type": f"job.{job.status.value}", "timestamp": iso(job.finished_at), "data": data}
 
 
 def webhook_view(url: str, delivery: dict | None) -> dict:

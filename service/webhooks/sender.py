@@ -31,6 +31,7 @@ import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
+from . import outbox
 from .signing import sign, tenant_secret
 from .targets import AllowList, Target, TargetRefused
 
@@ -171,16 +172,14 @@ class WebhookSender:
         with self._lock:
             busy = set(self._inflight)
         free = self.settings.webhook_concurrency - len(busy)
-        rows = [] if free <= 0 else self.db.connect().execute(
-            "SELECT id, attempts FROM webhook_deliveries WHERE status = 'pending' "
-            f"AND next_attempt_at <= ? ORDER BY next_attempt_at LIMIT {free + len(busy)}",
-            (now,)).fetchall()
+        rows = [] if free <= 0 else outbox.due(self.db.connect(), now, free + len(busy))
         for row in rows:
             if free <= 0 or self._stopping.is_set():
                 break
             if row["id"] in busy:
                 continue
-            if not self._claim(row["id"], row["attempts"], now):
+            until = now + self.settings.webhook_timeout_s + _CLAIM_MARGIN_S
+            if not outbox.claim(self.db, row["id"], row["attempts"], until):
                 continue  # another replica took it
             with self._lock:
                 self._inflight.add(row["id"])
@@ -189,19 +188,8 @@ class WebhookSender:
         poll = self.settings.webhook_poll_s
         if free <= 0:
             return poll  # every sender busy: each one wakes the loop when it is done
-        nxt = self.db.connect().execute(
-            "SELECT MIN(next_attempt_at) FROM webhook_deliveries WHERE status = 'pending'"
-        ).fetchone()[0]
+        nxt = outbox.next_due(self.db.connect())
         return poll if nxt is None else max(0.05, min(poll, nxt - time.time()))
-
-    def _claim(self, delivery_id: str, attempts: int, now: float) -> bool:
-        lease = now + self.settings.webhook_timeout_s + _CLAIM_MARGIN_S
-        with self.db.transaction() as tx:
-            cur = tx.execute(
-                "UPDATE webhook_deliveries SET attempts = attempts + 1, next_attempt_at = ? "
-                "WHERE id = ? AND status = 'pending' AND attempts = ?",
-                (lease, delivery_id, attempts))
-            return cur.rowcount == 1
 
     def _send(self, delivery_id: str) -> None:
         try:
@@ -214,9 +202,7 @@ class WebhookSender:
             self._wake.set()
 
     def _send_one(self, delivery_id: str) -> None:
-        row = self.db.connect().execute(
-            "SELECT id, job_id, owner, url, event, attempts, payload FROM webhook_deliveries "
-            "WHERE id = ?", (delivery_id,)).fetchone()
+        row = outbox.to_send(self.db.connect(), delivery_id)
         if row is None:
             return
         body = (row["payload"] or json.dumps({"type": row["event"], "data": {
@@ -254,12 +240,7 @@ class WebhookSender:
         else:
             status, delivered_at = "pending", None
             next_at = now + backoff_s(attempt, s.webhook_backoff_s, s.webhook_backoff_max_s)
-        with self.db.transaction() as tx:
-            tx.execute(
-                "UPDATE webhook_deliveries SET status = ?, next_attempt_at = ?, "
-                "last_status_code = ?, last_error = ?, delivered_at = ? "
-                "WHERE id = ? AND attempts = ? AND status = 'pending'",
-                (status, next_at, code, error, delivered_at, row["id"], attempt))
+        outbox.record(self.db, row["id"], attempt, status, next_at, code, error, delivered_at)
         if self.metrics is not None:
             outcome = "delivered" if error is None else "failed"
             self.metrics.webhook_sends.labels(outcome=outcome).inc()
