@@ -274,3 +274,17 @@ def test_redirects_are_not_followed_and_attempts_are_bounded(server, receiver):
             assert c.post("/v1/jobs/nope/webhook:retry").status_code == 404
     finally:
         elsewhere.down()
+
+
+def test_a_receiver_that_drips_its_answer_is_cut_off(server, receiver):
+    """Each byte comes well within the socket timeout, the whole answer does not: the send's
+    deadline (webhook_timeout_s) ends it, so a tarpit cannot hold a sender."""
+    receiver.status, receiver.drip_s = 200, 0.3  # about 12 s for the 40-byte answer
+    svc = server(workers=1, **{**QUICK, "webhook_timeout_s": 1.5, "webhook_max_attempts": 1})
+    with svc.client() as c:
+        job = submit(c, upload_id(c, BOX), **FAST, callback_url=receiver.url)
+        final = wait_until(lambda: get_job(c, job["id"]),
+                           lambda j: (j["webhook"] or {}).get("status") == "failed")
+    assert "TimeoutError: no complete answer within 1.5 s" in final["webhook"]["last_error"]
+    assert final["webhook"]["last_status_code"] is None
+    assert len(receiver.of_job(job["id"])) == 1

@@ -76,25 +76,63 @@ class _PinnedHTTPS(http.client.HTTPSConnection):
         self.sock = self._context.wrap_socket(sock, server_hostname=self.host)
 
 
+class _Deadline:
+    """Cuts a connection off when its time is up, whatever it is waiting for.
+
+    Socket timeouts bound each wait, not the whole exchange: a receiver that drips its
+    answer a byte at a time would hold a sender (and outlive the claim) indefinitely.
+    """
+
+    def __init__(self, conn: http.client.HTTPConnection, seconds: float):
+        self.conn = conn
+        self.fired = False
+        self._timer = threading.Timer(seconds, self._fire)
+        self._timer.daemon = True
+        self._timer.start()
+
+    def _fire(self) -> None:
+        self.fired = True
+        sock = self.conn.sock
+        if sock is not None:
+            try:
+                sock.shutdown(socket.SHUT_RDWR)  # wakes the blocked read with an error
+            except OSError:
+                pass
+
+    def cancel(self) -> None:
+        self._timer.cancel()
+
+
 def post(target: Target, body: bytes, headers: dict, timeout: float) -> int:
     """POST ``body`` to ``target`` (its first reachable checked address); the status code.
 
-    Raises ``OSError`` (``http.client`` errors included) when no answer came.
+    The whole exchange (connect, send, the answer's head and up to 64 KiB of its body) must
+    end within ``timeout`` seconds. Raises ``OSError`` (``TimeoutError`` past the deadline)
+    when no complete answer came.
     """
-    last: Exception | None = None
+    deadline = time.monotonic() + timeout
+    last: Exception = TimeoutError(f"no answer within {timeout:g} s")
     for address in target.addresses:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            break
         cls = _PinnedHTTPS if target.scheme == "https" else _PinnedHTTP
-        conn = cls(target.host, target.port, address, timeout)
+        conn = cls(target.host, target.port, address, remaining)
+        watchdog = _Deadline(conn, remaining)
         try:
             conn.request("POST", target.path, body=body, headers=headers)
             response = conn.getresponse()
             response.read(_READ_MAX)
+            if watchdog.fired:
+                raise TimeoutError  # cut off: what was read may be short
             return response.status
         except (OSError, http.client.HTTPException) as exc:
-            last = exc
+            last = (TimeoutError(f"no complete answer within {timeout:g} s")
+                    if watchdog.fired or isinstance(exc, TimeoutError) else exc)
             if not isinstance(exc, ConnectionRefusedError | socket.gaierror):
                 break  # it was reached (or timed out): do not post twice on one attempt
         finally:
+            watchdog.cancel()
             conn.close()
     raise last if isinstance(last, OSError) else OSError(str(last))
 

@@ -42,6 +42,8 @@ class Receiver:
         self.status = 500
         #: Extra headers of every answer (a Location for a redirect).
         self.answer_headers: dict[str, str] = {}
+        #: When set, the answer is written one byte every this many seconds (a tarpit).
+        self.drip_s = 0.0
         self.requests: list[dict] = []
         self._lock = threading.Lock()
         self.port = port
@@ -59,6 +61,16 @@ class Receiver:
                     receiver.requests.append({
                         "path": self.path, "body": body, "answered": status,
                         "headers": {k.lower(): v for k, v in self.headers.items()}})
+                if receiver.drip_s:
+                    answer = f"HTTP/1.1 {status} OK\r\nContent-Length: 2\r\n\r\nok".encode()
+                    try:
+                        for i in range(len(answer)):
+                            self.wfile.write(answer[i:i + 1])
+                            time.sleep(receiver.drip_s)
+                    except OSError:
+                        pass  # the sender hung up
+                    self.close_connection = True
+                    return
                 self.send_response(status)
                 for name, value in receiver.answer_headers.items():
                     self.send_header(name, value)
