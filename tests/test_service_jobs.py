@@ -351,7 +351,7 @@ def test_operations_endpoints(client):
     assert client.get("/healthz").json() == {"status": "ok"}
     ready = client.get("/readyz")
     assert ready.status_code == 200 and ready.json()["status"] == "ready"
-    assert set(ready.json()["checks"]) == {"pool", "storage", "queue"}
+    assert set(ready.json()["checks"]) == {"pool", "webhooks", "storage", "queue"}
     metrics = client.get("/metrics")
     assert metrics.headers["content-type"].startswith("text/plain")
     text = metrics.text

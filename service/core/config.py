@@ -208,7 +208,7 @@ class Settings(BaseSettings):
         Wait after the first failed send, doubled after each further one up to the maximum,
         each scaled by a random factor in [0.5, 1] (jitter).
     webhook_timeout_s : float
-        Connect and read timeout of one send.
+        Deadline of one send: connecting, sending and reading the answer, all together.
     webhook_poll_s : float
         Longest sleep of the sender between looks at the outbox (a job's end wakes it at
         once in the same process; other replicas' ends are seen within this).

@@ -3,8 +3,10 @@
 - :mod:`.targets`: the ``webhook_allow`` allow-list (SSRF: names, networks, resolved
   addresses);
 - :mod:`.signing`: Standard Webhooks signatures and the per-tenant secrets;
-- :mod:`.sender`: the API process's thread that posts the outbox (rows written by
-  :mod:`service.jobs` in the transaction that ends a job), with retries and back-off.
+- :mod:`.outbox`: every statement on ``webhook_deliveries`` (rows written by
+  :mod:`service.jobs` in the transaction that ends a job);
+- :mod:`.sender`: the API process's thread that posts the outbox, with retries and
+  back-off.
 """
 
 from .sender import WebhookSender, backoff_s
