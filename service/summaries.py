@@ -57,7 +57,7 @@ def job_summary(job: JobRecord) -> dict:
 def webhook_event(job: JobRecord, base_url: str = "") -> dict:
     """The body of a job's webhook: Standard Webhooks' ``type`` (``job.<status>``),
     ``timestamp`` and ``data``, the job as ``GET /v1/jobs/{id}`` shows it without
-    ``result`` and ``webhook``. ``base_url`` prefixes ``result_url`` (relative when empty).
+    ``result``, ``webhook`` and ``view_url`` (a link signed per request). ``base_url`` prefixes ``result_url`` (relative when empty).
     """
     succeeded = job.status.value == "succeeded"
     data = job_summary(job)

@@ -54,7 +54,7 @@ def receiver():
 
 def check_deliveries(receiver: Receiver, job: dict, secret: str) -> None:
     """Every request for ``job``: one webhook-id, signed with ``secret``, its payload the
-    job as GET shows it (without result and webhook); exactly one answered 2xx."""
+    job as GET shows it (without result, webhook and view_url); exactly one answered 2xx."""
     got = receiver.of_job(job["id"])
     assert got, f"no delivery for job {job['id']}"
     assert {r["headers"]["webhook-id"] for r in got} == {job["webhook"]["id"]}
@@ -65,7 +65,10 @@ def check_deliveries(receiver: Receiver, job: dict, secret: str) -> None:
     assert all(json.loads(r["body"]) == payload for r in got)  # retries send the same body
     assert payload["type"] == f"job.{job['status']}" == job["webhook"]["event"]
     assert payload["timestamp"] == job["finished_at"]
-    assert payload["data"] == {k: v for k, v in job.items() if k not in ("result", "webhook")}
+    # view_url is a signed link made per request (its expiry counts from then): not frozen
+    # into the payload; GET the job for one.
+    assert payload["data"] == {k: v for k, v in job.items()
+                               if k not in ("result", "webhook", "view_url")}
 
 
 def test_one_signed_delivery_per_job_across_a_killed_server(server, receiver, tmp_path):
