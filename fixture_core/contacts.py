@@ -18,7 +18,7 @@ import trimesh
 from .part import Part
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
-__all__ = ["ContactSet", "build_contact_set", "refine", "refine_around"]
+__all__ = ["ContactSet", "build_contact_set", "refine", "refine_around", "refined_counts"]
 
 _MAX_ROUNDS = 64
 _NEXT = np.array([1, 2, 0])
@@ -206,7 +206,8 @@ def _choose_h(part: Part, target: int, rng_seed: int = 0) -> float:
         return float("inf")
     # Splits depend only on edge lengths, and a shared edge has one length, so each face's
     # children are a function of that face alone: the count for any h is a sum over faces,
-    # estimated without bias on a sample of them. Only the final refinement is done in full.
+    # counted exactly per face without building them (refined_counts), on a sample of the
+    # faces for large meshes (an estimate without bias). Only the final refinement is done.
     if n_faces > _SAMPLE_FACES:
         rng = np.random.default_rng(rng_seed)
         sample = np.sort(rng.choice(n_faces, _SAMPLE_FACES, replace=False))
@@ -241,14 +242,88 @@ def _choose_h(part: Part, target: int, rng_seed: int = 0) -> float:
 
 
 _SAMPLE_FACES = 400
+#: ``_ROT[k]`` lists a face's corners (or edges) starting from ``k``.
+_ROT = (np.arange(3)[None, :] + np.arange(3)[:, None]) % 3
 
 
 def _child_count(vertices, faces, h) -> int:
-    """Number of triangles :func:`refine` makes of ``faces`` (refined independently)."""
-    # Give each face its own vertices so the faces refine independently of one another.
-    tri = vertices[faces].reshape(-1, 3)
-    own = np.arange(len(tri)).reshape(-1, 3)
-    return len(refine(tri, own, h)[1])
+    """Number of triangles :func:`refine` makes of ``faces`` (see :func:`refined_counts`)."""
+    return int(refined_counts(vertices, faces, h).sum())
+
+
+def refined_counts(vertices: np.ndarray, faces: np.ndarray, h: float,
+                   rounds: int = _MAX_ROUNDS) -> np.ndarray:
+    """Triangles that :func:`refine` makes of each face, without building them.
+
+    A face's children depend on that face alone (a shared edge has one length, so both of
+    its faces split it alike), and a triangle is known up to congruence by its three edge
+    lengths in winding order. So the refinement is followed on squared edge lengths: the
+    four children of a face split on all three edges are one shape at half scale (one row,
+    weight times 4), and the children of a face split on one or two edges are rows whose
+    new edges are medians (Apollonius: ``m_c^2 = (a^2 + b^2) / 2 - c^2 / 4``). The rows
+    follow :func:`_split`'s rotation and child order, so a face gets the same diagonal as
+    there. Work is one row per non-similar descendant: a box face refined to 10^5 triangles
+    takes a dozen rows.
+
+    Exact as long as no edge length lies within rounding (about 1e-15 relative) of ``h``:
+    lengths here come from formulas, there from midpoint coordinates.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    h : float
+    rounds : int
+        As :func:`refine`: faces still too long after this many rounds stay as they are.
+
+    Returns
+    -------
+    (F,) float64
+        Integer counts (exact below 2^53).
+    """
+    V = np.asarray(vertices, np.float64)
+    F = np.asarray(faces, np.int64)
+    d = V[F] - V[F[:, _NEXT]]
+    L = np.einsum("ijk,ijk->ij", d, d)  # as refine computes them, so round 0 is identical
+    h2 = float(h) * float(h)
+    n = len(F)
+    owner = np.arange(n, dtype=np.int64)
+    weight = np.ones(n)
+    counts = np.zeros(n)
+    for _ in range(rounds):
+        s = L > h2
+        k = s.sum(1)
+        done = k == 0
+        counts += np.bincount(owner[done], weight[done], n)
+        if done.all():
+            return counts
+        rows_L, rows_w, rows_o = [], [], []
+        r = k == 3
+        rows_L.append(0.25 * L[r])
+        rows_w.append(4.0 * weight[r])
+        rows_o.append(owner[r])
+        for n_split in (1, 2):
+            r = np.flatnonzero(k == n_split)
+            # Rotate each face so its odd edge (the split one, or the unsplit one) is edge 0.
+            odd = np.argmax(s[r] if n_split == 1 else ~s[r], axis=1)
+            l0, l1, l2 = np.take_along_axis(L[r], _ROT[odd], 1).T
+            w, o = weight[r], owner[r]
+            if n_split == 1:
+                # [a, mab, c] and [mab, b, c]: the median from c is their shared edge.
+                mc = np.maximum(0.5 * (l1 + l2) - 0.25 * l0, 0.0)
+                rows_L += [np.c_[0.25 * l0, mc, l2], np.c_[0.25 * l0, l1, mc]]
+                rows_w += [w, w]
+                rows_o += [o, o]
+            else:
+                # [a, b, mbc], [a, mbc, mca], [mbc, c, mca]: the median from a, the midline
+                # (half of ab), and the corner at c, the parent at half scale.
+                ma = np.maximum(0.5 * (l0 + l2) - 0.25 * l1, 0.0)
+                rows_L += [np.c_[l0, 0.25 * l1, ma], np.c_[ma, 0.25 * l0, 0.25 * l2],
+                           np.c_[0.25 * l1, 0.25 * l2, 0.25 * l0]]
+                rows_w += [w, w, w]
+                rows_o += [o, o, o]
+        L, weight, owner = np.concatenate(rows_L), np.concatenate(rows_w), np.concatenate(rows_o)
+    return counts + np.bincount(owner, weight, n)
 
 
 def build_contact_set(

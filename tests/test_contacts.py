@@ -2,9 +2,11 @@
 
 import numpy as np
 import pytest
+import trimesh
 
 import fixture_core as fc
-from fixture_core.contacts import edge_adjacency, refine
+from fixture_core import contacts as C
+from fixture_core.contacts import edge_adjacency, refine, refined_counts
 
 
 def test_refinement_is_conforming_and_bounded(bracket_part):
@@ -61,3 +63,82 @@ def test_edge_adjacency_of_strip(n):
         F += [[a, b, c], [a, c, d]]
     adj = edge_adjacency(np.array(F))
     assert adj.sum() == 2 * (2 * n - 1)
+
+
+def _trial_count(vertices, faces, h):
+    """The count the old ``_choose_h`` made: a real refinement of the faces, each alone."""
+    tri = np.asarray(vertices)[faces].reshape(-1, 3)
+    return len(refine(tri, np.arange(len(tri)).reshape(-1, 3), h)[1])
+
+
+def _random_triangles(rng, n):
+    """Fat, skinny and needle triangles in random positions and windings."""
+    out = []
+    for _ in range(n):
+        kind = rng.integers(3)
+        if kind == 0:
+            t = rng.normal(size=(3, 3)) * rng.uniform(0.1, 10, size=3)
+        else:
+            long = rng.uniform(1, 50)
+            tall = rng.uniform(1e-3, 2) if kind == 1 else rng.uniform(1, 20)
+            t = np.array([[0, 0, 0], [long, 0, 0], [rng.uniform(-5, long + 5), tall, 0]])
+            t = t @ np.linalg.qr(rng.normal(size=(3, 3)))[0] + rng.normal(size=3) * 10
+        out.append(t if rng.random() < 0.5 else t[::-1])
+    return np.array(out)
+
+
+def test_refined_counts_equal_the_refinement_on_random_triangles():
+    rng = np.random.default_rng(13)
+    tri = _random_triangles(rng, 300)
+    for t in tri:
+        h = rng.uniform(0.03, 1.5) * np.linalg.norm(t[1] - t[0])
+        V, F = t, np.array([[0, 1, 2]])
+        assert refined_counts(V, F, h)[0] == len(refine(V, F, h)[1])
+    # All at once, per face, against the parent of every child of one refinement.
+    V, F = tri.reshape(-1, 3), np.arange(3 * len(tri)).reshape(-1, 3)
+    for h in (0.5, 2.0, 7.0):
+        expected = np.bincount(refine(V, F, h)[2], minlength=len(F))
+        np.testing.assert_array_equal(refined_counts(V, F, h), expected)
+
+
+def test_refined_counts_equal_the_refinement_on_meshes(bracket_mesh, sphere_mesh, box_triangles):
+    rng = np.random.default_rng(5)
+    meshes = [bracket_mesh, sphere_mesh, trimesh.creation.box((30.0, 20.0, 10.0)),
+              trimesh.creation.cylinder(radius=1.0, height=3.0, sections=48),
+              fc.load_part(box_triangles).mesh]
+    for mesh in meshes:
+        size = float(np.linalg.norm(mesh.extents))
+        for div in (3, 10, 30, 60):
+            h = size / div * rng.uniform(0.8, 1.25)
+            V, F, parent = refine(mesh.vertices, mesh.faces, h)
+            counts = refined_counts(mesh.vertices, mesh.faces, h)
+            np.testing.assert_array_equal(counts, np.bincount(parent, minlength=len(mesh.faces)))
+
+
+def test_refined_counts_stop_after_the_round_limit():
+    V = np.array([[0, 0, 0], [64.0, 0, 0], [0, 64.0, 0]])
+    F = np.array([[0, 1, 2]])
+    assert refined_counts(V, F, 1.0, rounds=2)[0] == 16  # two rounds of 1 -> 4, then stop
+
+
+@pytest.mark.parametrize("target", [1000, 5000, 20_000, 200_000])
+def test_chosen_h_is_the_one_trial_refinements_chose(monkeypatch, bracket_part, box_part, target):
+    # The counting changed (closed form instead of trial refinements), the choice must not.
+    parts = [bracket_part, box_part, fc.load_part(trimesh.creation.box()),
+             fc.load_part(trimesh.creation.icosphere(3, radius=5.0))]
+    for part in parts:
+        new = C._choose_h(part, target)
+        with monkeypatch.context() as m:
+            m.setattr(C, "_child_count", _trial_count)
+            old = C._choose_h(part, target)
+        assert new == old, (len(part.mesh.faces), target)
+
+
+def test_million_candidates_from_the_box_in_one_refinement(monkeypatch):
+    part = fc.load_part(trimesh.creation.box())
+    calls = []
+    real = C.refine
+    monkeypatch.setattr(C, "refine", lambda *a: calls.append(1) or real(*a))
+    cs = fc.build_contact_set(part, target_candidates=1_048_576)
+    # 12 * 4^8: the nearest of the 4x staircase (the next step, 2x more, is farther in ratio).
+    assert len(cs) == 786_432 and len(calls) == 1
