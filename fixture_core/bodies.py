@@ -27,6 +27,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .errors import InvalidParameterError, MultipleBodiesError
+from .keys import unique_rows
 
 if TYPE_CHECKING:  # pragma: no cover
     from .part import Part
@@ -123,8 +124,7 @@ def _open_faces(faces: np.ndarray) -> np.ndarray:
     """(F,) float: 1 where a face has an edge not shared by exactly one opposite face."""
     directed = faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2)
     key = np.sort(directed, axis=1)
-    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.ravel()
+    _, inverse, counts = unique_rows(key)
     forward = np.bincount(inverse, directed[:, 0] < directed[:, 1], len(counts))
     bad = (counts != 2) | (forward != 1)
     return bad[inverse].reshape(-1, 3).any(axis=1).astype(np.float64)

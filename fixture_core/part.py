@@ -15,6 +15,7 @@ import trimesh
 
 from .bodies import bodies_warning, label_bodies
 from .errors import InvalidMeshError
+from .keys import unique_rows
 from .notices import FixtureWarning, warning
 from .stl import parse_stl
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
@@ -163,7 +164,9 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     quantum = tolerances.merge(size)
     flat = triangles.reshape(-1, 3)
     keys = np.round((flat - lo) / quantum).astype(np.int64)
-    uniq, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    # Grouped as np.unique(keys, axis=0) would (lexicographic vertex order, the first
+    # occurrence's coordinates), by sorting one packed int64 per row.
+    first, inverse, _ = unique_rows(keys)
     vertices = flat[first]
     faces = inverse.reshape(-1, 3)
 
@@ -177,9 +180,10 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     keep = ~repeated
     sorted_faces = np.sort(faces, axis=1)
     candidates = np.flatnonzero(keep)
-    _, first_of = np.unique(sorted_faces[candidates], axis=0, return_index=True)
     duplicate = np.ones(n_file, bool)
-    duplicate[candidates[first_of]] = False
+    if len(candidates):
+        first_of, _, _ = unique_rows(sorted_faces[candidates])
+        duplicate[candidates[first_of]] = False
     duplicate &= keep
     keep &= ~duplicate
     n_degenerate, n_duplicate = int(degenerate.sum()), int(duplicate.sum())
@@ -287,5 +291,5 @@ def _watertight(faces: np.ndarray) -> bool:
         return False
     directed = faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2)
     undirected = np.sort(directed, axis=1)
-    _, counts = np.unique(undirected, axis=0, return_counts=True)
+    _, _, counts = unique_rows(undirected)
     return bool(np.all(counts == 2))

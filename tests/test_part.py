@@ -1,9 +1,12 @@
 """Part loading: face indices stay those of the file, whatever is dropped or repaired."""
 
 import numpy as np
+import pytest
 import trimesh
 
 import fixture_core as fc
+
+from .conftest import shared_params
 
 
 def test_face_map_follows_file_order_with_drops():
@@ -65,3 +68,80 @@ def test_disconnected_bodies_are_reported():
     part = fc.load_part(np.concatenate([tri, tri + 5.0]))
     assert part.bodies == 2 and part.summary()["bodies"] == 2
     assert any(w.code == "multiple_bodies" and w.details["bodies"] == 2 for w in part.warnings)
+
+
+def _numpy_unique_rows(rows):
+    """The merge as it was: numpy's row-wise unique (the reference for the packed keys)."""
+    _, first, inverse, counts = np.unique(rows, axis=0, return_index=True,
+                                          return_inverse=True, return_counts=True)
+    return first, inverse.ravel(), counts
+
+
+def _assert_same_part(a, b):
+    np.testing.assert_array_equal(a.mesh.vertices, b.mesh.vertices)
+    np.testing.assert_array_equal(a.mesh.faces, b.mesh.faces)
+    np.testing.assert_array_equal(a.face_map, b.face_map)
+    np.testing.assert_array_equal(a.offerable, b.offerable)
+    np.testing.assert_array_equal(a.body_of, b.body_of)
+    assert (a.dropped_degenerate, a.dropped_duplicate, a.watertight, a.winding_repaired,
+            a.bodies) == (b.dropped_degenerate, b.dropped_duplicate, b.watertight,
+                          b.winding_repaired, b.bodies)
+    np.testing.assert_allclose(a.center_of_mass, b.center_of_mass, rtol=0, atol=1e-12 * a.size)
+
+
+def _jittered_soup(rng):
+    """Two boxes' triangles, each corner moved by less than the merge quantum, shuffled,
+    with a duplicate, a reversed duplicate and a degenerate triangle."""
+    box = np.concatenate([trimesh.creation.box((3.0, 2.0, 1.0)).triangles,
+                          trimesh.creation.box((1.0, 1.0, 1.0)).triangles + 5.0])
+    size = np.linalg.norm(np.ptp(box.reshape(-1, 3), axis=0))
+    tri = box + rng.uniform(-1, 1, box.shape) * 1e-10 * size  # a tenth of the quantum
+    tri = tri[rng.permutation(len(tri))]
+    extra = np.array([tri[3], tri[5][::-1], [[0, 0, 0], [1, 0, 0], [2, 0, 0]]])
+    return np.concatenate([tri[:10], extra, tri[10:]])
+
+
+def test_packed_merge_gives_the_part_numpy_unique_gave(monkeypatch, bracket_mesh, box_triangles):
+    from fixture_core import part as part_module
+
+    rng = np.random.default_rng(7)
+    sources = [_jittered_soup(rng) for _ in range(5)]
+    sources += [bracket_mesh.triangles, box_triangles, trimesh.creation.icosphere(3).triangles]
+    for tri in sources:
+        new = fc.load_part(np.asarray(tri))
+        with monkeypatch.context() as m:
+            m.setattr(part_module, "unique_rows", _numpy_unique_rows)
+            old = fc.load_part(np.asarray(tri))
+        _assert_same_part(new, old)
+
+
+def test_jitter_below_the_quantum_merges_by_grid_cell_and_keeps_file_order():
+    rng = np.random.default_rng(3)
+    tri = _jittered_soup(rng)
+    part = fc.load_part(tri)
+    # The rule, written out: corners merge when they round to the same cell of a grid of
+    # merge_rel * size from the lowest corner. Jitter of a tenth of a cell mostly stays in
+    # its cell; a corner near a cell's edge may fall on either side, and is then its own.
+    flat = tri.reshape(-1, 3)
+    lo, size = flat.min(0), np.linalg.norm(np.ptp(flat, axis=0))
+    q = fc.DEFAULT_TOLERANCES.merge(size)
+    used = tri[part.face_map].reshape(-1, 3)
+    cells = {tuple(int(v) for v in np.round((p - lo) / q)) for p in used}
+    assert len(part.mesh.vertices) == len(cells)
+    assert 16 <= len(cells) < 3 * 16  # merged: each corner is in 6 triangles
+    assert part.dropped_duplicate == 2 and part.dropped_degenerate == 1
+    for k, f in enumerate(part.face_map):
+        np.testing.assert_allclose(np.sort(part.mesh.triangles[k], 0), np.sort(tri[f], 0),
+                                   atol=1e-9)
+
+
+@pytest.mark.parametrize("path", shared_params())
+def test_packed_merge_on_real_meshes(monkeypatch, path):
+    from fixture_core import part as part_module
+
+    data = path.read_bytes()
+    new = fc.load_part(data)
+    with monkeypatch.context() as m:
+        m.setattr(part_module, "unique_rows", _numpy_unique_rows)
+        old = fc.load_part(data)
+    _assert_same_part(new, old)
