@@ -43,7 +43,8 @@ BODY_MODES = ("one", "rigid")
 MAX_LISTED_BODIES = 100
 
 
-def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray):
+def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
+                 open_faces: np.ndarray | None = None):
     """Connected components of a mesh, numbered largest first.
 
     Parameters
@@ -53,6 +54,9 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray):
     vertices : (V, 3) float64
     face_map : (F,) int64
         File triangle index of each face.
+    open_faces : (F,) float64, optional
+        1 where a face has an edge not shared by exactly one opposite face, if the caller
+        has it already (see ``_open_faces``).
 
     Returns
     -------
@@ -76,7 +80,8 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray):
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     # Signed volume of the tetrahedron (origin, face): sums to a closed body's volume.
     six_vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2]))
-    open_faces = _open_faces(faces)
+    if open_faces is None:
+        open_faces = _open_faces(faces)
     watertight = np.bincount(raw, open_faces, n) == 0
     body_area = np.bincount(raw, area, n)
     body_vol = np.bincount(raw, six_vol, n) / 6.0

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["dense_rank", "unique_rows"]
+__all__ = ["dense_rank", "has_repeated_rows", "unique_rows"]
 
 _WORD = 63  # bits of a non-negative int64
 
@@ -48,20 +48,31 @@ def dense_rank(key: np.ndarray, span: int):
     key = np.asarray(key, np.int64)
     n = len(key)
     b = _bits(n)
+    start = np.empty(n, bool)
+    start[0] = True
+    # In place where it can be: every fresh array of n words costs page faults.
     if _bits(span) + b <= _WORD:
         # Key and index in one word: a plain sort (SIMD, no argsort) orders by key, then
         # by index, so each group lists its rows in input order.
-        packed = np.sort((key << b) | np.arange(n, dtype=np.int64))
-        order = packed & ((1 << b) - 1)
-        sorted_key = packed >> b
+        packed = np.left_shift(key, b)
+        packed |= np.arange(n, dtype=np.int64)
+        packed.sort()
+        # Neighbours with equal keys differ in the index bits only.
+        diff = np.bitwise_xor(packed[1:], packed[:-1])
+        np.greater_equal(diff, 1 << b, out=start[1:])
+        del diff
+        packed &= (1 << b) - 1
+        order = packed
     else:
         order = np.argsort(key, kind="stable")
         sorted_key = key[order]
-    start = np.empty(n, bool)
-    start[0] = True
-    np.not_equal(sorted_key[1:], sorted_key[:-1], out=start[1:])
+        np.not_equal(sorted_key[1:], sorted_key[:-1], out=start[1:])
+        del sorted_key
+    ids = np.cumsum(start)
+    ids -= 1
     rank = np.empty(n, np.int64)
-    rank[order] = np.cumsum(start) - 1
+    rank[order] = ids
+    del ids
     starts = np.flatnonzero(start)
     counts = np.diff(np.append(starts, n))
     return rank, order[starts], counts
@@ -84,25 +95,41 @@ def unique_rows(rows: np.ndarray):
     counts : (g,) int64
     """
     rows = np.asarray(rows, np.int64)
-    cols = rows - rows.min(0)
-    spans = [int(s) + 1 for s in cols.max(0)]
+    lows = rows.min(0)
+    spans = [int(s) + 1 for s in rows.max(0) - lows]
+    cols = [rows[:, j] - lows[j] for j in range(rows.shape[1])]
     # Keys are kept within the bits that leave room for the row index, so that the sorts
     # below are the fast ones.
     budget = _WORD - _bits(len(rows))
     if sum(_bits(s) for s in spans) > budget:
-        # Columns by their distinct values instead (quantised coordinates span 2^30 grid
-        # steps but take far fewer values): the order, hence the result, is the same.
-        comp = [_distinct_rank(cols[:, j]) for j in range(cols.shape[1])]
-        cols = np.stack([c[0] for c in comp], axis=1)
-        spans = [c[1] for c in comp]
-    key, span = cols[:, 0], spans[0]
-    for j in range(1, cols.shape[1]):
-        col, col_span = cols[:, j], spans[j]
+        # Columns by their distinct values instead where that is narrower (quantised
+        # coordinates span 2^30 grid steps but take far fewer values): same order.
+        for j, col in enumerate(cols):
+            if _bits(spans[j]) > _bits(len(rows)):
+                cols[j], spans[j] = _distinct_rank(col)
+    key, span = cols[0], spans[0]
+    for col, col_span in zip(cols[1:], spans[1:], strict=True):
         if _bits(span) + _bits(col_span) > budget:
             key, span = _compact(key, span)
         key, span = key * col_span + col, span * col_span
     inverse, first, counts = dense_rank(key, span)
     return first, inverse, counts
+
+
+def has_repeated_rows(rows: np.ndarray) -> bool:
+    """Whether two rows of small non-negative integers are equal (one sort, no index)."""
+    rows = np.asarray(rows, np.int64)
+    if len(rows) < 2:
+        return False
+    spans = [int(s) + 1 for s in rows.max(0)]
+    if sum(_bits(s) for s in spans) > _WORD:
+        return bool(np.any(unique_rows(rows)[2] > 1))
+    key = rows[:, 0].copy()
+    for j in range(1, rows.shape[1]):
+        key *= spans[j]
+        key += rows[:, j]
+    key.sort()
+    return bool(np.any(key[1:] == key[:-1]))
 
 
 def _distinct_rank(col: np.ndarray):

@@ -15,7 +15,7 @@ import trimesh
 
 from .bodies import bodies_warning, label_bodies
 from .errors import InvalidMeshError
-from .keys import unique_rows
+from .keys import dense_rank, has_repeated_rows, unique_rows
 from .notices import FixtureWarning, warning
 from .stl import parse_stl
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
@@ -181,7 +181,9 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     sorted_faces = np.sort(faces, axis=1)
     candidates = np.flatnonzero(keep)
     duplicate = np.ones(n_file, bool)
-    if len(candidates):
+    if not has_repeated_rows(sorted_faces[candidates]):
+        duplicate[candidates] = False  # the usual file: one sort tells
+    elif len(candidates):
         first_of, _, _ = unique_rows(sorted_faces[candidates])
         duplicate[candidates[first_of]] = False
     duplicate &= keep
@@ -204,18 +206,26 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     # is watertight only with them) or may be strays that open the surface: keep them only
     # when that is what makes the mesh watertight.
     lean = keep & ~zero_area
-    if not _watertight(faces[lean]) and _watertight(faces[keep]):
-        lean = keep
+    edges = _Edges(faces[lean])
+    if not edges.watertight and (lean != keep).any():
+        with_zero = _Edges(faces[keep])
+        if with_zero.watertight:
+            lean, edges = keep, with_zero
     keep = lean
     offerable = ~zero_area[keep]
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces[keep], process=False)
-    mesh.remove_unreferenced_vertices()
+    mesh.remove_unreferenced_vertices()  # keeps the order: the edge groups stay valid
     before = mesh.faces.copy()
-    winding_ok = bool(mesh.is_winding_consistent)
-    trimesh.repair.fix_winding(mesh)
-    watertight = bool(mesh.is_watertight)
-    if watertight and mesh.volume < 0:
+    # Flipping faces keeps the undirected edges, so watertightness is known before the
+    # repair; trimesh's traversal runs only when some shared edge is not reversed.
+    winding_ok = edges.consistent
+    if not winding_ok:
+        trimesh.repair.fix_winding(mesh)
+    watertight = edges.watertight
+    six = _six_volumes(mesh)
+    if watertight and six.sum() < 0:
         mesh.invert()
+        six = -six
     if not watertight:
         # An open surface has no inside: orient it so most of it faces away from its centroid.
         centroid = mesh.triangles_center.mean(0)
@@ -227,10 +237,14 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
             "the mesh is not watertight: the reference point is the area-weighted surface "
             "centroid, not the centre of mass, and inward normals are a best guess"
         ))
-    body_of, body_table = label_bodies(mesh.faces, mesh.vertices, face_map_of(keep))
+    # A global flip keeps every edge's count of forward copies (1 of 2 stays 1 of 2).
+    open_faces = edges.open_faces() if winding_ok else None
+    body_of, body_table = label_bodies(mesh.faces, mesh.vertices, face_map_of(keep),
+                                       open_faces=open_faces)
     inward = np.zeros(len(mesh.faces), bool)
-    for b in body_table:
-        if b["watertight"] and _signed_volume(mesh, body_of == b["index"]) < 0:
+    for b in body_table if len(body_table) > 1 else ():
+        # (One body: the whole-mesh sign above already made it point outward.)
+        if b["watertight"] and six[body_of == b["index"]].sum() < 0:
             # One closed body of several wound inward: flip it alone, so that every closed
             # body's normals point out of it (the whole-mesh volume cannot tell).
             inward |= body_of == b["index"]
@@ -238,10 +252,13 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         faces_now = mesh.faces.copy()
         faces_now[inward] = faces_now[inward][:, ::-1]
         mesh.faces = faces_now  # the table does not depend on the winding
+        six = _six_volumes(mesh)
     face_map = face_map_of(keep)
-    flipped = np.any(np.sort(before, 1) != np.sort(mesh.faces, 1), axis=1)
+    changed_rows = np.flatnonzero(np.any(before != mesh.faces, axis=1))
+    flipped = np.any(np.sort(before[changed_rows], 1) != np.sort(mesh.faces[changed_rows], 1),
+                     axis=1)
     assert not flipped.any(), "winding repair must not reorder faces"
-    changed = int(np.any(before != mesh.faces, axis=1).sum())
+    changed = len(changed_rows)
     winding_repaired = changed > 0
     if winding_repaired:
         what = "inconsistent" if not winding_ok else "inverted (pointing inward)"
@@ -251,8 +268,11 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     if bodies > 1:
         warnings.append(warning("multiple_bodies", bodies_warning(bodies), bodies=bodies))
     if watertight:
-        com = np.asarray(mesh.center_mass, dtype=np.float64)
-        volume = float(mesh.volume)
+        # The solid's centre of mass: the volume-weighted centroids of the tetrahedra
+        # (origin, face), as trimesh's mass properties give it, at a fraction of the cost.
+        tri = np.asarray(mesh.vertices)[mesh.faces]
+        com = np.einsum("i,ij->j", six, tri.sum(1)) / (4.0 * six.sum())
+        volume = float(six.sum() / 6.0)
     else:
         com = (mesh.triangles_center * mesh.area_faces[:, None]).sum(0) / mesh.area
         volume = None
@@ -280,16 +300,43 @@ def face_map_of(keep: np.ndarray) -> np.ndarray:
     return np.flatnonzero(keep).astype(np.int64)
 
 
-def _signed_volume(mesh: trimesh.Trimesh, sel: np.ndarray) -> float:
-    tri = np.asarray(mesh.vertices)[mesh.faces[sel]]
-    return float(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0)
+def _six_volumes(mesh: trimesh.Trimesh) -> np.ndarray:
+    """(F,) six times the signed volume of each tetrahedron (origin, face)."""
+    tri = np.asarray(mesh.vertices)[mesh.faces]
+    return np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2]))
 
 
-def _watertight(faces: np.ndarray) -> bool:
-    """Every edge shared by exactly two faces, with opposite directions."""
-    if not len(faces):
-        return False
-    directed = faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2)
-    undirected = np.sort(directed, axis=1)
-    _, _, counts = unique_rows(undirected)
-    return bool(np.all(counts == 2))
+class _Edges:
+    """The edges of faces ``(F, 3)``, grouped once: watertight, consistent, open faces.
+
+    Edge ``3 f + k`` runs from corner ``k`` to ``k + 1`` of face ``f``.
+    """
+
+    def __init__(self, faces: np.ndarray):
+        self.n_faces = len(faces)
+        if not len(faces):
+            self.watertight = self.consistent = False
+            return
+        directed = faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2)
+        lo, hi = directed.min(1), directed.max(1)
+        nv = int(faces.max()) + 1
+        self.directed = directed
+        self.group, first, self.counts = dense_rank(lo * np.int64(nv) + hi, nv * nv)
+        # Every edge in exactly two faces (trimesh's is_watertight).
+        self.watertight = bool(np.all(self.counts == 2))
+        # Every edge of two faces runs opposite ways in them (trimesh's
+        # is_winding_consistent); the other member of a pair is the group's index sum less
+        # its first.
+        pair = self.counts == 2
+        a = first[pair]
+        total = np.bincount(self.group, np.arange(len(directed), dtype=np.float64),
+                            len(self.counts))
+        b = total[pair].astype(np.int64) - a
+        self.consistent = bool(np.all(directed[a, 1] == directed[b, 0]))
+
+    def open_faces(self) -> np.ndarray:
+        """(F,) float: 1 where a face has an edge not shared by exactly one opposite face."""
+        d = self.directed
+        forward = np.bincount(self.group, d[:, 0] < d[:, 1], len(self.counts))
+        bad = (self.counts != 2) | (forward != 1)
+        return bad[self.group].reshape(-1, 3).any(axis=1).astype(np.float64)

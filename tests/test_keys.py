@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fixture_core.keys import dense_rank, unique_rows
+from fixture_core.keys import dense_rank, has_repeated_rows, unique_rows
 
 
 def _numpy(rows):
@@ -44,3 +44,13 @@ def test_dense_rank_orders_groups_and_keeps_first_occurrence():
     wide = key * (1 << 58)
     for got, want in zip(dense_rank(wide, 10 << 58), (rank, first, counts), strict=True):
         np.testing.assert_array_equal(got, want)
+
+
+def test_has_repeated_rows():
+    rng = np.random.default_rng(1)
+    rows = np.unique(rng.integers(0, 1000, (5000, 3)), axis=0)[rng.permutation(4000)]
+    assert not has_repeated_rows(rows)
+    assert has_repeated_rows(np.concatenate([rows, rows[17:18]]))
+    wide = rows * (1 << 40)  # too wide to pack: the grouping path
+    assert not has_repeated_rows(wide) and has_repeated_rows(np.concatenate([wide, wide[:1]]))
+    assert not has_repeated_rows(rows[:1])
