@@ -182,12 +182,15 @@ def refine_around(cs: ContactSet, faces: np.ndarray, rounds: int = 1):
 def edge_adjacency(faces: np.ndarray) -> sp.csr_array:
     """(N, N) boolean adjacency of faces that share an edge (manifold edges only)."""
     n = len(faces)
-    edges = np.sort(faces[:, [[0, 1], [1, 2], [2, 0]]], axis=2).reshape(-1, 2)
-    nv = np.int64(faces.max() + 1)
-    keys = edges[:, 0] * nv + edges[:, 1]
-    owner = np.repeat(np.arange(n), 3)
-    order = np.argsort(keys, kind="stable")
-    e, o = keys[order], owner[order]
+    faces = np.asarray(faces, np.int64)
+    nv = int(faces.max()) + 1 if n else 1
+    # Edge 3 f + k joins corners k and k + 1 of face f, as one key lo * nv + hi.
+    a, b = faces.ravel(), faces[:, _NEXT].ravel()
+    keys = np.minimum(a, b)
+    keys *= nv
+    keys += np.maximum(a, b)
+    del a, b
+    e, o = _sorted_with_owner(keys, nv * nv)
     same = e[1:] == e[:-1]
     # An edge shared by exactly two faces: a run of length 2 in the sorted list.
     start = np.flatnonzero(same)
@@ -195,8 +198,43 @@ def edge_adjacency(faces: np.ndarray) -> sp.csr_array:
     ok &= np.r_[True, ~same[:-1]][start]  # the run starts here
     ok &= ~np.r_[same[1:], False][start]  # and has length 2
     i, j = o[start[ok]], o[start[ok] + 1]
-    data = np.ones(2 * len(i), bool)
-    return sp.csr_array((data, (np.r_[i, j], np.r_[j, i])), shape=(n, n))
+    return _symmetric_csr(i, j, n)
+
+
+def _symmetric_csr(i: np.ndarray, j: np.ndarray, n: int) -> sp.csr_array:
+    """The (n, n) boolean matrix with ``(i, j)`` and ``(j, i)`` set, in canonical CSR form
+    (what ``csr_array((data, (rows, cols)))`` gives, built with one sort of packed
+    ``row * n + col`` keys instead of its coordinate conversion)."""
+    key = np.concatenate([i * n + j, j * n + i])
+    key.sort()
+    if len(key) > 1 and np.any(key[1:] == key[:-1]):
+        key = np.unique(key)  # two faces sharing two edges: one entry, as scipy sums them
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.bincount(key // n, minlength=n), out=indptr[1:])
+    key %= n
+    m = sp.csr_array((np.ones(len(key), bool), key, indptr), shape=(n, n))
+    m.has_sorted_indices = True
+    return m
+
+
+def _sorted_with_owner(keys: np.ndarray, span: int):
+    """``keys`` sorted stably, and the face (index // 3) each sorted key belongs to.
+
+    Key and index share one int64 when they fit, so one ``np.sort`` replaces a stable
+    ``argsort`` (several times slower); ties stay in index order either way.
+    """
+    n = len(keys)
+    b = max(int(n - 1).bit_length(), 1)
+    if int(span - 1).bit_length() + b <= 63:
+        packed = np.left_shift(keys, b)
+        packed |= np.arange(n, dtype=np.int64)
+        packed.sort()
+        owner = packed & ((1 << b) - 1)
+        owner //= 3
+        packed >>= b
+        return packed, owner
+    order = np.argsort(keys, kind="stable")
+    return keys[order], order // 3
 
 
 def _choose_h(part: Part, target: int, rng_seed: int = 0) -> float:

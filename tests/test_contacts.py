@@ -142,3 +142,28 @@ def test_million_candidates_from_the_box_in_one_refinement(monkeypatch):
     cs = fc.build_contact_set(part, target_candidates=1_048_576)
     # 12 * 4^8: the nearest of the 4x staircase (the next step, 2x more, is farther in ratio).
     assert len(cs) == 786_432 and len(calls) == 1
+
+
+def _reference_adjacency(faces):
+    """Faces sharing an edge of exactly two faces, by a dictionary of edges."""
+    owners = {}
+    for f, tri in enumerate(faces):
+        for k in range(3):
+            owners.setdefault(frozenset((int(tri[k]), int(tri[(k + 1) % 3]))), []).append(f)
+    pairs = {(a, b) for fs in owners.values() if len(fs) == 2 for a, b in (fs, fs[::-1])}
+    rows, cols = zip(*sorted(pairs), strict=True) if pairs else ((), ())
+    import scipy.sparse as sp
+
+    n = len(faces)
+    return sp.csr_array((np.ones(len(rows), bool), (rows, cols)), shape=(n, n))
+
+
+def test_edge_adjacency_equals_a_dictionary_of_edges(bracket_part):
+    cs = fc.build_contact_set(bracket_part, max_edge=0.5)
+    # A non-manifold edge (three faces), and two faces that share two edges (a fold).
+    odd = np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4], [5, 6, 7], [6, 5, 7], [7, 8, 9]])
+    for faces in (cs.faces, odd):
+        got, want = edge_adjacency(faces), _reference_adjacency(faces)
+        assert got.has_canonical_format
+        np.testing.assert_array_equal(got.indptr, want.indptr)
+        np.testing.assert_array_equal(got.indices, want.indices)
