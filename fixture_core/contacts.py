@@ -15,6 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 import trimesh
 
+from .keys import dense_rank
 from .part import Part
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
@@ -77,7 +78,8 @@ def _split(V: np.ndarray, F: np.ndarray, s: np.ndarray):
     a_, b_ = F, F[:, _NEXT]
     lo, hi = np.minimum(a_[s], b_[s]), np.maximum(a_[s], b_[s])
     key = lo * np.int64(len(V)) + hi
-    uniq, inv = np.unique(key, return_inverse=True)
+    inv, first, _ = dense_rank(key, len(V) * len(V))  # np.unique's inverse, by one sort
+    uniq = key[first]
     ulo, uhi = uniq // len(V), uniq % len(V)
     m = np.full(F.shape, -1, np.int64)
     m[s] = len(V) + inv
@@ -133,15 +135,26 @@ def refine(vertices: np.ndarray, faces: np.ndarray, h: float):
     V = np.asarray(vertices, np.float64)
     F = np.asarray(faces, np.int64)
     parent = np.arange(len(F), dtype=np.int64)
+    done = 0  # faces [0, done) had no long edge last round; _split keeps them first, as is
     for _ in range(_MAX_ROUNDS):
-        d = V[F] - V[F[:, _NEXT]]
-        # (F, 3); the same for both faces of an edge: same endpoints, same length.
-        s = np.einsum("ijk,ijk->ij", d, d) > h * h
+        s = np.zeros(F.shape, bool)
+        s[done:] = _long_edges(V, F[done:], h)
         if not s.any():
             break
+        done = int(np.count_nonzero(~s.any(1)))
         V, F, origin = _split(V, F, s)
         parent = parent[origin]
     return V, F, parent
+
+
+def _long_edges(V: np.ndarray, F: np.ndarray, h: float) -> np.ndarray:
+    """(F, 3) bool: edge ``k`` (corner ``k`` to ``k + 1``) longer than ``h``.
+
+    The same for both faces of an edge: same endpoints, same length, to the bit.
+    """
+    tri = V[F]
+    d = tri - tri[:, _NEXT]
+    return np.einsum("ijk,ijk->ij", d, d) > h * h
 
 
 def refine_around(cs: ContactSet, faces: np.ndarray, rounds: int = 1):

@@ -167,3 +167,23 @@ def test_edge_adjacency_equals_a_dictionary_of_edges(bracket_part):
         assert got.has_canonical_format
         np.testing.assert_array_equal(got.indptr, want.indptr)
         np.testing.assert_array_equal(got.indices, want.indices)
+
+
+def _plain_refine(V, F, h):
+    """refine's loop without its shortcuts: every face measured every round."""
+    parent = np.arange(len(F))
+    for _ in range(64):
+        d = V[F] - V[F[:, [1, 2, 0]]]
+        s = np.einsum("ijk,ijk->ij", d, d) > h * h
+        if not s.any():
+            break
+        V, F, origin = C._split(V, F, s)
+        parent = parent[origin]
+    return V, F, parent
+
+
+def test_refine_skipping_finished_faces_changes_nothing(bracket_mesh):
+    V0, F0 = np.asarray(bracket_mesh.vertices), np.asarray(bracket_mesh.faces, np.int64)
+    for h in (0.05, 0.3, 1.0):
+        for got, want in zip(refine(V0, F0, h), _plain_refine(V0, F0, h), strict=True):
+            np.testing.assert_array_equal(got, want)
