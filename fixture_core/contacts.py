@@ -414,14 +414,17 @@ def build_contact_set(
 
 
 def _assemble(V, F, source_face, offerable, max_edge) -> ContactSet:
-    tri = V[F]
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    cross = _cross(b - a, c - a)
     norm = np.linalg.norm(cross, axis=1)
     safe = np.where(norm > 0, norm, 1.0)
+    points = a + b
+    points += c
+    points /= 3.0  # tri.mean(1) to the bit, without the (N, 3, 3) gather
     return ContactSet(
         vertices=V,
         faces=F,
-        points=tri.mean(1),
+        points=points,
         normals=-cross / safe[:, None],  # outward winding: inward normal is the negated cross
         areas=0.5 * norm,
         source_face=source_face,
@@ -429,3 +432,15 @@ def _assemble(V, F, source_face, offerable, max_edge) -> ContactSet:
         adjacency=edge_adjacency(F),
         max_edge=max_edge,
     )
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``np.cross`` of (N, 3) rows, the same operations in the same order, fewer copies."""
+    out = np.empty_like(u)
+    np.multiply(u[:, 1], v[:, 2], out=out[:, 0])
+    out[:, 0] -= u[:, 2] * v[:, 1]
+    np.multiply(u[:, 2], v[:, 0], out=out[:, 1])
+    out[:, 1] -= u[:, 0] * v[:, 2]
+    np.multiply(u[:, 0], v[:, 1], out=out[:, 2])
+    out[:, 2] -= u[:, 1] * v[:, 0]
+    return out

@@ -1,0 +1,145 @@
+"""Size targets of issue 13: large contact sets and a fast load (results go to BENCHMARKS.md).
+
+Three cases, each in a fresh process (OPENBLAS_NUM_THREADS=1), timed end to end with its
+peak RSS (``ru_maxrss`` of that process, interpreter and libraries included):
+
+  refined   ``trimesh.creation.box()`` (12 triangles) refined to ``target_candidates =
+            1_048_576``; load_part + solve(restarts=1, kicks=0, upper_bound=False).
+            Target: <= 2.5 s, <= 1 GiB.
+  native    a box meshed with 1,000,000 triangles (``fixture_core.shapes.paper_box``),
+            taken as it is: the default ``target_candidates`` (20,000) is below the input's
+            count, so ``max_edge`` is inf and the candidates are the input triangles.
+            load_part + the same solve. Target: <= 2 s. The triangles are generated
+            before the clock starts (they stand for a parsed file).
+  load      ``load_part("../shared/meshes/nist_ctc05.stl")`` (66,896 triangles), the file
+            read included: the first call and the best of --repeat. Target: <= 0.1 s.
+
+Usage:
+  .venv/bin/python bench/bench_size.py                 current figures
+  .venv/bin/python bench/bench_size.py --compare main  before (REV, checked out in a
+                                                       temporary worktree) and after
+The machine is shared: the load average is printed before and after.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+NIST = ROOT.parent / "shared" / "meshes" / "nist_ctc05.stl"
+CASES = ("refined", "native", "load")
+SOLVE = dict(restarts=1, kicks=0, upper_bound=False)
+TARGETS = {"refined": (2.5, 1024), "native": (2.0, None), "load": (0.1, None)}
+
+
+def _child(case: str, repeat: int) -> dict:
+    import numpy as np  # noqa: F401  (imported before the clock, as in a worker)
+    import trimesh
+
+    import fixture_core as fc
+
+    out = {"case": case, "fixture_core": str(Path(fc.__file__).parent)}
+    if case == "refined":
+        mesh = trimesh.creation.box()
+        t = time.perf_counter()
+        part = fc.load_part(mesh)
+        r = fc.solve(part, target_candidates=1_048_576, **SOLVE)
+        out.update(seconds=time.perf_counter() - t, candidates=len(r.contact_set),
+                   phases=r.stats["seconds"], quality=r.quality)
+    elif case == "native":
+        from fixture_core.shapes import paper_box
+
+        tri = paper_box(1_000_000)
+        t = time.perf_counter()
+        part = fc.load_part(tri)
+        loaded = time.perf_counter()
+        r = fc.solve(part, **SOLVE)
+        out.update(seconds=time.perf_counter() - t, load_part=loaded - t,
+                   candidates=len(r.contact_set), phases=r.stats["seconds"], quality=r.quality)
+    else:
+        times = []
+        for _ in range(repeat):
+            t = time.perf_counter()
+            part = fc.load_part(NIST)
+            times.append(time.perf_counter() - t)
+        out.update(seconds=min(times), first=times[0], times=times,
+                   triangles=part.file_triangles)
+    out["max_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return out
+
+
+def _run(case: str, tree: Path, repeat: int) -> dict:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(tree))
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", case, "--repeat", str(repeat)]
+    done = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
+    if done.returncode:
+        return {"case": case, "error": done.stderr.strip().splitlines()[-1:]}
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _cell(d: dict) -> str:
+    if "error" in d:
+        return f"failed: {d['error']}"
+    s = f"{d['seconds']:.3f} s, {d['max_rss_mib']:.0f} MiB"
+    if d["case"] == "load":
+        s += f" (first call {d['first']:.3f} s)"
+    else:
+        p = d["phases"]
+        s += (f"; {d['candidates']} candidates; contact set {p['contact_set']:.2f}, "
+              f"feasibility {p['feasibility']:.2f}, search {p['search']:.2f}, optimize "
+              f"{p['optimize']:.2f}, regions {p['regions']:.2f}")
+        if "load_part" in d:
+            s += f", load_part {d['load_part']:.2f}"
+    return s
+
+
+def _worktree(rev: str) -> Path:
+    where = Path(tempfile.mkdtemp(prefix="bench-size-"))
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(where), rev],
+                   check=True, capture_output=True)
+    return where
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--compare", metavar="REV", help="also measure this revision (before)")
+    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--repeat", type=int, default=5, help="load_part calls in the load case")
+    ap.add_argument("--child", choices=CASES, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        print(json.dumps(_child(args.child, args.repeat)))
+        return
+    cases = [c for c in args.cases.split(",") if c]
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} "
+          f"({os.cpu_count()} CPUs)")
+    trees = [("current", ROOT)]
+    old = None
+    if args.compare:
+        old = _worktree(args.compare)
+        trees.insert(0, (f"before ({args.compare})", old))
+    try:
+        results = {name: {c: _run(c, tree, args.repeat) for c in cases} for name, tree in trees}
+    finally:
+        if old is not None:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)],
+                           capture_output=True)
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    print("| case | target | " + " | ".join(name for name, _ in trees) + " |")
+    print("|---|---|" + "---|" * len(trees))
+    for c in cases:
+        sec, mib = TARGETS[c]
+        target = f"<= {sec} s" + (f", <= {mib} MiB" if mib else "")
+        print(f"| {c} | {target} | " + " | ".join(_cell(results[n][c]) for n, _ in trees) + " |")
+
+
+if __name__ == "__main__":
+    main()
