@@ -96,7 +96,7 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
     table = []
     for b in range(min(n, MAX_LISTED_BODIES)):
         r = order[b]
-        sel = raw == r
+        sel = raw == r if n > 1 else slice(None)  # one body: views, not copies
         fm = face_map[sel]
         pts = tri[sel].reshape(-1, 3)
         if watertight[r] and body_vol[r] != 0:
@@ -106,14 +106,14 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
             com = (area[sel, None] * tri[sel].mean(1)).sum(0) / max(body_area[r], 1e-300)
         table.append({
             "index": b,
-            "triangles": int(sel.sum()),
+            "triangles": int(len(fm)),
             "faces": {"first": int(fm.min()), "last": int(fm.max()), "count": int(len(fm)),
                       "contiguous": bool(fm.max() - fm.min() + 1 == len(fm))},
             "watertight": bool(watertight[r]),
             "volume": float(abs(body_vol[r])) if watertight[r] else None,
             "area": float(body_area[r]),
-            "bounding_box": {"min": [float(x) for x in pts.min(0)],
-                             "max": [float(x) for x in pts.max(0)]},
+            "bounding_box": {"min": [float(pts[:, j].min()) for j in range(3)],
+                             "max": [float(pts[:, j].max()) for j in range(3)]},
             "center_of_mass": [float(x) for x in com],
         })
     return labels.astype(np.int64), table

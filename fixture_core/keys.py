@@ -95,9 +95,10 @@ def unique_rows(rows: np.ndarray):
     counts : (g,) int64
     """
     rows = np.asarray(rows, np.int64)
-    lows = rows.min(0)
-    spans = [int(s) + 1 for s in rows.max(0) - lows]
-    cols = [rows[:, j] - lows[j] for j in range(rows.shape[1])]
+    cols = [rows[:, j] for j in range(rows.shape[1])]
+    # Column by column: numpy reduces an (n, 3) array along axis 0 three values at a time.
+    cols = [c - c.min() for c in cols]
+    spans = [int(c.max()) + 1 for c in cols]
     # Keys are kept within the bits that leave room for the row index, so that the sorts
     # below are the fast ones.
     budget = _WORD - _bits(len(rows))
@@ -106,7 +107,7 @@ def unique_rows(rows: np.ndarray):
         # coordinates span 2^30 grid steps but take far fewer values): same order.
         for j, col in enumerate(cols):
             if _bits(spans[j]) > _bits(len(rows)):
-                cols[j], spans[j] = _distinct_rank(col)
+                cols[j], spans[j] = _compact(col, spans[j])
     key, span = cols[0], spans[0]
     for col, col_span in zip(cols[1:], spans[1:], strict=True):
         if _bits(span) + _bits(col_span) > budget:
@@ -130,16 +131,6 @@ def has_repeated_rows(rows: np.ndarray) -> bool:
         key += rows[:, j]
     key.sort()
     return bool(np.any(key[1:] == key[:-1]))
-
-
-def _distinct_rank(col: np.ndarray):
-    """Rank of each value among the column's distinct values, and their number."""
-    s = np.sort(col)  # no index packed in: a column with many repeats sorts fast
-    keep = np.empty(len(s), bool)
-    keep[0] = True
-    np.not_equal(s[1:], s[:-1], out=keep[1:])
-    values = s[keep]
-    return np.searchsorted(values, col), len(values)
 
 
 def _compact(key: np.ndarray, span: int):

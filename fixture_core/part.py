@@ -152,7 +152,10 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         raise InvalidMeshError("the mesh has no triangles", reason="empty")
     if not np.isfinite(triangles).all():
         raise InvalidMeshError("the mesh has non-finite coordinates", reason="non_finite")
-    lo, hi = triangles.reshape(-1, 3).min(0), triangles.reshape(-1, 3).max(0)
+    flat = triangles.reshape(-1, 3)
+    # Column by column: numpy reduces an (n, 3) array along axis 0 three values at a time.
+    lo = np.array([flat[:, j].min() for j in range(3)])
+    hi = np.array([flat[:, j].max() for j in range(3)])
     size = float(np.linalg.norm(hi - lo))
     if not size > 0:
         raise InvalidMeshError(
@@ -162,7 +165,6 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
 
     # Merge vertices on a grid scaled to the part, so that mm and m files behave alike.
     quantum = tolerances.merge(size)
-    flat = triangles.reshape(-1, 3)
     keys = np.round((flat - lo) / quantum).astype(np.int64)
     # Grouped as np.unique(keys, axis=0) would (lexicographic vertex order, the first
     # occurrence's coordinates), by sorting one packed int64 per row.
@@ -178,7 +180,11 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     zero_area = area <= tolerances.area(size)
     degenerate = repeated | zero_area
     keep = ~repeated
-    sorted_faces = np.sort(faces, axis=1)
+    # Each face's vertex indices in increasing order (np.sort(faces, axis=1), elementwise).
+    low = np.minimum(np.minimum(faces[:, 0], faces[:, 1]), faces[:, 2])
+    high = np.maximum(np.maximum(faces[:, 0], faces[:, 1]), faces[:, 2])
+    mid = faces[:, 0] + faces[:, 1] + faces[:, 2] - low - high
+    sorted_faces = np.stack([low, mid, high], axis=1)
     candidates = np.flatnonzero(keep)
     duplicate = np.ones(n_file, bool)
     if not has_repeated_rows(sorted_faces[candidates]):
@@ -254,7 +260,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         mesh.faces = faces_now  # the table does not depend on the winding
         six = _six_volumes(mesh)
     face_map = face_map_of(keep)
-    changed_rows = np.flatnonzero(np.any(before != mesh.faces, axis=1))
+    changed_rows = np.unique(np.flatnonzero(before != mesh.faces) // 3)
     flipped = np.any(np.sort(before[changed_rows], 1) != np.sort(mesh.faces[changed_rows], 1),
                      axis=1)
     assert not flipped.any(), "winding repair must not reorder faces"
@@ -318,10 +324,12 @@ class _Edges:
             self.watertight = self.consistent = False
             return
         directed = faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2)
-        lo, hi = directed.min(1), directed.max(1)
         nv = int(faces.max()) + 1
+        key = np.minimum(directed[:, 0], directed[:, 1])
+        key *= nv
+        key += np.maximum(directed[:, 0], directed[:, 1])
         self.directed = directed
-        self.group, first, self.counts = dense_rank(lo * np.int64(nv) + hi, nv * nv)
+        self.group, first, self.counts = dense_rank(key, nv * nv)
         # Every edge in exactly two faces (trimesh's is_watertight).
         self.watertight = bool(np.all(self.counts == 2))
         # Every edge of two faces runs opposite ways in them (trimesh's
