@@ -13,6 +13,10 @@ peak RSS (``ru_maxrss`` of that process, interpreter and libraries included):
             before the clock starts (they stand for a parsed file).
   load      ``load_part("../shared/meshes/nist_ctc05.stl")`` (66,896 triangles), the file
             read included: the first call and the best of --repeat. Target: <= 0.1 s.
+  inspect   ``load_part`` of the 1,000,000-triangle box written as a binary STL (what an
+            upload's inspection does): seconds, and the peak address space per triangle
+            (VmPeak less the interpreter's before the call), against the service's
+            ``INSPECT_BYTES_PER_TRIANGLE`` = 1000.
 
 Usage:
   .venv/bin/python bench/bench_size.py                 current figures
@@ -35,13 +39,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 NIST = ROOT.parent / "shared" / "meshes" / "nist_ctc05.stl"
-CASES = ("refined", "native", "load")
+CASES = ("refined", "native", "load", "inspect")
 SOLVE = dict(restarts=1, kicks=0, upper_bound=False)
-TARGETS = {"refined": (2.5, 1024), "native": (2.0, None), "load": (0.1, None)}
+TARGETS = {"refined": (2.5, 1024), "native": (2.0, None), "load": (0.1, None),
+           "inspect": (None, None)}
 
 
 def _child(case: str, repeat: int) -> dict:
-    import numpy as np  # noqa: F401  (imported before the clock, as in a worker)
+    import numpy as np  # imported before the clock, as in a worker
     import trimesh
 
     import fixture_core as fc
@@ -64,6 +69,21 @@ def _child(case: str, repeat: int) -> dict:
         r = fc.solve(part, **SOLVE)
         out.update(seconds=time.perf_counter() - t, load_part=loaded - t,
                    candidates=len(r.contact_set), phases=r.stats["seconds"], quality=r.quality)
+    elif case == "inspect":
+        from fixture_core.shapes import paper_box
+
+        tri = paper_box(1_000_000)
+        records = np.zeros(len(tri), [("n", "<f4", (3,)), ("v", "<f4", (3, 3)), ("a", "<u2")])
+        records["v"] = tri
+        path = Path(tempfile.mkdtemp(prefix="bench-size-")) / "box.stl"
+        path.write_bytes(b"\0" * 80 + np.uint32(len(tri)).tobytes() + records.tobytes())
+        del tri, records
+        base = _vm_peak()
+        t = time.perf_counter()
+        part = fc.load_part(path)
+        out.update(seconds=time.perf_counter() - t, triangles=part.file_triangles,
+                   bytes_per_triangle=(_vm_peak() - base) / part.file_triangles)
+        path.unlink()
     else:
         times = []
         for _ in range(repeat):
@@ -74,6 +94,14 @@ def _child(case: str, repeat: int) -> dict:
                    triangles=part.file_triangles)
     out["max_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return out
+
+
+def _vm_peak() -> int:
+    """Peak address space of this process, bytes (Linux)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmPeak:"):
+            return int(line.split()[1]) * 1024
+    return 0
 
 
 def _run(case: str, tree: Path, repeat: int) -> dict:
@@ -89,7 +117,9 @@ def _cell(d: dict) -> str:
     if "error" in d:
         return f"failed: {d['error']}"
     s = f"{d['seconds']:.3f} s, {d['max_rss_mib']:.0f} MiB"
-    if d["case"] == "load":
+    if d["case"] == "inspect":
+        s += f", {d['bytes_per_triangle']:.0f} B per triangle (VmPeak)"
+    elif d["case"] == "load":
         s += f" (first call {d['first']:.3f} s)"
     else:
         p = d["phases"]
@@ -137,7 +167,8 @@ def main() -> None:
     print("|---|---|" + "---|" * len(trees))
     for c in cases:
         sec, mib = TARGETS[c]
-        target = f"<= {sec} s" + (f", <= {mib} MiB" if mib else "")
+        target = (f"<= {sec} s" if sec else "(memory per triangle)") + (
+            f", <= {mib} MiB" if mib else "")
         print(f"| {c} | {target} | " + " | ".join(_cell(results[n][c]) for n, _ in trees) + " |")
 
 

@@ -27,7 +27,7 @@ def _bits(n: int) -> int:
     return max(int(n - 1).bit_length(), 1)
 
 
-def dense_rank(key: np.ndarray, span: int):
+def dense_rank(key: np.ndarray, span: int, return_order: bool = False):
     """Group equal integer keys, in key order.
 
     Parameters
@@ -44,6 +44,9 @@ def dense_rank(key: np.ndarray, span: int):
         The smallest input index in each group (its first occurrence).
     counts : (g,) int64
         Group sizes.
+    order : (n,) int64
+        Only with ``return_order``: the indices sorted by key, then index (each group's
+        members are consecutive, in input order).
     """
     key = np.asarray(key, np.int64)
     n = len(key)
@@ -75,6 +78,8 @@ def dense_rank(key: np.ndarray, span: int):
     del ids
     starts = np.flatnonzero(start)
     counts = np.diff(np.append(starts, n))
+    if return_order:
+        return rank, order[starts], counts, order
     return rank, order[starts], counts
 
 

@@ -323,28 +323,27 @@ class _Edges:
         if not len(faces):
             self.watertight = self.consistent = False
             return
-        directed = faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2)
+        faces = np.ascontiguousarray(faces)
+        # Edge 3 f + k runs from tail[3 f + k] to head[3 f + k].
+        tail, head = faces.ravel(), faces[:, [1, 2, 0]].ravel()
         nv = int(faces.max()) + 1
-        key = np.minimum(directed[:, 0], directed[:, 1])
+        key = np.minimum(tail, head)
         key *= nv
-        key += np.maximum(directed[:, 0], directed[:, 1])
-        self.directed = directed
-        self.group, first, self.counts = dense_rank(key, nv * nv)
+        key += np.maximum(tail, head)
+        self.tail, self.head = tail, head
+        self.group, first, self.counts, order = dense_rank(key, nv * nv, return_order=True)
+        del key
         # Every edge in exactly two faces (trimesh's is_watertight).
         self.watertight = bool(np.all(self.counts == 2))
         # Every edge of two faces runs opposite ways in them (trimesh's
-        # is_winding_consistent); the other member of a pair is the group's index sum less
-        # its first.
+        # is_winding_consistent); a pair's members are consecutive in the sorted order.
         pair = self.counts == 2
-        a = first[pair]
-        total = np.bincount(self.group, np.arange(len(directed), dtype=np.float64),
-                            len(self.counts))
-        b = total[pair].astype(np.int64) - a
-        self.consistent = bool(np.all(directed[a, 1] == directed[b, 0]))
+        at = (np.cumsum(self.counts) - self.counts)[pair]
+        a, b = order[at], order[at + 1]
+        self.consistent = bool(np.all(head[a] == tail[b]))
 
     def open_faces(self) -> np.ndarray:
         """(F,) float: 1 where a face has an edge not shared by exactly one opposite face."""
-        d = self.directed
-        forward = np.bincount(self.group, d[:, 0] < d[:, 1], len(self.counts))
+        forward = np.bincount(self.group, self.tail < self.head, len(self.counts))
         bad = (self.counts != 2) | (forward != 1)
         return bad[self.group].reshape(-1, 3).any(axis=1).astype(np.float64)

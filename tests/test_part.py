@@ -145,3 +145,18 @@ def test_packed_merge_on_real_meshes(monkeypatch, path):
         m.setattr(part_module, "unique_rows", _numpy_unique_rows)
         old = fc.load_part(data)
     _assert_same_part(new, old)
+
+
+def test_edge_groups_agree_with_trimesh(bracket_mesh):
+    from fixture_core.part import _Edges
+
+    box = trimesh.creation.box()
+    flipped = box.faces.copy()
+    flipped[[1, 4]] = flipped[[1, 4], ::-1]
+    cases = [box.faces, flipped, box.faces[:-1], np.asarray(bracket_mesh.faces),
+             np.concatenate([box.faces, box.faces[:2]])]  # an edge of three or four faces
+    for faces in cases:
+        mesh = trimesh.Trimesh(box.vertices if faces.max() < 8 else bracket_mesh.vertices,
+                               faces, process=False)
+        e = _Edges(np.asarray(faces, np.int64))
+        assert (e.watertight, e.consistent) == (mesh.is_watertight, mesh.is_winding_consistent)
