@@ -228,10 +228,10 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     if not winding_ok:
         trimesh.repair.fix_winding(mesh)
     watertight = edges.watertight
-    six = _six_volumes(mesh)
-    if watertight and six.sum() < 0:
+    mass = _mass(mesh) if watertight else None
+    if watertight and mass[0] < 0:
         mesh.invert()
-        six = -six
+        mass = None
     if not watertight:
         # An open surface has no inside: orient it so most of it faces away from its centroid.
         centroid = mesh.triangles_center.mean(0)
@@ -250,7 +250,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     inward = np.zeros(len(mesh.faces), bool)
     for b in body_table if len(body_table) > 1 else ():
         # (One body: the whole-mesh sign above already made it point outward.)
-        if b["watertight"] and six[body_of == b["index"]].sum() < 0:
+        if b["watertight"] and _signed_volume(mesh, body_of == b["index"]) < 0:
             # One closed body of several wound inward: flip it alone, so that every closed
             # body's normals point out of it (the whole-mesh volume cannot tell).
             inward |= body_of == b["index"]
@@ -258,7 +258,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         faces_now = mesh.faces.copy()
         faces_now[inward] = faces_now[inward][:, ::-1]
         mesh.faces = faces_now  # the table does not depend on the winding
-        six = _six_volumes(mesh)
+        mass = None
     face_map = face_map_of(keep)
     changed_rows = np.unique(np.flatnonzero(before != mesh.faces) // 3)
     flipped = np.any(np.sort(before[changed_rows], 1) != np.sort(mesh.faces[changed_rows], 1),
@@ -274,11 +274,8 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     if bodies > 1:
         warnings.append(warning("multiple_bodies", bodies_warning(bodies), bodies=bodies))
     if watertight:
-        # The solid's centre of mass: the volume-weighted centroids of the tetrahedra
-        # (origin, face), as trimesh's mass properties give it, at a fraction of the cost.
-        tri = np.asarray(mesh.vertices)[mesh.faces]
-        com = np.einsum("i,ij->j", six, tri.sum(1)) / (4.0 * six.sum())
-        volume = float(six.sum() / 6.0)
+        volume, com = mass if mass is not None else _mass(mesh)
+        volume = float(volume)
     else:
         com = (mesh.triangles_center * mesh.area_faces[:, None]).sum(0) / mesh.area
         volume = None
@@ -306,10 +303,32 @@ def face_map_of(keep: np.ndarray) -> np.ndarray:
     return np.flatnonzero(keep).astype(np.int64)
 
 
-def _six_volumes(mesh: trimesh.Trimesh) -> np.ndarray:
-    """(F,) six times the signed volume of each tetrahedron (origin, face)."""
-    tri = np.asarray(mesh.vertices)[mesh.faces]
-    return np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2]))
+def _mass(mesh: trimesh.Trimesh):
+    """Volume and centre of mass of a closed mesh, as ``mesh.mass_properties`` gives them.
+
+    The same operations on the same arrays as :func:`trimesh.triangles.mass_properties`
+    (so the same bits), without the six inertia integrals that cost most of its time.
+    """
+    triangles = mesh.triangles
+    crosses = mesh.triangles_cross
+    # trimesh's offset: the centre of the box of every tenth triangle, against cancellation.
+    sample = triangles[:: len(triangles) // 10 + 1].reshape((-1, 3))
+    offset = (sample.min(axis=0) + sample.max(axis=0)) / 2.0
+    triangles = triangles - offset
+    f1 = triangles[:, 0, :] + triangles[:, 1, :] + triangles[:, 2, :]
+    squares = triangles[:, 0, :] ** 2 + triangles[:, 1, :] ** 2
+    f2 = squares + triangles[:, 0, :] * triangles[:, 1, :] + triangles[:, 2, :] * f1
+    integral = np.zeros((4, len(f1)))
+    integral[0] = crosses[:, 0] * f1[:, 0]
+    integral[1:4] = (crosses * f2).T
+    integrated = integral.sum(axis=1) / np.array([6, 24, 24, 24], dtype=np.float64)
+    volume = integrated[0]
+    return volume, integrated[1:4] / volume + offset
+
+
+def _signed_volume(mesh: trimesh.Trimesh, sel: np.ndarray) -> float:
+    tri = np.asarray(mesh.vertices)[mesh.faces[sel]]
+    return float(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0)
 
 
 class _Edges:
