@@ -86,7 +86,7 @@ def _assert_same_part(a, b):
     assert (a.dropped_degenerate, a.dropped_duplicate, a.watertight, a.winding_repaired,
             a.bodies) == (b.dropped_degenerate, b.dropped_duplicate, b.watertight,
                           b.winding_repaired, b.bodies)
-    np.testing.assert_allclose(a.center_of_mass, b.center_of_mass, rtol=0, atol=1e-12 * a.size)
+    np.testing.assert_array_equal(a.center_of_mass, b.center_of_mass)
 
 
 def _jittered_soup(rng):
