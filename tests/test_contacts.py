@@ -187,3 +187,19 @@ def test_refine_skipping_finished_faces_changes_nothing(bracket_mesh):
     for h in (0.05, 0.3, 1.0):
         for got, want in zip(refine(V0, F0, h), _plain_refine(V0, F0, h), strict=True):
             np.testing.assert_array_equal(got, want)
+
+
+def test_split_numbers_new_vertices_as_numpy_unique_did(monkeypatch, bracket_mesh):
+    # _split numbers the split edges by one packed sort; np.unique's inverse is the reference.
+    def numpy_rank(key, span):
+        uniq, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+        return inverse, first, np.bincount(inverse)
+
+    V0, F0 = np.asarray(bracket_mesh.vertices), np.asarray(bracket_mesh.faces, np.int64)
+    for h in (0.1, 0.6):
+        new = refine(V0, F0, h)
+        with monkeypatch.context() as m:
+            m.setattr(C, "dense_rank", numpy_rank)
+            old = refine(V0, F0, h)
+        for got, want in zip(new, old, strict=True):
+            np.testing.assert_array_equal(got, want)
