@@ -57,24 +57,32 @@ class Optimized:
         return len(self.history) - 1
 
 
+def _kernels():
+    """The compiled swap kernels (:mod:`fixture_core.swapkernel`), imported on first use.
+
+    Lazily, so that importing :mod:`fixture_core` (as the service's API process does) loads
+    neither numba nor any compiled code; a search loads them from numba's cache.
+    """
+    from . import swapkernel
+
+    return swapkernel
+
+
 def _swap_scores(ZT, a, b, movable, eps, floor=-np.inf):
     """Exact quality of the simplex with vertex ``m`` replaced by each candidate, for all ``m``.
 
     Parameters
     ----------
     ZT : (7, P) float64
-        Barycentric coordinates of the candidates in the current simplex, one column each
-        (this layout makes the reductions over the 7 facets contiguous, several times faster
-        than reducing over a short last axis).
+        Barycentric coordinates of the candidates in the current simplex, one column each.
     a : (7, 6), b : (7,)
         Rows of the current ``A^-1``.
     movable : (7,) bool
         Vertices that may be replaced.
     floor : float
-        Swaps whose quality cannot exceed this are left at ``-inf`` without being scored.
-        Exact screening: a swap's quality is at most the new distance of any single facet,
-        and near an optimum the facets that are now closest to the origin rule out almost
-        every candidate at a seventh of the cost of the full score.
+        Swaps whose quality cannot exceed this are left at ``-inf``: a swap's quality is at
+        most the new distance of any single facet, so the facets now closest to the origin
+        rule out almost every candidate near an optimum, before the other facets are scored.
 
     Returns
     -------
@@ -82,60 +90,63 @@ def _swap_scores(ZT, a, b, movable, eps, floor=-np.inf):
         Quality after swapping vertex ``m`` (row) for the candidate (column); ``-inf`` where
         the swap loses form closure, ``m`` may not be replaced, or it cannot beat ``floor``.
     """
-    G = a @ a.T
-    diag = G.diagonal()[:, None]
-    out = np.full(ZT.shape, -np.inf)
-    closest_first = np.argsort(b / np.sqrt(G.diagonal()))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        for m in np.flatnonzero(movable):
-            cols = np.flatnonzero(ZT[m] > eps)  # z_m <= 0: the origin leaves the simplex
-            if floor > 0:
-                for i in [i for i in closest_first if i != m][:_SCREENS]:
-                    zr = ZT[m, cols]
-                    t = ZT[i, cols] / zr
-                    bi = b[i] - t * b[m]
-                    ni = G[i, i] - t * (2 * G[i, m] - t * G[m, m])
-                    cols = cols[bi > floor * np.sqrt(np.maximum(ni, 0.0))]
-            if not len(cols):
-                continue
-            z = ZT[:, cols]
-            zr = z[m]
-            t = z / zr
-            bp = b[:, None] - t * b[m]
-            n2 = diag - t * (2 * G[:, m][:, None] - t * G[m, m])
-            bp[m] = b[m] / zr
-            n2[m] = G[m, m] / (zr * zr)
-            dist = bp / np.sqrt(np.maximum(n2, 1e-300))
-            good = np.logical_and.reduce(bp > eps, axis=0)
-            out[m, cols] = np.where(good, np.minimum.reduce(dist, axis=0), -np.inf)
-    return out
-
-
-#: Facets used to screen candidates before the full score.
-_SCREENS = 3
+    a = np.asarray(a, np.float64)
+    return _kernels().swap_scores(np.ascontiguousarray(ZT, np.float64), np.asarray(b, np.float64),
+                                  a @ a.T, np.asarray(movable, bool), float(eps), float(floor))
 
 
 def _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps, floor=-np.inf):
-    """Best single swap among candidates ``pool[rows]`` beating ``floor``: (quality, row of W, vertex)."""
+    """Best single swap among candidates ``pool[rows]`` beating ``floor``: (quality, row of W, vertex).
+
+    Ties go to the first in the order of blocks of ``_BLOCK`` rows, then vertices, then
+    candidates (``np.argmax`` over each block's (7, block) scores).
+    """
+    kernel = _kernels().best_swap
+    b, G = np.ascontiguousarray(s.b), s.a @ s.a.T
+    mask = np.ascontiguousarray(mask, bool)
+    points = np.ascontiguousarray(points, np.float64)
+    cp = np.ascontiguousarray(points[contacts])
     best = (floor, -1, -1)
-    # Blocks of columns keep the (7, block) temporaries in cache: several times faster than
-    # one pass over a million candidates, and the memory stays bounded.
+    # Blocks keep the (7, block) coordinates in cache and the memory bounded.
     for start in range(0, len(rows), _BLOCK):
         block = rows[start:start + _BLOCK]
+        # numpy's product, not the kernel's own sums: the same roundings as before, so the
+        # same swap wins among those whose scores differ only by rounding.
         ZT = s.a @ Wp[block].T + s.b[:, None]  # (7, P)
-        score = _swap_scores(ZT, s.a, s.b, mask, eps, floor)
-        if min_distance > 0:
-            cand = pool[block]
-            d2 = ((points[None, contacts, :] - points[cand, None, :]) ** 2).sum(-1).T
-            close = (d2 < min_distance**2).astype(np.int64)  # (7, P)
-            # Swapping m is allowed only if no *other* contact is too close.
-            score[(close.sum(0, keepdims=True) - close) > 0] = -np.inf
-        m, k = np.unravel_index(int(np.argmax(score)), score.shape)
-        if score[m, k] > best[0]:
-            best = (float(score[m, k]), int(pool[block[k]]), int(m))
+        cand = np.ascontiguousarray(pool[block], np.int64)
+        q, k, m = kernel(ZT, b, G, mask, float(eps), float(best[0]), cand, points, cp,
+                         float(min_distance))
+        if k >= 0 and q > best[0]:
+            best = (float(q), int(cand[k]), int(m))
     return best
 
 
+def _candidates(Wp, e_q, floor, pool, contacts, taken):
+    """Rows of ``Wp`` beyond ``floor`` in direction ``e_q`` that are no contact.
+
+    Parameters
+    ----------
+    Wp : (P, 6) float64
+        ``W[pool]``.
+    e_q : (6,) float64
+    floor : float
+    pool : (P,) int64
+    contacts : (7,) int64
+    taken : (M,) bool
+        All False: scratch space over the rows of ``W`` (False again on return).
+
+    Returns
+    -------
+    (R,) int64, ascending
+    """
+    rows = np.flatnonzero(Wp @ e_q > floor)
+    taken[contacts] = True  # a look-up table: np.isin cost as much as the product
+    rows = rows[~taken[pool[rows]]]
+    taken[contacts] = False
+    return rows
+
+
+#: Candidates per block of the kernel's (7, block) barycentric coordinates (kept in cache).
 _BLOCK = 8192
 
 
@@ -173,8 +184,10 @@ def optimize_exact(
     history = [s.quality]
     evaluated = 0
     eps = tolerances.barycentric
-    pool = np.asarray(pool, np.int64)
-    Wp = np.ascontiguousarray(W[pool])
+    pool = np.ascontiguousarray(pool, np.int64)
+    Wp = np.ascontiguousarray(W[pool], np.float64)
+    points = np.ascontiguousarray(points, np.float64)
+    taken = np.zeros(len(W), bool)
     for it in range(1, max_iterations + 1):
         if progress is not None and progress("optimize", it, s.quality):
             raise SolveCancelled("stopped during the optimisation")
@@ -183,8 +196,7 @@ def optimize_exact(
         # Only a candidate beyond the closest facet can raise the quality (every other vertex
         # lies on or below it, and the new hull must reach past it in direction e_q).
         floor = s.quality * (1 + tolerances.improve)
-        rows = np.flatnonzero(Wp @ e_q > floor)
-        rows = rows[~np.isin(pool[rows], contacts)]
+        rows = _candidates(Wp, e_q, floor, pool, contacts, taken)
         if not len(rows):
             break
         mask = movable.copy()

@@ -1,0 +1,181 @@
+"""Compiled kernels of the exact swap scoring of :func:`fixture_core.optimize.optimize_exact`.
+
+The formulas are those of ``shared/notes/geometry.md`` ("Scoring every single swap at
+once"): with ``z`` the barycentric coordinates of a candidate in the current simplex and
+``t_i = z_i / z_m``, swapping vertex ``m`` for it gives ``b'_i = b_i - t_i b_m`` and
+``||a'_i||^2 = G_ii - 2 t_i G_im + t_i^2 G_mm`` (``b'_m = b_m / z_m``,
+``||a'_m||^2 = G_mm / z_m^2``), and the new quality is ``min_i b'_i / ||a'_i||`` when every
+``b'_i > eps``.
+
+Compiled with numba (``cache=True``, no fastmath, so every operation rounds as numpy's
+does) because the numpy form needs seven (7, P) temporaries per vertex and a Python loop
+over vertices and screening facets: a loop per candidate stops at the first facet that
+rules it out and allocates nothing (BENCHMARKS.md, "Swap scoring kernel"). Only
+:mod:`fixture_core.optimize` imports this module, lazily, inside the search; the service's
+API process never runs a search and so never imports numba or compiles anything. The
+compiled code is cached beside this file (numba's ``__pycache__``, or its per-user cache
+when that is read-only), so a process compiles at most once per installed version.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["best_swap", "swap_scores"]
+
+
+#: numba options: no fastmath (every operation rounds as numpy's does), numpy's error model
+#: (x / 0 gives inf, not an exception, so that the first pass vectorises).
+_JIT = dict(cache=True, nogil=True, error_model="numpy")
+
+
+@njit(inline="always", **_JIT)
+def _facet(Z, k, i, m, zm, b, G):  # pragma: no cover - compiled
+    """(b'_i, distance of facet i) after swapping vertex m for candidate column k."""
+    if i == m:
+        bp = b[m] / zm
+        n2 = G[m, m] / (zm * zm)
+    else:
+        t = Z[i, k] / zm
+        bp = b[i] - t * b[m]
+        n2 = G[i, i] - t * (2 * G[i, m] - t * G[m, m])
+    return bp, bp / np.sqrt(max(n2, 1e-300))
+
+
+@njit(**_JIT)
+def _first_facet(zi, zm, bi, bm, gii, gim, gmm, eps, out):  # pragma: no cover - compiled
+    """New distance of one facet ``i != m`` for every candidate, ``-inf`` where ``z_m <= eps``
+    or ``b'_i <= eps``: the same operations as :func:`_facet`, in a loop without branches
+    that the compiler vectorises."""
+    for k in range(zm.shape[0]):
+        z = zm[k]
+        t = zi[k] / z
+        bp = bi - t * bm
+        n2 = gii - t * (2 * gim - t * gmm)
+        d = bp / np.sqrt(max(n2, 1e-300))
+        out[k] = d if (z > eps) & (bp > eps) else -np.inf
+
+
+@njit(**_JIT)
+def best_swap(ZT, b, G, movable, eps, floor, cand, points, contact_points,
+              min_distance):  # pragma: no cover - compiled
+    """Best single swap among the candidates of one block whose quality beats ``floor``.
+
+    Taken vertex by vertex, then candidate by candidate, a swap replaces the best only when
+    strictly better, so the first maximum in that order wins (as ``np.argmax`` over the
+    (7, P) scores). The facet closest to the origin is scored for every candidate in one
+    pass; a swap that survives it is dropped at the first other facet whose new distance
+    cannot beat the best so far (the quality is the least facet distance). The order of the
+    facets changes only the work, not the result: a score is the minimum over all seven.
+
+    Parameters
+    ----------
+    ZT : (7, P) float64
+        Barycentric coordinates of the candidates in the current simplex.
+    b : (7,) float64
+    G : (7, 7) float64
+        ``a @ a.T`` of the current ``A^-1 = [a | b]``.
+    movable : (7,) bool
+    eps, floor : float
+    cand : (P,) int64
+        Row of ``points`` of each candidate.
+    points : (M, 3) float64
+    contact_points : (7, 3) float64
+    min_distance : float
+        Vertex ``m`` may be swapped for a candidate only if no *other* contact is closer
+        than this to it (0: no check).
+
+    Returns
+    -------
+    quality : float
+        ``floor`` if no swap beats it.
+    column : int
+        Candidate (``-1`` if none).
+    vertex : int
+        (``-1`` if none).
+    """
+    # Facets in order of distance, the closest last: a candidate beyond the closest facet
+    # H_Q (the only ones optimize_exact scores) moves the facet opposite q, which holds the
+    # new vertex, away from the origin in almost every case, while the next closest facets
+    # rule out about 70 % of the swaps each.
+    order = np.argsort(b / np.sqrt(np.diag(G)))
+    order = np.concatenate((order[1:], order[:1]))
+    n = ZT.shape[1]
+    allowed = np.full(n, -1)  # -1: every vertex, j: only j, -2: none
+    if min_distance > 0:
+        md2 = min_distance * min_distance
+        for k in range(n):
+            p = points[cand[k]]
+            close, last = 0, -1
+            for j in range(7):
+                d2 = (contact_points[j, 0] - p[0]) ** 2 + (contact_points[j, 1] - p[1]) ** 2
+                if d2 + (contact_points[j, 2] - p[2]) ** 2 < md2:
+                    close += 1
+                    last = j
+            allowed[k] = -1 if close == 0 else (last if close == 1 else -2)
+    first = np.empty(n)
+    best_q, best_k, best_m = floor, -1, -1
+    for m in range(7):
+        if not movable[m]:
+            continue
+        f = order[0] if order[0] != m else order[1]  # the first facet, for all candidates
+        _first_facet(ZT[f], ZT[m], b[f], b[m], G[f, f], G[f, m], G[m, m], eps, first)
+        for k in range(n):
+            if not first[k] > best_q:
+                continue  # also z_m <= 0 (the origin leaves the simplex) or b'_f <= eps
+            if allowed[k] != -1 and allowed[k] != m:
+                continue
+            zm = ZT[m, k]
+            q = first[k]
+            for o in range(7):
+                i = order[o]
+                if i == f:
+                    continue
+                bp, d = _facet(ZT, k, i, m, zm, b, G)
+                if not (bp > eps and d > best_q):
+                    q = -np.inf
+                    break
+                q = min(q, d)
+            if q > best_q:
+                best_q, best_k, best_m = q, k, m
+    return best_q, best_k, best_m
+
+
+@njit(**_JIT)
+def swap_scores(ZT, b, G, movable, eps, floor):  # pragma: no cover - compiled
+    """Quality of every single swap (see :func:`fixture_core.optimize._swap_scores`).
+
+    Parameters
+    ----------
+    ZT : (7, P) float64
+    b : (7,) float64
+    G : (7, 7) float64
+        ``a @ a.T`` of the current ``A^-1 = [a | b]``.
+    movable : (7,) bool
+    eps, floor : float
+
+    Returns
+    -------
+    (7, P) float64
+        ``-inf`` where the swap loses form closure, ``m`` is fixed, or it cannot beat
+        ``floor``.
+    """
+    order = np.argsort(b / np.sqrt(np.diag(G)))
+    out = np.full(ZT.shape, -np.inf)
+    for m in range(7):
+        if not movable[m]:
+            continue
+        for k in range(ZT.shape[1]):
+            zm = ZT[m, k]
+            if not zm > eps:
+                continue
+            q = np.inf
+            for o in range(7):
+                bp, d = _facet(ZT, k, order[o], m, zm, b, G)
+                if not (bp > eps and d > floor):
+                    q = -np.inf
+                    break
+                q = min(q, d)
+            out[m, k] = q
+    return out
