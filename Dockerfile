@@ -31,6 +31,10 @@ RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin fixture \
     && mkdir -p /data && chown fixture:fixture /data
 USER fixture
 WORKDIR /home/fixture
+# The swap kernels (numba) compiled once now, as this user: site-packages is read-only for
+# it, so numba keeps the compiled code in ~/.cache/numba, where every worker then loads it
+# (a container on another CPU model compiles once more, into the same writable cache).
+RUN python -c "import fixture_core.swapkernel"
 VOLUME ["/data"]
 EXPOSE 8000
 

@@ -10,11 +10,14 @@ once"): with ``z`` the barycentric coordinates of a candidate in the current sim
 Compiled with numba (``cache=True``, no fastmath, so every operation rounds as numpy's
 does) because the numpy form needs seven (7, P) temporaries per vertex and a Python loop
 over vertices and screening facets: a loop per candidate stops at the first facet that
-rules it out and allocates nothing (BENCHMARKS.md, "Swap scoring kernel"). Only
-:mod:`fixture_core.optimize` imports this module, lazily, inside the search; the service's
-API process never runs a search and so never imports numba or compiles anything. The
-compiled code is cached beside this file (numba's ``__pycache__``, or its per-user cache
-when that is read-only), so a process compiles at most once per installed version.
+rules it out and allocates nothing (BENCHMARKS.md, "Swap scoring kernel (issue 13)").
+
+Only :mod:`fixture_core.optimize` imports this module, inside the search, so importing
+:mod:`fixture_core` (the service's API process) loads neither numba nor compiled code. The
+service's forkserver imports it ahead of work, so each job's process starts with the kernel
+loaded. Numba caches the compiled code beside this file (``__pycache__``) or, where that is
+read-only (an installed package), in its per-user cache: a fresh install compiles once (a
+few seconds), every later process loads it (tenths of a second).
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["best_swap", "swap_scores"]
+__all__ = ["BEST_SWAP_SIGNATURE", "best_swap", "swap_scores"]
 
 
 #: numba options: no fastmath (every operation rounds as numpy's does), numpy's error model
@@ -57,7 +60,16 @@ def _first_facet(zi, zm, bi, bm, gii, gim, gmm, eps, out):  # pragma: no cover -
         out[k] = d if (z > eps) & (bp > eps) else -np.inf
 
 
-@njit(**_JIT)
+#: The one signature of :func:`best_swap`, compiled (or loaded from the cache) on import, so
+#: that a process that imports this module ahead of work (the service's forkserver) hands
+#: its workers a ready kernel. The callers pass exactly these types.
+BEST_SWAP_SIGNATURE = (
+    "Tuple((float64, int64, int64))(float64[:, ::1], float64[::1], float64[:, ::1], "
+    "boolean[::1], float64, float64, int64[::1], float64[:, ::1], float64[:, ::1], float64)"
+)
+
+
+@njit(BEST_SWAP_SIGNATURE, **_JIT)
 def best_swap(ZT, b, G, movable, eps, floor, cand, points, contact_points,
               min_distance):  # pragma: no cover - compiled
     """Best single swap among the candidates of one block whose quality beats ``floor``.

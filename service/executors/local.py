@@ -92,7 +92,9 @@ class LocalExecutor(Executor):
         self.capacity = settings.workers
         self._ctx = multiprocessing.get_context(settings.start_method)
         if settings.start_method == "forkserver":
-            self._ctx.set_forkserver_preload(["service.worker"])
+            # The swap kernels too: numba and the compiled code (from its cache) load once
+            # in the forkserver instead of in every job's process; never in this process.
+            self._ctx.set_forkserver_preload(["service.worker", "fixture_core.swapkernel"])
         self._running: dict[str, _Attempt] = {}
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_w, False)

@@ -1,0 +1,69 @@
+"""numba stays out of the API process, and its compiled kernels are cached once per install."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+API = r"""
+import sys, tempfile
+from service.core.config import Settings
+from service.main import create_app
+import service.executors.local, service.executors.inspect, service.worker  # the dispatcher's imports
+with tempfile.TemporaryDirectory() as tmp:
+    app = create_app(Settings(data_dir=tmp, _env_file=None))
+loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("numba", "llvmlite")
+                or m == "fixture_core.swapkernel")
+print(loaded)
+"""
+
+
+def test_the_api_process_never_imports_numba():
+    done = subprocess.run([sys.executable, "-c", API], cwd=REPO, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.strip().splitlines()[-1] == "[]", done.stdout
+
+
+def test_only_the_search_imports_the_kernel_module():
+    users = [p.name for p in (REPO / "fixture_core").glob("*.py")
+             if "swapkernel" in p.read_text(encoding="utf-8") and p.name != "swapkernel.py"]
+    assert users == ["optimize.py"]
+    src = (REPO / "fixture_core" / "optimize.py").read_text(encoding="utf-8")
+    # Imported inside a function only (no module-level import of it or of numba).
+    top = [line for line in src.splitlines() if line.startswith(("import ", "from "))]
+    assert not [line for line in top if "swapkernel" in line or "numba" in line], top
+
+
+STATS = r"""
+import numpy as np
+from fixture_core import optimize, swapkernel
+rng = np.random.default_rng(0)
+W = rng.normal(size=(300, 6))
+optimize.optimize_exact(W, np.arange(7), np.ones(7, bool), np.arange(300), rng.normal(size=(300, 3)), 0.1)
+hits = sum(swapkernel.best_swap.stats.cache_hits.values())
+misses = sum(swapkernel.best_swap.stats.cache_misses.values())
+print(hits, misses)
+"""
+
+
+@pytest.mark.slow
+def test_a_fresh_copy_compiles_once_and_later_processes_load_the_cache(tmp_path):
+    """As in a fresh clone: no __pycache__, so the first process compiles (into the
+    package's own __pycache__) and the next one loads the compiled code."""
+    shutil.copytree(REPO / "fixture_core", tmp_path / "fixture_core",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    env = {"PATH": "/usr/bin:/bin", "PYTHONPATH": str(tmp_path), "OPENBLAS_NUM_THREADS": "1"}
+    runs = []
+    for _ in range(2):
+        done = subprocess.run([sys.executable, "-c", STATS], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, done.stderr[-3000:]
+        runs.append(tuple(int(x) for x in done.stdout.split()[-2:]))
+    assert runs[0] == (0, 1), runs  # compiled
+    assert runs[1] == (1, 0), runs  # loaded from the cache
+    assert list((tmp_path / "fixture_core" / "__pycache__").glob("swapkernel.best_swap*.nbi"))
