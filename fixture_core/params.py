@@ -83,7 +83,7 @@ CANDIDATES_PER_EDGE_SQ = 0.453
 #: half the candidates were members of every region). Measured with ``bench/
 #: bench_job_size.py`` on 18k-164k candidates and 7-64 contacts: the prediction is
 #: 1.2-2.4x the measured peak (it assumes every region holds every candidate).
-MEMORY_BASE_BYTES = 300 * 2**20
+MEMORY_BASE_BYTES = 500 * 2**20  # 300 MiB + numba's LLVM library (190 MB mapped, issue 13)
 MEMORY_PER_TRIANGLE = 1000
 MEMORY_PER_CANDIDATE = 1024
 MEMORY_PER_MEMBER = 350

@@ -54,9 +54,10 @@ def blobs(data_dir: Path) -> list[str]:
 # -- memory ----------------------------------------------------------------------------------
 
 def test_worker_over_its_memory_limit_fails_cleanly_and_is_freed(server):
-    # A worker (numpy, scipy, trimesh loaded) peaks near 390 MB of address space on a small
-    # job here and near 480 MB at 200,000 candidates; 1,000,000 candidates need far more.
-    limit = 512 * 1024 * 1024
+    # A worker (numpy, scipy, trimesh loaded) peaked near 390 MB of address space on a small
+    # job here and near 480 MB at 200,000 candidates; numba's LLVM library (the swap kernel,
+    # issue 13) maps 190 MB more. 1,000,000 candidates need far more than 768 MiB.
+    limit = 768 * 1024 * 1024
     # By default such a job is refused before it is accepted (its predicted memory is over
     # the worker's limit; tests/test_service_limits.py); with that check off it reaches the
     # worker, whose address-space limit must still stop it.
