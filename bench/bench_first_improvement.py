@@ -6,9 +6,9 @@ fixture, until the CPU budget is spent. The only difference is the step:
 
   best   ``optimize_exact``: every candidate beyond the closest facet scored, the best
          swap taken (the numba kernel of fixture_core.swapkernel)
-  first  the same candidates in a random order (a new permutation per step), vertices in
-         random order for each, the first swap that raises the quality taken (its own
-         numba kernel below, same formulas, stopping at the first hit)
+  first  ``optimize_exact(..., rng=rng)``: the same candidates in a random order (a new
+         permutation per step), vertices in random order for each, the first swap that
+         raises the quality taken (fixture_core.swapkernel.first_swap)
 
 Each start is Algorithm 1's initial fixture of that seed; the quality reached by a CPU time
 is that of the best fixture completed by then (a climb cut off by the budget does not
@@ -30,13 +30,12 @@ from pathlib import Path
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from numba import njit  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fixture_core import stages  # noqa: E402
-from fixture_core.optimize import Optimized, optimize_exact  # noqa: E402
+from fixture_core.optimize import optimize_exact  # noqa: E402
 from fixture_core.problem import Settings  # noqa: E402
 from fixture_core.quality import simplex  # noqa: E402
 from fixture_core.search import initial_fixture, pairwise_ok  # noqa: E402
@@ -45,74 +44,6 @@ from fixture_core.tolerances import DEFAULT_TOLERANCES  # noqa: E402
 SHARED = ROOT.parent / "shared" / "meshes"
 PARTS = "cube_7_8,fanuc_link3,featuretype,nist_ctc05"
 CHECKPOINTS = (0.1, 0.25, 0.5, 1.0, 2.0)
-
-
-@njit(cache=False, error_model="numpy")
-def first_swap(Wp, rows, a, b, G, vertices, eps, floor):
-    """First swap in the order of ``rows`` (then ``vertices``) whose quality beats ``floor``.
-
-    Returns (quality, row of Wp or -1, vertex or -1, candidates scanned)."""
-    z = np.empty(7)
-    for idx in range(rows.shape[0]):
-        j = rows[idx]
-        for i in range(7):
-            s = 0.0
-            for c in range(6):
-                s += a[i, c] * Wp[j, c]
-            z[i] = s + b[i]
-        for m in vertices:
-            zm = z[m]
-            if not zm > eps:
-                continue
-            q = np.inf
-            for i in range(7):
-                if i == m:
-                    bp = b[m] / zm
-                    n2 = G[m, m] / (zm * zm)
-                else:
-                    t = z[i] / zm
-                    bp = b[i] - t * b[m]
-                    n2 = G[i, i] - t * (2 * G[i, m] - t * G[m, m])
-                d = bp / np.sqrt(max(n2, 1e-300))
-                if not (bp > eps and d > floor):
-                    q = -np.inf
-                    break
-                q = min(q, d)
-            if q > floor:
-                return q, j, m, idx + 1
-    return floor, -1, -1, rows.shape[0]
-
-
-def optimize_first(W, contacts, movable, pool, points, rng, tolerances=DEFAULT_TOLERANCES):
-    """First-improvement ascent over single swaps, candidates in random order each step."""
-    contacts = np.array(contacts, np.int64)
-    s = simplex(W[contacts], tolerances)
-    history = [s.quality]
-    pool = np.asarray(pool, np.int64)
-    Wp = np.ascontiguousarray(W[pool])
-    eps = tolerances.barycentric
-    while True:
-        q_idx = s.closest
-        e_q = -s.a[q_idx] / np.linalg.norm(s.a[q_idx])
-        floor = s.quality * (1 + tolerances.improve)
-        rows = np.flatnonzero(Wp @ e_q > floor)
-        rows = rows[~np.isin(pool[rows], contacts)]
-        if not len(rows):
-            break
-        vertices = np.flatnonzero(movable & (np.arange(7) != q_idx))
-        a, b = np.ascontiguousarray(s.a), np.ascontiguousarray(s.b)
-        q, j, m, _ = first_swap(Wp, rng.permutation(rows), a, b, a @ a.T,
-                                rng.permutation(vertices), eps, floor)
-        if j < 0:
-            break
-        trial = contacts.copy()
-        trial[m] = pool[j]
-        t = simplex(W[trial], tolerances)
-        if not (t.form_closure and t.quality > s.quality * (1 + tolerances.improve)):
-            break
-        contacts, s = trial, t
-        history.append(s.quality)
-    return Optimized(contacts, s.quality, tuple(history), 0)
 
 
 def anytime(problem, strategy, seed, budget):
@@ -126,7 +57,7 @@ def anytime(problem, strategy, seed, budget):
     def climb(contacts):
         if strategy == "best":
             return optimize_exact(W, contacts, movable, pool, P)
-        return optimize_first(W, contacts, movable, pool, P, rng)
+        return optimize_exact(W, contacts, movable, pool, P, rng=rng)
 
     best = climb(init.contacts)
     curve = [(time.process_time() - t0, best.quality)]
@@ -161,10 +92,9 @@ def main():
     if not SHARED.is_dir():
         sys.exit(f"shared meshes not found at {SHARED}")
     rng = np.random.default_rng(0)
-    first_swap(np.zeros((1, 6)), np.zeros(1, np.int64), np.eye(7)[:, :6].copy(), np.ones(7),
-               np.eye(7), np.arange(7), 1e-12, 0.0)  # compile before timing
-    optimize_exact(rng.normal(size=(50, 6)), np.arange(7), np.ones(7, bool), np.arange(50),
-                   rng.normal(size=(50, 3)))
+    for r in (None, rng):  # load the kernels before timing
+        optimize_exact(rng.normal(size=(50, 6)), np.arange(7), np.ones(7, bool), np.arange(50),
+                       rng.normal(size=(50, 3)), rng=r)
     checkpoints = [t for t in CHECKPOINTS if t <= args.budget]
     print(f"\n## First vs best improvement: best quality by CPU time (seeds 0..{args.seeds - 1}, "
           f"median / worst seed; climb + kicks, OPENBLAS_NUM_THREADS=1)\n")

@@ -121,6 +121,18 @@ def _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps, 
     return best
 
 
+def _first_swap(Wp, pool, rows, s, mask, contacts, points, min_distance, eps, floor, rng):
+    """First swap beating ``floor`` in a random order of the candidates ``rows`` (then of the
+    vertices): ((quality, row of W, vertex), candidates scanned)."""
+    c = np.ascontiguousarray
+    a = c(s.a, np.float64)
+    q, j, m, scanned = _kernels().first_swap(
+        Wp, c(rng.permutation(rows), np.int64), a, c(s.b, np.float64), a @ a.T,
+        c(rng.permutation(np.flatnonzero(mask)), np.int64), float(eps), float(floor), pool,
+        points, c(points[contacts]), float(min_distance))
+    return (float(q), int(pool[j]) if j >= 0 else -1, int(m)), int(scanned)
+
+
 def _candidates(Wp, e_q, floor, pool, contacts, taken):
     """Rows of ``Wp`` beyond ``floor`` in direction ``e_q`` that are no contact.
 
@@ -160,8 +172,9 @@ def optimize_exact(
     max_iterations: int = 10_000,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     progress=None,
+    rng: np.random.Generator | None = None,
 ) -> Optimized:
-    """Steepest ascent over single-contact swaps, scored exactly.
+    """Steepest ascent (or first improvement) over single-contact swaps, scored exactly.
 
     Parameters
     ----------
@@ -173,6 +186,12 @@ def optimize_exact(
     pool : (P,) int64
         Rows of ``W`` allowed as contacts.
     points : (M, 3) float64
+    rng : numpy.random.Generator, optional
+        First improvement instead of the best swap: each step takes the first swap that
+        raises the quality, trying the candidates (and the vertices) in a new random order.
+        It ends at a local optimum just the same (a step that finds nothing has tried every
+        swap), and reached more quality per second of climbs and kicks on the shared meshes
+        (BENCHMARKS.md, "First vs best improvement").
 
     Returns
     -------
@@ -201,8 +220,14 @@ def optimize_exact(
             break
         mask = movable.copy()
         mask[q_idx] = False  # the facet opposite q survives a swap of q: no gain possible
-        best = _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps, floor)
-        evaluated += len(rows) * int(mask.sum())
+        if rng is None:
+            best = _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps,
+                              floor)
+            evaluated += len(rows) * int(mask.sum())
+        else:
+            best, scanned = _first_swap(Wp, pool, rows, s, mask, contacts, points, min_distance,
+                                        eps, floor, rng)
+            evaluated += scanned * int(mask.sum())
         q_new, k, m = best
         if not q_new > floor:
             break

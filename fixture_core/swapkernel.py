@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["BEST_SWAP_SIGNATURE", "best_swap", "swap_scores"]
+__all__ = ["BEST_SWAP_SIGNATURE", "FIRST_SWAP_SIGNATURE", "best_swap", "first_swap", "swap_scores"]
 
 
 #: numba options: no fastmath (every operation rounds as numpy's does), numpy's error model
@@ -152,6 +152,90 @@ def best_swap(ZT, b, G, movable, eps, floor, cand, points, contact_points,
             if q > best_q:
                 best_q, best_k, best_m = q, k, m
     return best_q, best_k, best_m
+
+
+#: The one signature of :func:`first_swap` (see :data:`BEST_SWAP_SIGNATURE`).
+FIRST_SWAP_SIGNATURE = (
+    "Tuple((float64, int64, int64, int64))(float64[:, ::1], int64[::1], float64[:, ::1], "
+    "float64[::1], float64[:, ::1], int64[::1], float64, float64, int64[::1], "
+    "float64[:, ::1], float64[:, ::1], float64)"
+)
+
+
+@njit(FIRST_SWAP_SIGNATURE, **_JIT)
+def first_swap(Wp, rows, a, b, G, vertices, eps, floor, pool, points, contact_points,
+               min_distance):  # pragma: no cover - compiled
+    """First swap, in the order of ``rows`` and then of ``vertices``, that beats ``floor``.
+
+    Parameters
+    ----------
+    Wp : (P, 6) float64
+    rows : (R,) int64
+        Rows of ``Wp`` in the order to try them.
+    a : (7, 6), b : (7,), G : (7, 7) float64
+        Current ``A^-1 = [a | b]`` and ``a @ a.T``.
+    vertices : (V,) int64
+        Vertices that may be replaced, in the order to try them.
+    eps, floor : float
+    pool : (P,) int64
+        Row of ``points`` of each row of ``Wp``.
+    points : (M, 3) float64
+    contact_points : (7, 3) float64
+    min_distance : float
+        As in :func:`best_swap`.
+
+    Returns
+    -------
+    quality : float
+        ``floor`` if no swap beats it.
+    row : int
+        Row of ``Wp`` (``-1`` if none).
+    vertex : int
+        (``-1`` if none).
+    scanned : int
+        Candidates looked at.
+    """
+    z = np.empty(7)
+    md2 = min_distance * min_distance
+    for idx in range(rows.shape[0]):
+        j = rows[idx]
+        for i in range(7):
+            s = 0.0
+            for c in range(6):
+                s += a[i, c] * Wp[j, c]
+            z[i] = s + b[i]
+        allowed = -1
+        if min_distance > 0:
+            p = points[pool[j]]
+            close = 0
+            for c in range(7):
+                d2 = (contact_points[c, 0] - p[0]) ** 2 + (contact_points[c, 1] - p[1]) ** 2
+                if d2 + (contact_points[c, 2] - p[2]) ** 2 < md2:
+                    close += 1
+                    allowed = c
+            if close > 1:
+                continue
+        for m in vertices:
+            zm = z[m]
+            if not zm > eps or (allowed != -1 and allowed != m):
+                continue
+            q = np.inf
+            for i in range(7):
+                if i == m:
+                    bp = b[m] / zm
+                    n2 = G[m, m] / (zm * zm)
+                else:
+                    t = z[i] / zm
+                    bp = b[i] - t * b[m]
+                    n2 = G[i, i] - t * (2 * G[i, m] - t * G[m, m])
+                d = bp / np.sqrt(max(n2, 1e-300))
+                if not (bp > eps and d > floor):
+                    q = -np.inf
+                    break
+                q = min(q, d)
+            if q > floor:
+                return q, j, m, idx + 1
+    return floor, -1, -1, rows.shape[0]
 
 
 @njit(**_JIT)

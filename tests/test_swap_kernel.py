@@ -149,14 +149,16 @@ def test_ties_go_to_the_first_in_block_vertex_candidate_order(block, monkeypatch
 
 @pytest.mark.parametrize("seed", range(6))
 @pytest.mark.parametrize("spacing", [0.0, 0.2])
-def test_optimize_exact_ends_where_no_single_swap_helps(seed, spacing):
+@pytest.mark.parametrize("first", [False, True], ids=["best", "first"])
+def test_optimize_exact_ends_where_no_single_swap_helps(seed, spacing, first):
     W, contacts, points, rng = random_case(100 + seed, n=80)
     movable = np.ones(7, bool)
     movable[rng.integers(7)] = False
     pool = np.arange(len(W))
     if spacing:  # a start that respects the spacing: the first 7 rows moved apart
         points[:7] = np.array([[i, 0, 0] for i in range(7)], float)
-    opt = optimize_exact(W, contacts, movable, pool, points, spacing)
+    opt = optimize_exact(W, contacts, movable, pool, points, spacing,
+                         rng=np.random.default_rng(seed) if first else None)
     assert opt.quality == pytest.approx(ind.hull_quality(W[opt.contacts]), rel=1e-9)
     assert np.all(np.diff(opt.history) > 0)
     assert opt.iterations >= 1
@@ -165,3 +167,29 @@ def test_optimize_exact_ends_where_no_single_swap_helps(seed, spacing):
     ok = admissible(points, opt.contacts, rest, movable, spacing)
     assert np.where(ok, truth, 0).max() <= opt.quality * (1 + 1e-9) + 1e-12
     assert np.all(opt.contacts[~movable] == contacts[~movable])
+
+
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("spacing", [0.0, 0.25])
+def test_first_swap_raises_the_quality_and_keeps_the_rules(seed, spacing):
+    """First improvement: the swap it takes is admissible and raises the true quality past
+    the floor, and it finds none only when brute force finds none."""
+    W, contacts, points, rng = random_case(seed)
+    s = inverse_rows(W[contacts])
+    pool = np.arange(len(W))
+    rows = np.arange(7, len(W))
+    movable = rng.random(7) < 0.8
+    truth = truth_of_swaps(W, contacts, pool[rows])
+    ok = admissible(points, contacts, pool[rows], movable, spacing) & (truth > TOL)
+    for floor in (0.0, float(np.quantile(truth[ok], 0.9)) if ok.sum() > 10 else 0.0, 10.0):
+        (q, row, m), scanned = optimize._first_swap(
+            np.ascontiguousarray(W[pool]), pool, rows, s, movable, contacts, points, spacing,
+            EPS, floor, np.random.default_rng(seed))
+        best = np.where(ok, truth, -np.inf).max()
+        if row < 0:
+            assert best <= floor * (1 + 1e-9) and scanned == len(rows)
+            continue
+        k = int(np.flatnonzero(pool[rows] == row)[0])
+        assert ok[m, k], "the chosen swap breaks a rule (fixed contact or min_distance)"
+        assert q == pytest.approx(truth[m, k], rel=1e-9) and q > floor
+        assert 1 <= scanned <= len(rows)
