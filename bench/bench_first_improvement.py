@@ -9,13 +9,15 @@ fixture, until the CPU budget is spent. The only difference is the step:
   first  ``optimize_exact(..., rng=rng)``: the same candidates in a random order (a new
          permutation per step), vertices in random order for each, the first swap that
          raises the quality taken (fixture_core.swapkernel.first_swap)
+  hybrid best for the climb from Algorithm 1's start (far from an optimum, where the best
+         swap makes long steps), first for the climbs after kicks (iterated_local_search)
 
 Each start is Algorithm 1's initial fixture of that seed; the quality reached by a CPU time
 is that of the best fixture completed by then (a climb cut off by the budget does not
 count). Same contact set per part (the default 20,000 target), same seeds for both.
 
 Usage: .venv/bin/python bench/bench_first_improvement.py [--parts a,b] [--seeds 4]
-       [--budget 2.0]
+       [--budget 2.0] [--strategies best,first,hybrid]
 """
 
 from __future__ import annotations
@@ -54,12 +56,12 @@ def anytime(problem, strategy, seed, budget):
     init = initial_fixture(W, pool, problem.fixed_rows, rng, P, 0.0)
     movable = init.contacts < problem.N
 
-    def climb(contacts):
-        if strategy == "best":
+    def climb(contacts, first_climb=False):
+        if strategy == "best" or (strategy == "hybrid" and first_climb):
             return optimize_exact(W, contacts, movable, pool, P)
         return optimize_exact(W, contacts, movable, pool, P, rng=rng)
 
-    best = climb(init.contacts)
+    best = climb(init.contacts, first_climb=True)
     curve = [(time.process_time() - t0, best.quality)]
     free = np.flatnonzero(movable)
     while time.process_time() - t0 < budget:
@@ -88,6 +90,7 @@ def main():
     ap.add_argument("--parts", default=PARTS)
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--budget", type=float, default=2.0)
+    ap.add_argument("--strategies", default="best,first,hybrid")
     args = ap.parse_args()
     if not SHARED.is_dir():
         sys.exit(f"shared meshes not found at {SHARED}")
@@ -103,7 +106,7 @@ def main():
     print("|" + "---|" * len(head))
     for name in args.parts.split(","):
         problem = stages.prepare(SHARED / f"{name}.stl", Settings())
-        for strategy in ("best", "first"):
+        for strategy in args.strategies.split(","):
             curves = [anytime(problem, strategy, seed, args.budget) for seed in range(args.seeds)]
             cells = []
             for t in checkpoints:

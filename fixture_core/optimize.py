@@ -425,6 +425,7 @@ def iterated_local_search(
     kick: int = 2,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     progress=None,
+    first_improvement: bool = True,
 ) -> tuple[Optimized, int]:
     """Kicks from a local optimum: replace ``kick`` random movable contacts, optimise again.
 
@@ -432,6 +433,12 @@ def iterated_local_search(
     can), then Algorithm 2 climbs again; the result is kept only if it is better, so quality
     still never decreases. On the shared meshes this finds better fixtures per second than
     independent starts (BENCHMARKS.md), because it restarts from a good fixture.
+
+    With :func:`optimize_exact` and ``first_improvement``, the climbs after a kick take the
+    first swap that raises the quality, in a random order (``rng``), instead of the best:
+    from a kicked optimum that reached as much quality or more in the same CPU time on four
+    shared meshes (after 2 s, +0 to +7 % in the median of 8 seeds; BENCHMARKS.md, "First vs
+    best improvement"). Every climb still ends at a local optimum of all single swaps.
 
     Parameters
     ----------
@@ -443,6 +450,8 @@ def iterated_local_search(
     pool : (P,) int64
     rng : numpy.random.Generator
     rounds : int
+    first_improvement : bool
+        First improvement in random order for the climbs (``optimize_exact`` only).
 
     Returns
     -------
@@ -456,6 +465,7 @@ def iterated_local_search(
     if not len(free):
         return best, 0
     k = min(kick, len(free))
+    first = {"rng": rng} if first_improvement and optimizer is optimize_exact else {}
     for _ in range(rounds):
         for _attempt in range(50):
             trial = best.contacts.copy()
@@ -466,7 +476,7 @@ def iterated_local_search(
         else:
             continue
         o = optimizer(W, trial, movable, pool, points, min_distance, tolerances=tolerances,
-                      progress=progress)
+                      progress=progress, **first)
         if o.quality > best.quality * (1 + tolerances.improve):
             best = Optimized(o.contacts, o.quality, best.history + (o.quality,),
                              best.evaluated + o.evaluated)
