@@ -1,7 +1,9 @@
 """Exact swap scoring (issue 13): the numpy kernel before, a fused numpy one, and numba's.
 
 Realistic inputs: every call of ``optimize_exact`` that a default solve makes (restarts=5,
-kicks=20, target_candidates=20000, no upper limit) on each part, recorded, then replayed:
+kicks=20, target_candidates=20000, no upper limit) on each part, recorded, then replayed
+(the recorder stands in for optimize_exact, so the kicks climb by steepest ascent here too,
+as before issue 13: the old kernel has no first-improvement to compare with):
 
   solve     each recorded ``optimize_exact`` call with the old kernel and the new one:
             seconds per call and per step (steps = candidate scans), and whether both
