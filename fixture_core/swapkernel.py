@@ -23,17 +23,29 @@ few seconds), every later process loads it (tenths of a second).
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit as _njit
 
 __all__ = ["BEST_SWAP_SIGNATURE", "FIRST_SWAP_SIGNATURE", "best_swap", "first_swap", "swap_scores"]
 
 
 #: numba options: no fastmath (every operation rounds as numpy's does), numpy's error model
 #: (x / 0 gives inf, not an exception, so that the first pass vectorises).
-_JIT = dict(cache=True, nogil=True, error_model="numpy")
+_JIT = dict(nogil=True, error_model="numpy")
 
 
-@njit(inline="always", **_JIT)
+def _cached_njit(*args, **options):
+    """numba's ``njit`` with ``cache=True``, or without a cache where numba finds no
+    writable place for one (it refuses ``cache=True`` then): compiled in each process."""
+    def wrap(fn):
+        try:
+            return _njit(*args, cache=True, **options)(fn)
+        except RuntimeError:  # "cannot cache function ...: no locator available"
+            return _njit(*args, cache=False, **options)(fn)
+
+    return wrap
+
+
+@_cached_njit(inline="always", **_JIT)
 def _facet(Z, k, i, m, zm, b, G):  # pragma: no cover - compiled
     """(b'_i, distance of facet i) after swapping vertex m for candidate column k."""
     if i == m:
@@ -46,7 +58,7 @@ def _facet(Z, k, i, m, zm, b, G):  # pragma: no cover - compiled
     return bp, bp / np.sqrt(max(n2, 1e-300))
 
 
-@njit(**_JIT)
+@_cached_njit(**_JIT)
 def _first_facet(zi, zm, bi, bm, gii, gim, gmm, eps, out):  # pragma: no cover - compiled
     """New distance of one facet ``i != m`` for every candidate, ``-inf`` where ``z_m <= eps``
     or ``b'_i <= eps``: the same operations as :func:`_facet`, in a loop without branches
@@ -69,7 +81,7 @@ BEST_SWAP_SIGNATURE = (
 )
 
 
-@njit(BEST_SWAP_SIGNATURE, **_JIT)
+@_cached_njit(BEST_SWAP_SIGNATURE, **_JIT)
 def best_swap(ZT, b, G, movable, eps, floor, cand, points, contact_points,
               min_distance):  # pragma: no cover - compiled
     """Best single swap among the candidates of one block whose quality beats ``floor``.
@@ -162,7 +174,7 @@ FIRST_SWAP_SIGNATURE = (
 )
 
 
-@njit(FIRST_SWAP_SIGNATURE, **_JIT)
+@_cached_njit(FIRST_SWAP_SIGNATURE, **_JIT)
 def first_swap(Wp, rows, a, b, G, vertices, eps, floor, pool, points, contact_points,
                min_distance):  # pragma: no cover - compiled
     """First swap, in the order of ``rows`` and then of ``vertices``, that beats ``floor``.
@@ -238,7 +250,7 @@ def first_swap(Wp, rows, a, b, G, vertices, eps, floor, pool, points, contact_po
     return floor, -1, -1, rows.shape[0]
 
 
-@njit(**_JIT)
+@_cached_njit(**_JIT)
 def swap_scores(ZT, b, G, movable, eps, floor):  # pragma: no cover - compiled
     """Quality of every single swap (see :func:`fixture_core.optimize._swap_scores`).
 

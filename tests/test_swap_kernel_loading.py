@@ -67,3 +67,24 @@ def test_a_fresh_copy_compiles_once_and_later_processes_load_the_cache(tmp_path)
     assert runs[0] == (0, 1), runs  # compiled
     assert runs[1] == (1, 0), runs  # loaded from the cache
     assert list((tmp_path / "fixture_core" / "__pycache__").glob("swapkernel.best_swap*.nbi"))
+
+
+NO_CACHE = r"""
+import numpy as np
+import numba.core.caching as caching
+caching.CacheImpl._locator_classes = []  # as where no folder for a cache is writable
+from fixture_core import optimize
+rng = np.random.default_rng(0)
+W = rng.normal(size=(300, 6))
+o = optimize.optimize_exact(W, np.arange(7), np.ones(7, bool), np.arange(300), rng.normal(size=(300, 3)))
+print(o.iterations >= 1, optimize._kernels().best_swap._cache.__class__.__name__)
+"""
+
+
+@pytest.mark.slow
+def test_without_a_writable_cache_the_kernels_still_compile(tmp_path):
+    done = subprocess.run([sys.executable, "-c", NO_CACHE], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=600,
+                          env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(REPO)})
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.split() == ["True", "NullCache"], done.stdout
