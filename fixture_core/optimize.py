@@ -11,7 +11,10 @@ so both terminate):
 * ``exact``: the true quality of every single-contact swap at once, from the barycentric
   coordinates ``Z`` of the candidates in the current simplex (Sherman-Morrison, see
   ``shared/notes/geometry.md``). Only candidates beyond the closest facet can improve it, so
-  the per-step cost is O(candidates beyond ``H_Q``).
+  the per-step cost is O(candidates beyond ``H_Q``). The scoring is the compiled kernel of
+  :mod:`fixture_core.swapkernel`, imported on first use. Each step takes the best swap
+  (steepest ascent) or, given an ``rng``, the first improving one in a random order, which
+  :func:`iterated_local_search` uses for its climbs after a kick.
 
 ``optimize_hull`` extends the fixture to ``n > 7`` contacts with Qhull scoring.
 """
