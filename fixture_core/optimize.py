@@ -127,10 +127,10 @@ def _best_swap(W, Wp, pool, rows, s, mask, contacts, points, min_distance, eps, 
 def _first_swap(Wp, pool, rows, s, mask, contacts, points, min_distance, eps, floor, rng):
     """First swap beating ``floor`` in a random order of the candidates ``rows`` (then of the
     vertices): ((quality, row of W, vertex), candidates scanned)."""
-    c = np.ascontiguousarray
-    a = c(s.a, np.float64)
+    c = np.ascontiguousarray  # the kernel's one signature: C-ordered float64 and int64
+    a, pool, points = c(s.a, np.float64), c(pool, np.int64), c(points, np.float64)
     q, j, m, scanned = _kernels().first_swap(
-        Wp, c(rng.permutation(rows), np.int64), a, c(s.b, np.float64), a @ a.T,
+        c(Wp, np.float64), c(rng.permutation(rows), np.int64), a, c(s.b, np.float64), a @ a.T,
         c(rng.permutation(np.flatnonzero(mask)), np.int64), float(eps), float(floor), pool,
         points, c(points[contacts]), float(min_distance))
     return (float(q), int(pool[j]) if j >= 0 else -1, int(m)), int(scanned)
