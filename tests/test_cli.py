@@ -65,7 +65,7 @@ def test_every_solve_parameter_is_an_option_with_help():
 
     sub = next(a for a in _parser()._actions if a.dest == "command").choices["solve"]
     options = {a.dest: a for a in sub._actions}
-    wanted = set(inspect.signature(solve).parameters) - {"source", "progress", "tolerances"}
+    wanted = set(inspect.signature(solve).parameters) - {"source", "progress", "tolerances", "cache"}  # cache: a mapping, library only
     wanted -= {"forbidden"}  # --forbid-faces and --params
     assert wanted <= set(options), wanted - set(options)
     assert "forbid_faces" in options and "params" in options
