@@ -42,7 +42,7 @@ from .tolerances import DEFAULT_TOLERANCES, Tolerances
 __all__ = [
     "ALPHA", "ALTERNATIVES", "AUTO_CONTACTS", "BODY", "CONE_ANGLE_DEG", "BODY_MODES", "CONTACTS", "FIXED", "KICKS", "MAX_CONTACTS",
     "MAX_FIXED", "MAX_FORBIDDEN_FACES", "MAX_FORBIDDEN_SHAPES", "METHODS", "ZONES",
-    "MIN_DIRECTION_NORM", "RESTARTS", "SEED", "TARGET_CANDIDATES", "JobEstimate", "JobLimits",
+    "MIN_DIRECTION_NORM", "RESTARTS", "SEED", "TARGET_CANDIDATES", "TIME_BUDGET", "JobEstimate", "JobLimits",
     "PartMeasure", "check_job", "predict_candidates", "surface_distance", "validate_params",
 ]
 
@@ -56,6 +56,8 @@ SEED = (0, 2**63 - 1)
 #: Index of the body to solve in a file of several (``bodies="one"``).
 BODY = (0, 2**31 - 1)
 TARGET_CANDIDATES = (7, 10_000_000)
+#: ``time_budget_s``, seconds of wall clock for one solve: (0, 86,400].
+TIME_BUDGET = (0.0, 86_400.0)
 #: ``alpha``, the ICR quality ratio: the open interval (0, 1).
 ALPHA = (0.0, 1.0)
 #: An approach cone's half-angle in degrees: (0, 180].
@@ -228,7 +230,8 @@ def _contacts(value):
 def validate_params(
     contacts=7, alpha=0.75, restarts=5, kicks=20, alternatives=0, seed=0, method="exact",
     min_distance=0.0, torque_scale=None, target_candidates=20_000, max_edge=None,
-    min_quality=0.05, zones="paper", fixed=(), body=None, bodies="one", **_ignored,
+    min_quality=0.05, zones="paper", fixed=(), body=None, bodies="one", time_budget_s=None,
+    **_ignored,
 ) -> dict:
     """Check the scalar parameters of :func:`solve` without a mesh; return them normalised.
 
@@ -251,6 +254,8 @@ def validate_params(
         "max_edge": max_edge if max_edge == math.inf else
         _float("max_edge", max_edge, 0.0, open_lo=True, optional=True),
         "min_quality": _float("min_quality", min_quality, 0.0),
+        "time_budget_s": _float("time_budget_s", time_budget_s, *TIME_BUDGET, open_lo=True,
+                                optional=True),
     }
     if method not in METHODS:
         raise InvalidParameterError(f"method must be one of {list(METHODS)}, got {method!r}", parameter="method")

@@ -49,6 +49,7 @@ class Settings:
     body: int | None = None
     bodies: str = "one"
     upper_bound: bool = True
+    time_budget_s: float | None = None
     auto: bool = False
     tolerances: Tolerances = DEFAULT_TOLERANCES
 
@@ -59,11 +60,20 @@ class Settings:
 
 
 class Clock:
-    """Seconds per phase, summed over the stages that report to it."""
+    """Seconds per phase, summed over the stages that report to it.
 
-    def __init__(self):
+    ``budget`` is the solve's time budget (:class:`fixture_core.anytime.Budget`), or None;
+    side solves (the diagnosis) get a clock of their own, without one.
+    """
+
+    def __init__(self, budget=None):
         self.seconds: dict = {}
         self._t0 = self._last = time.perf_counter()
+        self.budget = budget
+
+    def elapsed(self) -> float:
+        """Seconds since the clock started."""
+        return time.perf_counter() - self._t0
 
     def lap(self, phase: str) -> None:
         now = time.perf_counter()

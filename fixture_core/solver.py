@@ -9,6 +9,7 @@ Contact set -> infeasibility certificate -> ``restarts`` x (Algorithm 1 -> Algor
 from __future__ import annotations
 
 from . import stages
+from .anytime import Budget, search
 from .diagnosis import choose_count, low_quality_warnings, solve_warnings
 from .params import MAX_CONTACTS, validate_params
 from .problem import Clock, Reporter, Settings
@@ -42,7 +43,7 @@ def solve(
     progress=None,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     max_triangles: int | None = None,
-    cache=None,
+    time_budget_s: float | None = None,
 ) -> FixtureResult:
     """Find a high-quality form-closure fixture of a part and its ICRs.
 
@@ -61,11 +62,13 @@ def solve(
     alpha : float
         ICR quality ratio, in (0, 1).
     restarts : int
-        Independent seeded starts of Algorithms 1-2. A start that raises is recorded in
-        ``stats["failed_restarts"]`` (and a ``restart_failed`` warning); the others go on.
+        Seeded starts before the kicks: a seed fixture (the best of 2,000 random subsets, or
+        Algorithm 1 on every other start), then Algorithm 2. A start that raises is recorded
+        in ``stats["failed_restarts"]`` (and a ``restart_failed`` warning); the others go on.
     kicks : int
-        Rounds of iterated local search on the best start: two contacts replaced at random,
-        Algorithm 2 again, kept if better (0: the paper's plain multi-start).
+        Rounds of iterated local search: two contacts of one of the best runs replaced at
+        random, Algorithm 2 again, kept if better; a new start when the best runs stagnate
+        (:mod:`fixture_core.anytime`). 0: the paper's plain multi-start.
     alternatives : int
         Distinct runners-up to return.
     seed : int
@@ -96,11 +99,21 @@ def solve(
     progress : callable, optional
         ``progress(phase, iteration, best_quality)``; returning True stops the solver with
         :class:`SolveCancelled`.
-    cache : MutableMapping, optional
-        What this part and contact set computed before (the default torque scale and the
-        upper limit), read and filled in place; key it by the part and
-        :func:`fixture_core.partcache.contact_set_key` of the parameters. See
-        :mod:`fixture_core.partcache` for why a reused limit stays correct.
+    time_budget_s : float, optional
+        Wall-clock seconds for the whole solve. The search (starts, Algorithm 2, kicks) is
+        then stopped by the deadline instead of by ``restarts`` and ``kicks``: it may stop
+        before ``restarts`` starts (at least one always runs) and kicks on until the deadline,
+        which is the budget minus an estimate of the ICRs', the upper limit's and the
+        growth's cost, so that the whole solve fits. ``stats["budget"]`` says whether the
+        deadline came and how many starts and kicks ran. A budgeted solve depends on the
+        machine's speed: unlike a plain one, it is not reproducible from ``seed``. Loading
+        and building the contact set are not cut: a budget shorter than them is overrun.
+
+    Notes
+    -----
+    Without a budget the defaults (5 starts, 20 kicks) take about 1 s on a 20,000-candidate
+    part on the 2-core reference machine (BENCHMARKS.md), and the result is deterministic
+    for a given ``seed``.
 
     Returns
     -------
@@ -110,19 +123,24 @@ def solve(
         contacts=contacts, alpha=alpha, restarts=restarts, kicks=kicks, alternatives=alternatives,
         seed=seed, method=method, min_distance=min_distance, torque_scale=torque_scale,
         target_candidates=target_candidates, max_edge=max_edge, min_quality=min_quality,
-        zones=zones, fixed=fixed or (), body=body, bodies=bodies,
+        zones=zones, fixed=fixed or (), body=body, bodies=bodies, time_budget_s=time_budget_s,
     )
     auto = params["contacts"] == "auto"
     settings = Settings.from_params(params, contacts=7 if auto else params["contacts"],
                                     auto=auto, upper_bound=bool(upper_bound),
                                     tolerances=tolerances)
     clock = Clock()
+    budget = params["time_budget_s"]
+    if budget is not None:
+        clock.budget = Budget(budget, clock._t0)
     problem = stages.prepare(source, settings, fixed, forbidden, max_triangles,
-                             Reporter(progress), clock, cache=cache)
+                             Reporter(progress), clock)
     twist = stages.feasibility(problem)
-    runs7, failed = stages.starts(problem)
-    optimize_iterations = [r.opt.iterations for r in runs7]  # before the kicks
-    runs7, improved = stages.kick(problem, runs7)
+    if clock.budget is not None:
+        clock.budget.plan(problem)
+    runs7, failed, info = search(problem)
+    optimize_iterations = info["optimize_iterations"]  # before the kicks
+    improved = info["kicks_improved"]
     if auto:
         n, runs, tried = choose_count(problem, runs7, failed)
     else:
@@ -133,15 +151,15 @@ def solve(
     low = low_quality_warnings(problem, runs7, n, chosen.history[-1])
     problem, chosen, found, rounds = stages.regions(problem, chosen)
     fixture = stages.fixture_of(problem, chosen.best)
-    ub, ub_info = stages.upper_limit(problem, chosen.best, fixture.quality, cache=cache)
-    icr = stages.icr_of(problem, found, chosen.best)
+    ub, ub_info = stages.upper_limit(problem, chosen.best, fixture.quality)
+    icr = stages.icr_of(problem, found)
     stats = {
         "iterations": {
             "search": [r.init.iterations for r in runs7],
             "optimize": optimize_iterations,
             "search_restarts": [r.init.restarts for r in runs7],
             "search_alternatives": [r.init.alternatives for r in runs7],
-            **({"kicks": settings.kicks, "kicks_improved": improved} if settings.kicks else {}),
+            **({"kicks": info["kicks"], "kicks_improved": improved} if info["kicks"] else {}),
             "region_refinement_rounds": rounds,
         },
         "seconds": clock.total(),
@@ -156,6 +174,9 @@ def solve(
         "quality_history": [float(q) for q in chosen.history],
         "failed_restarts": failed,
         "body": stages.body_stats(problem),
+        "budget": {"seconds": budget, "reached": info["reached"], "starts": info["starts"],
+                   "kicks": info["kicks"],
+                   "reserve_seconds": clock.budget.reserve if clock.budget else None},
     }
     warnings = solve_warnings(problem, found, failed, low)
     return stages.assemble(problem, chosen, icr, ub, twist, warnings, stats, tried)

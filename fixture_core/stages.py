@@ -29,7 +29,6 @@ from .optimize import (
     optimize_paper,
 )
 from .part import load_part
-from .partcache import cached_upper, check_signature, store_upper, surface_torque_box
 from .problem import Chosen, Clock, Problem, Reporter, Run, Settings
 from .quality import quality as exact_quality
 from .regions import Regions
@@ -50,19 +49,17 @@ COARSE_CANDIDATES = 50_000
 #: Candidates tried per step when growing to n > 7 contacts. 24 leaves a 100 x 100 x 0.5
 #: plate at Q = 0.035 with 8 contacts, 96 reaches 0.19 (about 3x the time of 24).
 GROW_SHORTLIST = 96
-_OPTIMIZERS = {"exact": optimize_exact, "paper": optimize_paper}
+OPTIMIZERS = {"exact": optimize_exact, "paper": optimize_paper}
+_OPTIMIZERS = OPTIMIZERS
 
 
 def prepare(source, settings: Settings, fixed=(), forbidden=None, max_triangles=None,
-            report: Reporter | None = None, clock: Clock | None = None,
-            cache=None) -> Problem:
+            report: Reporter | None = None, clock: Clock | None = None) -> Problem:
     """Load the part, build its contact set and the problem on it.
 
     The default torque scale is the largest distance from the reference point to a *vertex*
     of the contact mesh (of the chosen body), i.e. to any point of its surface: every
-    candidate of any later refinement (a point of a triangle) stays within it. It is read
-    from ``cache["torque_scale"]`` when there, and stored there otherwise
-    (:mod:`fixture_core.partcache`).
+    candidate of any later refinement (a point of a triangle) stays within it.
     """
     report, clock = report or Reporter(), clock or Clock()
     report("load", 0)
@@ -77,14 +74,7 @@ def prepare(source, settings: Settings, fixed=(), forbidden=None, max_triangles=
         cs = refine_for_forbidden(cs, part, forbidden, settings.tolerances)
     center = part.center_of_mass if choice is None else choice.center_of_mass
     mine = cs.faces if choice is None else cs.faces[choice.keep[cs.source_face]]
-    check_signature(cache, len(cs), center)
-    L = settings.torque_scale
-    if not L and cache is not None and cache.get("torque_scale"):
-        L = float(cache["torque_scale"])
-    if not L:
-        L = default_torque_scale(cs.vertices[mine.ravel()], center)
-        if cache is not None and settings.torque_scale is None:
-            cache["torque_scale"] = L
+    L = settings.torque_scale or default_torque_scale(cs.vertices[mine.ravel()], center)
     problem = Problem.build(part, cs, center, L, fixed, forbidden, settings, report, clock,
                             choice)
     fx = problem.fx
@@ -172,10 +162,14 @@ def initial(problem: Problem, restart: int):
     return init, levels
 
 
-def optimise(problem: Problem, init: InitialFixture, levels: list) -> Optimized:
-    """Algorithm 2 from ``init``, climbing through ``levels`` (coarse to fine)."""
+def optimise(problem: Problem, init: InitialFixture, levels: list, optimizer=None) -> Optimized:
+    """Algorithm 2 from ``init``, climbing through ``levels`` (coarse to fine).
+
+    ``optimizer`` defaults to the method's (:data:`OPTIMIZERS`); the anytime search passes it
+    wrapped with its deadline (:func:`fixture_core.anytime.timed`).
+    """
     s = problem.settings
-    optimizer = _OPTIMIZERS[s.method]
+    optimizer = optimizer or OPTIMIZERS[s.method]
     movable = init.contacts < problem.N
     opt = None
     for level in levels:
@@ -338,12 +332,10 @@ def regions(problem: Problem, chosen: Chosen):
     return problem, chosen, found, rounds
 
 
-def upper_limit(problem: Problem, rows: np.ndarray, quality: float, cache=None):
+def upper_limit(problem: Problem, rows: np.ndarray, quality: float):
     """Section 2.3's limit for 7 contacts: ``(value or None, stats dict or None)``.
 
-    ``rows`` are the best fixture's rows of ``problem.W`` (the optimiser's start). With a
-    ``cache`` (:mod:`fixture_core.partcache`) whose torque box contains this one, its value
-    is reused (``stats["source"] == "cache"``); otherwise the limit is solved and stored.
+    ``rows`` are the best fixture's rows of ``problem.W`` (the optimiser's start).
     """
     if not problem.settings.upper_bound:
         return None, None
@@ -352,38 +344,20 @@ def upper_limit(problem: Problem, rows: np.ndarray, quality: float, cache=None):
     problem.report("upper_bound", 0, quality)
     torques = problem.W[problem.usable, 3:]
     lo, hi = torques.min(0), torques.max(0)
-    if cache is not None:
-        # The box of every point of the allowed surface: the same for every search, and a
-        # relaxation of the candidates' box (mod:`fixture_core.partcache`).
-        cs = problem.cs
-        slo, shi = surface_torque_box(cs.vertices, cs.faces, cs.normals, problem.pool,
-                                      problem.W[problem.fixed_rows, 3:], problem.center,
-                                      problem.L)
-        lo, hi = np.minimum(lo, slo), np.maximum(hi, shi)
-    ceiling = quality_ceiling(lo, hi)
-    hit = cached_upper(cache, lo, hi)
-    if hit is not None:
-        # A relaxation of this solve's problem (its box contains this one): its value is a
-        # limit here too. This fixture is a feasible point, hence the max with its quality.
-        value, method, starts, source = float(hit["value"]), hit["method"], hit["starts"], "cache"
-    else:
-        u = upper_quality_bound(lo, hi, start=problem.W[rows], seed=problem.settings.seed,
-                                tolerances=problem.settings.tolerances)
-        value, method, starts, source = u.value, u.method, u.starts, "computed"
+    budget = problem.clock.budget
+    # Under a time budget the SLSQP starts are cut to what is left (the fixture's own start
+    # first, so the value is still at least the quality).
+    u = upper_quality_bound(lo, hi, start=problem.W[rows], seed=problem.settings.seed,
+                            tolerances=problem.settings.tolerances,
+                            **({"starts": budget.starts_for_upper()} if budget else {}))
     # The fixture is itself a feasible point of section 2.3's problem and one of the
     # starts, so the optimiser's value is below its quality only by rounding, or by a
     # bug; either way the maximum is at least the quality. stats say when it happened.
-    info = {"method": method, "starts": starts, "value": value,
-            "raised_to_quality": bool(value < quality), "ceiling": ceiling,
-            "torque_box": {"min": _list(lo), "max": _list(hi)}, "source": source,
-            "torque_box_of": "candidates" if cache is None else "allowed surface"}
-    if hit is None or value < quality:
-        if hit is not None:  # keep the cached box: it contains this one
-            lo, hi = hit["torque_box"]["min"], hit["torque_box"]["max"]
-        store_upper(cache, max(value, quality), lo, hi, method, starts,
-                    ceiling if hit is None else hit.get("ceiling"))
+    info = {"method": u.method, "starts": u.starts, "value": u.value,
+            "raised_to_quality": bool(u.value < quality), "ceiling": quality_ceiling(lo, hi),
+            "torque_box": {"min": _list(lo), "max": _list(hi)}}
     problem.clock.lap("upper_bound")
-    return max(value, quality), info
+    return max(u.value, quality), info
 
 
 def fixture_of(problem: Problem, idx) -> Fixture:
@@ -463,7 +437,7 @@ def _medial_children(cs, new_cs, origin, keep, size) -> dict:
     return out
 
 
-def _levels(pool: np.ndarray, rng: np.random.Generator) -> list:
+def levels(pool: np.ndarray, rng: np.random.Generator) -> list:
     """Nested random samples of ``pool``, each four times larger, the last one ``pool`` itself."""
     sizes = []
     size = COARSE_CANDIDATES
@@ -472,6 +446,9 @@ def _levels(pool: np.ndarray, rng: np.random.Generator) -> list:
         size *= 4
     order = rng.permutation(len(pool))
     return [np.sort(pool[order[:k]]) for k in sizes] + [pool]
+
+
+_levels = levels
 
 
 def _list(a):

@@ -1,0 +1,271 @@
+"""The search of :func:`fixture_core.solve`: starts and kicks, under an optional time budget.
+
+One schedule serves both stop rules:
+
+1. ``restarts`` starts: each a seed fixture, then Algorithm 2 from it. Even starts (0, 2,
+   ...) are seeded with the best of :data:`SUBSETS` random 7-subsets of the allowed
+   candidates scored in closed form (fixed contacts always in, ``min_distance`` respected;
+   Q about 0.03 for 10 ms), odd starts with Algorithm 1 (the paper's; Q about 0.002). A
+   random draw without a form-closure subset falls back to Algorithm 1.
+2. Kicks (iterated local search, :func:`fixture_core.optimize.iterated_local_search`, one
+   round at a time): always on the best run among the :data:`ELITE` best that has not yet
+   failed :data:`PATIENCE` kicks in a row; a kick that raises a run's quality resets its
+   count. When every elite run is stagnant, a new start joins them.
+
+Without a budget the schedule stops after ``restarts`` starts and ``kicks`` kicks: a plain
+solve is deterministic for a given seed. With ``time_budget_s`` the deadline is the stop
+rule: the starts stop early when it comes (at least one start always runs), and kicks (or, with
+``kicks=0``, further starts) go on until it. Algorithm 2 then runs in chunks of
+:data:`CHUNK` swaps with the deadline checked between them, so a run stopped by the deadline
+keeps the fixture reached so far; where it stops depends on the machine's speed, so a
+budgeted solve is not reproducible. The deadline of the search is the budget minus an
+estimate of what comes after it (ICRs, the upper limit, growth to more contacts), so that the
+whole solve fits (:class:`Budget`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from .errors import NoFormClosureError, SolveCancelled
+from .optimize import Optimized, iterated_local_search
+from .problem import Problem, Run
+from .quality import simplex_quality
+from .search import InitialFixture
+
+__all__ = ["Budget", "search", "random_seed", "timed"]
+
+#: Random 7-subsets drawn per seeded start (about 10 ms for 2,000 on this machine).
+SUBSETS = 2000
+#: Runs that get kicks: the best few; a new start joins when all are stagnant.
+ELITE = 3
+#: Failed kicks in a row after which a run is left alone.
+PATIENCE = 12
+#: Swaps of Algorithm 2 between two looks at the deadline.
+CHUNK = 4
+#: The estimate of what follows the search, measured on this 2-core machine (BENCHMARKS.md):
+#: one SLSQP start of the upper limit; the regions per candidate and their fixed cost; one
+#: grown run per extra contact.
+UPPER_SECONDS_PER_START = 0.06
+REGIONS_SECONDS = 0.02
+REGIONS_SECONDS_PER_CANDIDATE = 2e-6
+GROW_SECONDS_PER_CONTACT = 0.05
+#: Upper-limit starts without a budget (upper_quality_bound's default).
+UPPER_STARTS = 6
+#: Share of the budget the upper limit may take at most (its starts are cut to fit).
+UPPER_SHARE = 0.25
+
+
+class Budget:
+    """A solve's time budget: when the search must stop so that the rest fits.
+
+    Parameters
+    ----------
+    seconds : float
+        The whole solve's budget, from the start of :func:`fixture_core.solve`.
+    t0 : float
+        ``time.perf_counter()`` at that start.
+    """
+
+    def __init__(self, seconds: float, t0: float):
+        self.seconds, self.t0 = float(seconds), t0
+        self.search_end = t0 + self.seconds
+        self.reserve = 0.0
+        self.reached = False
+        self.upper_starts = UPPER_STARTS
+
+    def plan(self, problem: Problem) -> None:
+        """Set the search's deadline: the budget minus the estimated cost of what follows."""
+        s = problem.settings
+        n = 12 if s.auto else s.contacts
+        self.upper_starts = max(1, min(UPPER_STARTS, math.floor(
+            UPPER_SHARE * self.seconds / UPPER_SECONDS_PER_START)))
+        upper = (UPPER_SECONDS_PER_START * self.upper_starts
+                 if s.upper_bound and (n == 7 or s.auto) else 0.0)
+        regions = REGIONS_SECONDS + REGIONS_SECONDS_PER_CANDIDATE * problem.N
+        grown = max(s.restarts, s.alternatives + 1)
+        grow = GROW_SECONDS_PER_CONTACT * grown * sum(range(1, n - 6)) if n > 7 else 0.0
+        self.reserve = upper + regions + grow
+        self.search_end = self.t0 + self.seconds - self.reserve
+
+    def expired(self) -> bool:
+        """True once the search's deadline has passed (and remembers it)."""
+        if time.perf_counter() >= self.search_end:
+            self.reached = True
+        return self.reached
+
+    def starts_for_upper(self) -> int:
+        """SLSQP starts of the upper limit that fit in what is left (at least 1)."""
+        left = self.t0 + self.seconds - time.perf_counter()
+        return max(1, min(self.upper_starts, math.floor(left / UPPER_SECONDS_PER_START)))
+
+
+def timed(optimizer, budget: Budget | None):
+    """``optimizer`` (Algorithm 2) stopped at the budget's deadline, or itself without one.
+
+    The optimisers' whole state is the fixture, so running them :data:`CHUNK` swaps at a
+    time and chaining the pieces gives the same path as one call; the deadline is looked at
+    between pieces.
+    """
+    if budget is None:
+        return optimizer
+
+    def run(W, contacts, movable, pool, points, min_distance=0.0, tolerances=None,
+            progress=None):
+        opt = None
+        while True:
+            step = optimizer(W, contacts if opt is None else opt.contacts, movable, pool, points,
+                             min_distance, max_iterations=CHUNK, tolerances=tolerances,
+                             progress=progress)
+            opt = step if opt is None else _chain(opt, step)
+            if step.iterations < CHUNK or budget.expired():
+                return opt
+    return run
+
+
+def random_seed(problem: Problem, pool: np.ndarray, rng: np.random.Generator,
+                subsets: int = SUBSETS) -> InitialFixture | None:
+    """The best of ``subsets`` random fixtures on ``pool``, or None if none has form closure.
+
+    Each draws ``7 - k`` distinct candidates of ``pool`` beside the ``k`` fixed contacts;
+    draws closer than ``min_distance`` are dropped; the rest are scored in closed form.
+
+    Returns
+    -------
+    InitialFixture or None
+        ``contacts`` (7,) rows of ``problem.W``; ``alternatives`` counts the form-closure
+        subsets of the draw.
+    """
+    s, k = problem.settings, problem.k
+    free = 7 - k
+    if len(pool) < free:
+        return None
+    idx = rng.choice(pool, size=(subsets, free))
+    srt = np.sort(idx, axis=1)
+    ok = (np.diff(srt, axis=1) > 0).all(axis=1)
+    rows = np.hstack([idx, np.broadcast_to(problem.fixed_rows, (subsets, k))])[ok]
+    if s.min_distance > 0 and len(rows):
+        p = problem.P[rows]  # (S, 7, 3)
+        d2 = ((p[:, :, None] - p[:, None]) ** 2).sum(-1)
+        d2[:, np.arange(7), np.arange(7)] = np.inf
+        rows = rows[d2.min(axis=(1, 2)) >= s.min_distance**2]
+    if not len(rows):
+        return None
+    q, fc = simplex_quality(problem.W[rows], s.tolerances)
+    if not fc.any():
+        return None
+    return InitialFixture(rows[int(np.argmax(q))].copy(), 0, int(fc.sum()), 0)
+
+
+def search(problem: Problem):
+    """Starts and kicks (module docstring); ``stages.starts`` and ``stages.kick`` in one.
+
+    Returns
+    -------
+    runs : list of Run
+        Every successful start, its optimum after the kicks it got.
+    failed : list of dict
+        ``{"restart", "stage", "error"}`` per start that raised.
+    info : dict
+        ``starts``, ``kicks``, ``kicks_improved``, ``optimize_iterations`` (per run, before
+        kicks), ``reached`` (the deadline stopped the search).
+
+    Raises
+    ------
+    SolveCancelled
+        At once.
+    NoFormClosureError, or the first error
+        When every start failed.
+    """
+    from . import stages
+
+    s = problem.settings
+    budget = problem.clock.budget
+    optimizer = timed(stages.OPTIMIZERS[s.method], budget)
+    runs, fails, failed, errors, steps = [], [], [], [], []
+
+    def expired():
+        return budget is not None and budget.expired()
+
+    def start(r: int) -> bool:
+        try:
+            init, levels = _seed(problem, r)
+            opt = stages.optimise(problem, init, levels, optimizer)
+        except (SolveCancelled, MemoryError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - one unlucky start must not end the solve
+            problem.clock.lap("search")
+            failed.append({"restart": r, "stage": "search",
+                           "error": f"{type(exc).__name__}: {exc}"})
+            errors.append(exc)
+            return False
+        runs.append(Run(r, init, opt))
+        fails.append(0)
+        steps.append(opt.iterations)
+        return True
+
+    r = 0
+    while r < s.restarts and not (runs and expired()):
+        start(r)
+        r += 1
+    if not runs:
+        raise next((e for e in errors if isinstance(e, NoFormClosureError)), errors[0])
+
+    rng = np.random.default_rng([s.seed, s.restarts, 1])
+    levels = stages.levels(problem.pool, rng)
+    coarse = set()
+    kicks = improved = 0
+    while (not expired()) if budget is not None else kicks < s.kicks:
+        order = sorted(range(len(runs)), key=lambda i: -runs[i].opt.quality)[:ELITE]
+        pick = next((i for i in order if fails[i] < PATIENCE), None) if s.kicks else None
+        if pick is None:
+            if not start(r):  # a new start when every elite run is stagnant
+                break
+            r += 1
+            continue
+        run = runs[pick]
+        kicked, up = iterated_local_search(
+            optimizer, problem.W, run.opt, run.movable(problem), levels[0], problem.P, rng, 1,
+            s.min_distance, tolerances=s.tolerances, progress=problem.progress())
+        kicks += 1
+        if up:
+            improved += 1
+            fails[pick] = 0
+            runs[pick] = replace(run, opt=kicked)
+            if len(levels) > 1:
+                coarse.add(pick)
+        else:
+            fails[pick] += 1
+    for i in sorted(coarse):  # an optimum of a coarse sample, climbed on every candidate
+        fine = optimizer(problem.W, runs[i].opt.contacts, runs[i].movable(problem), problem.pool,
+                         problem.P, s.min_distance, tolerances=s.tolerances,
+                         progress=problem.progress())
+        runs[i] = replace(runs[i], opt=_chain(runs[i].opt, fine))
+    problem.clock.lap("optimize")
+    info = {"starts": r, "kicks": kicks, "kicks_improved": improved,
+            "optimize_iterations": steps, "reached": bool(budget is not None and budget.reached)}
+    return runs, failed, info
+
+
+def _seed(problem: Problem, r: int):
+    """Start ``r``'s fixture and the nested samples Algorithm 2 climbs through."""
+    from . import stages
+
+    if r % 2:
+        return stages.initial(problem, r)
+    rng = np.random.default_rng([problem.settings.seed, r])
+    levels = stages.levels(problem.pool, rng)
+    init = random_seed(problem, levels[0], rng)
+    problem.clock.lap("search")
+    if init is None:
+        return stages.initial(problem, r)
+    return init, levels
+
+
+def _chain(first: Optimized, then: Optimized) -> Optimized:
+    return Optimized(then.contacts, then.quality, first.history + then.history[1:],
+                     first.evaluated + then.evaluated)
