@@ -36,6 +36,7 @@ from .optimize import Optimized, iterated_local_search
 from .problem import Problem, Run
 from .quality import simplex_quality
 from .search import InitialFixture
+from .tolerances import DEFAULT_TOLERANCES
 
 __all__ = ["Budget", "search", "random_seed", "timed"]
 
@@ -45,6 +46,15 @@ SUBSETS = 2000
 ELITE = 3
 #: Failed kicks in a row after which a run is left alone.
 PATIENCE = 12
+#: Candidates of the first (smallest) sample the starts and kicks climb on before the whole
+#: set: a step costs in proportion to the candidates, and on 20,000 the optimum of a
+#: 4,000-sample is a few steps from the full one.
+SAMPLE = 4000
+#: Contacts a kick replaces.
+KICK = 2
+#: A kick's optimum on the sample within this fraction of its run's quality is climbed on
+#: every candidate (which may lift it above).
+NEAR = 0.02
 #: Swaps of Algorithm 2 between two looks at the deadline.
 CHUNK = 4
 #: The estimate of what follows the search, measured on this 2-core machine (BENCHMARKS.md):
@@ -114,13 +124,16 @@ def timed(optimizer, budget: Budget | None):
     if budget is None:
         return optimizer
 
-    def run(W, contacts, movable, pool, points, min_distance=0.0, tolerances=None,
+    def run(W, contacts, movable, pool, points, min_distance=0.0, tolerances=DEFAULT_TOLERANCES,
             progress=None):
         opt = None
         while True:
+            done = 0 if opt is None else opt.iterations
+            # Iterations count on across the pieces, as one call would report them.
             step = optimizer(W, contacts if opt is None else opt.contacts, movable, pool, points,
                              min_distance, max_iterations=CHUNK, tolerances=tolerances,
-                             progress=progress)
+                             progress=None if progress is None else
+                             (lambda ph, it, q, d=done: progress(ph, it + d, q)))
             opt = step if opt is None else _chain(opt, step)
             if step.iterations < CHUNK or budget.expired():
                 return opt
@@ -147,7 +160,8 @@ def random_seed(problem: Problem, pool: np.ndarray, rng: np.random.Generator,
     idx = rng.choice(pool, size=(subsets, free))
     srt = np.sort(idx, axis=1)
     ok = (np.diff(srt, axis=1) > 0).all(axis=1)
-    rows = np.hstack([idx, np.broadcast_to(problem.fixed_rows, (subsets, k))])[ok]
+    # Fixed contacts first, as Algorithm 1 orders them.
+    rows = np.hstack([np.broadcast_to(problem.fixed_rows, (subsets, k)), idx])[ok]
     if s.min_distance > 0 and len(rows):
         p = problem.P[rows]  # (S, 7, 3)
         d2 = ((p[:, :, None] - p[:, None]) ** 2).sum(-1)
@@ -216,8 +230,7 @@ def search(problem: Problem):
         raise next((e for e in errors if isinstance(e, NoFormClosureError)), errors[0])
 
     rng = np.random.default_rng([s.seed, s.restarts, 1])
-    levels = stages.levels(problem.pool, rng)
-    coarse = set()
+    levels = stages.levels(problem.pool, rng, SAMPLE)
     kicks = improved = 0
     while (not expired()) if budget is not None else kicks < s.kicks:
         order = sorted(range(len(runs)), key=lambda i: -runs[i].opt.quality)[:ELITE]
@@ -228,23 +241,29 @@ def search(problem: Problem):
             r += 1
             continue
         run = runs[pick]
+        movable = run.movable(problem)
+        # The kick and its climb on the small sample (several times cheaper), then, when
+        # that comes near the run's quality, the climb on every candidate decides.
+        q = run.opt.quality
+        # The bar the kick's optimum on the sample must pass to be climbed on the rest.
+        bar = Optimized(run.opt.contacts, q * (1 - NEAR) if len(levels) > 1 else q)
         kicked, up = iterated_local_search(
-            optimizer, problem.W, run.opt, run.movable(problem), levels[0], problem.P, rng, 1,
-            s.min_distance, tolerances=s.tolerances, progress=problem.progress())
+            optimizer, problem.W, bar, movable, levels[0], problem.P, rng, 1,
+            s.min_distance, tolerances=s.tolerances, progress=problem.progress(), kick=KICK)
         kicks += 1
-        if up:
+        if up and len(levels) > 1:
+            for level in levels[1:]:
+                kicked = _chain(kicked, optimizer(
+                    problem.W, kicked.contacts, movable, level, problem.P, s.min_distance,
+                    tolerances=s.tolerances, progress=problem.progress()))
+        if kicked.quality > q * (1 + s.tolerances.improve):
             improved += 1
             fails[pick] = 0
-            runs[pick] = replace(run, opt=kicked)
-            if len(levels) > 1:
-                coarse.add(pick)
+            runs[pick] = replace(run, opt=Optimized(kicked.contacts, kicked.quality,
+                                                    run.opt.history + (kicked.quality,),
+                                                    run.opt.evaluated + kicked.evaluated))
         else:
             fails[pick] += 1
-    for i in sorted(coarse):  # an optimum of a coarse sample, climbed on every candidate
-        fine = optimizer(problem.W, runs[i].opt.contacts, runs[i].movable(problem), problem.pool,
-                         problem.P, s.min_distance, tolerances=s.tolerances,
-                         progress=problem.progress())
-        runs[i] = replace(runs[i], opt=_chain(runs[i].opt, fine))
     problem.clock.lap("optimize")
     info = {"starts": r, "kicks": kicks, "kicks_improved": improved,
             "optimize_iterations": steps, "reached": bool(budget is not None and budget.reached)}
@@ -256,13 +275,14 @@ def _seed(problem: Problem, r: int):
     from . import stages
 
     if r % 2:
-        return stages.initial(problem, r)
+        return stages.initial(problem, r, SAMPLE)
+    problem.report("search", 0)
     rng = np.random.default_rng([problem.settings.seed, r])
-    levels = stages.levels(problem.pool, rng)
+    levels = stages.levels(problem.pool, rng, SAMPLE)
     init = random_seed(problem, levels[0], rng)
     problem.clock.lap("search")
     if init is None:
-        return stages.initial(problem, r)
+        return stages.initial(problem, r, SAMPLE)
     return init, levels
 
 

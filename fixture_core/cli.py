@@ -16,6 +16,7 @@ import sys
 
 from .bodies import BODY_MODES
 from .errors import FixtureError, InvalidParameterError, MultipleBodiesError, NoFormClosureError
+from .params import DEFAULT_RESTARTS
 from .solver import solve
 
 __all__ = ["main"]
@@ -80,7 +81,7 @@ class _Progress:
 PARAM_KEYS = ("contacts", "fixed", "forbidden", "min_distance", "alpha", "restarts", "kicks",
               "alternatives", "seed", "method", "torque_scale", "target_candidates",
               "max_edge", "upper_bound", "min_quality", "zones", "body", "bodies",
-              "max_triangles")
+              "max_triangles", "time_budget_s")
 IGNORED_KEYS = ("mesh_id", "time_limit_s")
 
 
@@ -109,8 +110,11 @@ def _parser() -> argparse.ArgumentParser:
     add("--contacts", type=_contacts, help='number of contacts (7-64, default 7), or "auto": '
         "the smallest count from 7 to 12 reaching --min-quality")
     add("--alpha", type=float, help="ICR quality ratio in (0, 1) (default 0.75)")
-    add("--restarts", type=int, help="independent starts of Algorithms 1-2 (default 5)")
-    add("--kicks", type=int, help="iterated-local-search rounds on the best start (default 20)")
+    add("--restarts", type=int, help="seeded starts before the kicks (default 3)")
+    add("--kicks", type=int, help="iterated-local-search rounds on the best starts (default 40)")
+    add("--time-budget", dest="time_budget_s", type=float, metavar="SECONDS",
+        help="wall-clock seconds for the whole solve: the search then runs starts and kicks "
+             "until its deadline instead of --restarts/--kicks (not reproducible)")
     add("--alternatives", type=int, help="distinct runners-up to return (default 0)")
     add("--seed", type=int, help="random seed (default 0)")
     add("--method", choices=["exact", "paper"], help="Algorithm 2 variant (default exact)")
@@ -192,7 +196,7 @@ def main(argv=None) -> int:
     try:
         kwargs = solve_kwargs(args)
         if sys.stderr.isatty():
-            progress = _Progress(sys.stderr, kwargs.get("restarts", 5))
+            progress = _Progress(sys.stderr, kwargs.get("restarts", DEFAULT_RESTARTS))
         result = solve(args.part, progress=progress, **kwargs)
     except NoFormClosureError as exc:
         _done(progress)

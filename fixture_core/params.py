@@ -40,7 +40,7 @@ from .regions import ZONES
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = [
-    "ALPHA", "ALTERNATIVES", "AUTO_CONTACTS", "BODY", "CONE_ANGLE_DEG", "BODY_MODES", "CONTACTS", "FIXED", "KICKS", "MAX_CONTACTS",
+    "ALPHA", "ALTERNATIVES", "AUTO_CONTACTS", "BODY", "CONE_ANGLE_DEG", "BODY_MODES", "CONTACTS", "DEFAULT_KICKS", "DEFAULT_RESTARTS", "FIXED", "KICKS", "MAX_CONTACTS",
     "MAX_FIXED", "MAX_FORBIDDEN_FACES", "MAX_FORBIDDEN_SHAPES", "METHODS", "ZONES",
     "MIN_DIRECTION_NORM", "RESTARTS", "SEED", "TARGET_CANDIDATES", "TIME_BUDGET", "JobEstimate", "JobLimits",
     "PartMeasure", "check_job", "predict_candidates", "surface_distance", "validate_params",
@@ -51,6 +51,10 @@ __all__ = [
 CONTACTS = (7, 64)
 RESTARTS = (1, 1000)
 KICKS = (0, 10_000)
+#: Default effort of a plain solve: about 1 s on a 20,000-candidate part on the 2-core
+#: reference machine (BENCHMARKS.md, "Default effort").
+DEFAULT_RESTARTS = 3
+DEFAULT_KICKS = 40
 ALTERNATIVES = (0, 100)
 SEED = (0, 2**63 - 1)
 #: Index of the body to solve in a file of several (``bodies="one"``).
@@ -228,7 +232,7 @@ def _contacts(value):
 
 
 def validate_params(
-    contacts=7, alpha=0.75, restarts=5, kicks=20, alternatives=0, seed=0, method="exact",
+    contacts=7, alpha=0.75, restarts=DEFAULT_RESTARTS, kicks=DEFAULT_KICKS, alternatives=0, seed=0, method="exact",
     min_distance=0.0, torque_scale=None, target_candidates=20_000, max_edge=None,
     min_quality=0.05, zones="paper", fixed=(), body=None, bodies="one", time_budget_s=None,
     **_ignored,

@@ -9,9 +9,9 @@ Contact set -> infeasibility certificate -> ``restarts`` x (Algorithm 1 -> Algor
 from __future__ import annotations
 
 from . import stages
-from .anytime import Budget, search
+from .anytime import SAMPLE, Budget, search
 from .diagnosis import choose_count, low_quality_warnings, solve_warnings
-from .params import MAX_CONTACTS, validate_params
+from .params import DEFAULT_KICKS, DEFAULT_RESTARTS, MAX_CONTACTS, validate_params
 from .problem import Clock, Reporter, Settings
 from .result import FixtureResult
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
@@ -27,8 +27,8 @@ def solve(
     forbidden: dict | None = None,
     min_distance: float = 0.0,
     alpha: float = 0.75,
-    restarts: int = 5,
-    kicks: int = 20,
+    restarts: int = DEFAULT_RESTARTS,
+    kicks: int = DEFAULT_KICKS,
     alternatives: int = 0,
     seed: int = 0,
     method: str = "exact",
@@ -111,7 +111,7 @@ def solve(
 
     Notes
     -----
-    Without a budget the defaults (5 starts, 20 kicks) take about 1 s on a 20,000-candidate
+    Without a budget the defaults (3 starts, 40 kicks) take about 1 s on a 20,000-candidate
     part on the 2-core reference machine (BENCHMARKS.md), and the result is deterministic
     for a given ``seed``.
 
@@ -170,7 +170,7 @@ def solve(
         "candidates_allowed": int(len(problem.pool)),
         "fixed_snap_distance": [float(d) for d in problem.fx.snap_distance],
         "upper_bound": ub_info,
-        "coarse_to_fine": bool(len(problem.pool) > 2 * stages.COARSE_CANDIDATES),
+        "coarse_to_fine": bool(len(problem.pool) > 2 * SAMPLE),
         "quality_history": [float(q) for q in chosen.history],
         "failed_restarts": failed,
         "body": stages.body_stats(problem),

@@ -131,7 +131,7 @@ def feasibility(problem: Problem) -> dict:
     return twist
 
 
-def initial(problem: Problem, restart: int):
+def initial(problem: Problem, restart: int, first: int | None = None):
     """Algorithm 1 for one restart, on the coarsest sample first (all candidates if it fails).
 
     Returns
@@ -145,7 +145,7 @@ def initial(problem: Problem, restart: int):
     # Coarse to fine on large candidate sets: Algorithms 1 and 2 on a random sample, then
     # Algorithm 2 again on samples four times larger, ending on every candidate. The end
     # point is still a local optimum over all single swaps of the full set.
-    levels = _levels(problem.pool, rng)
+    levels = _levels(problem.pool, rng, first or COARSE_CANDIDATES)
 
     def search(pool):
         return initial_fixture(problem.W, pool, problem.fixed_rows, rng, problem.P,
@@ -437,10 +437,13 @@ def _medial_children(cs, new_cs, origin, keep, size) -> dict:
     return out
 
 
-def levels(pool: np.ndarray, rng: np.random.Generator) -> list:
-    """Nested random samples of ``pool``, each four times larger, the last one ``pool`` itself."""
+def levels(pool: np.ndarray, rng: np.random.Generator, first: int = COARSE_CANDIDATES) -> list:
+    """Nested random samples of ``pool``, each four times larger, the last one ``pool`` itself.
+
+    The first has ``first`` candidates; there is none below twice that many.
+    """
     sizes = []
-    size = COARSE_CANDIDATES
+    size = first
     while 2 * size < len(pool):
         sizes.append(size)
         size *= 4

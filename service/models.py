@@ -185,10 +185,13 @@ class JobSettings(_Strict):
     min_distance: Annotated[FiniteFloat, Field(
         ge=0, description="Least distance between contacts; at most the part size")] = 0.0
     alpha: Annotated[FiniteFloat, Field(gt=P.ALPHA[0], lt=P.ALPHA[1], description="ICR quality ratio")] = 0.75
-    restarts: Annotated[StrictInt, Field(ge=P.RESTARTS[0], le=P.RESTARTS[1])] = 5
+    restarts: Annotated[StrictInt, Field(
+        ge=P.RESTARTS[0], le=P.RESTARTS[1],
+        description="Seeded starts (Algorithm 1 or the best of random subsets, then "
+                    "Algorithm 2) before the kicks")] = P.DEFAULT_RESTARTS
     kicks: Annotated[StrictInt, Field(
         ge=P.KICKS[0], le=P.KICKS[1],
-        description="Iterated-local-search rounds on the best start (0: none)")] = 20
+        description="Iterated-local-search rounds on the best starts (0: none)")] = P.DEFAULT_KICKS
     alternatives: Annotated[StrictInt, Field(ge=P.ALTERNATIVES[0], le=P.ALTERNATIVES[1])] = 0
     seed: Annotated[StrictInt, Field(ge=P.SEED[0], le=P.SEED[1])] = 0
     method: Literal[P.METHODS] = "exact"
@@ -227,6 +230,14 @@ class JobSettings(_Strict):
                     "and retried with back-off until a 2xx answer. Must match the service's "
                     "webhook_allow setting (this machine only by default); never stored in "
                     "params")
+    time_budget_s: Annotated[FiniteFloat, Field(
+        gt=P.TIME_BUDGET[0], le=P.TIME_BUDGET[1])] | None = Field(
+        default=None,
+        description="Seconds for the solve: the search (starts, kicks) runs until a deadline "
+                    "that leaves time for the regions and the upper limit, instead of "
+                    "stopping after restarts and kicks; stats.budget says whether it was "
+                    "reached. Must be below time_limit_s. The result then depends on the "
+                    "machine's speed, not only on seed")
 
 
 class JobCreate(JobSettings):
@@ -424,6 +435,22 @@ class UpperBoundInfo(BaseModel):
                     "same box for every search, containing the candidates')")
 
 
+class BudgetStats(BaseModel):
+    """How the search ended: the time budget, whether its deadline stopped the search, and
+    the effort spent (also without a budget)."""
+
+    model_config = ConfigDict(extra="allow")
+
+    seconds: float | None = Field(description="time_budget_s; null without one")
+    reached: bool = Field(description="Whether the deadline stopped the search")
+    starts: int = Field(description="Starts of the search run (restarts, and the new starts "
+                                    "made when the best runs stagnated)")
+    kicks: int = Field(description="Kicks (iterated-local-search rounds) run")
+    reserve_seconds: float | None = Field(
+        default=None, description="Seconds the search left for the regions, the upper limit "
+                                  "and the growth to more contacts (estimated)")
+
+
 class Stats(BaseModel):
     """How the solve went: iterations, seconds per phase, and the settings it ran with."""
 
@@ -444,6 +471,8 @@ class Stats(BaseModel):
     coarse_to_fine: bool | None = None
     quality_history: list[float] | None = Field(
         default=None, description="Best quality after each improvement")
+    budget: BudgetStats | None = Field(
+        default=None, description="Time budget and search effort (results before it: null)")
     failed_restarts: list[dict[str, Any]] = Field(
         default_factory=list,
         description="{restart, stage, error} for each start of the search that raised and was "

@@ -114,6 +114,14 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
                                                     f"of {settings.job_time_max_s} s"))
     if settings_in.callback_url is not None:
         errors.extend(check_callback(settings_in.callback_url, settings))
+    budget = settings_in.time_budget_s
+    if budget is None:
+        # Left out, so that a request without it keeps its fingerprint (request_hash).
+        params.pop("time_budget_s", None)
+    elif budget >= (effective := settings.job_time_default_s if limit is None else limit):
+        errors.append(field_error(
+            ["time_budget_s"], f"time_budget_s {budget} s must be below the job's time limit "
+                               f"of {effective} s (time_limit_s)"))
     if errors:
         raise validation_problem(errors)
     if refuse_bodies:

@@ -97,7 +97,8 @@ def test_starts_raise_when_every_restart_fails(problem, monkeypatch):
 
 
 def test_solve_reports_failed_restarts(box_part, monkeypatch):
-    real = stages.initial_fixture
+    # Every start (random-subset or Algorithm 1 seed) goes through stages.optimise.
+    real = stages.optimise
     calls = []
 
     def flaky(*args, **kw):
@@ -106,8 +107,8 @@ def test_solve_reports_failed_restarts(box_part, monkeypatch):
             raise ValueError("unlucky")
         return real(*args, **kw)
 
-    monkeypatch.setattr(stages, "initial_fixture", flaky)
-    r = fc.solve(box_part, restarts=3, target_candidates=1000, upper_bound=False)
+    monkeypatch.setattr(stages, "optimise", flaky)
+    r = fc.solve(box_part, restarts=3, kicks=0, target_candidates=1000, upper_bound=False)
     d = r.to_dict()
     assert d["stats"]["failed_restarts"] == [
         {"restart": 1, "stage": "search", "error": "ValueError: unlucky"}]
