@@ -19,8 +19,10 @@ rule: the starts stop early when it comes (at least one start always runs), and 
 :data:`CHUNK` swaps with the deadline checked between them, so a run stopped by the deadline
 keeps the fixture reached so far; where it stops depends on the machine's speed, so a
 budgeted solve is not reproducible. The deadline of the search is the budget minus an
-estimate of what comes after it (ICRs, the upper limit, growth to more contacts), so that the
-whole solve fits (:class:`Budget`).
+estimate of what comes after it (ICRs, growth to more contacts), so that the whole solve fits
+(:class:`Budget`). The upper limit, whose cost varies most, is solved under a budget right
+after the first start (from its optimum), so that its real cost is known; its SLSQP starts are
+cut to 15 % of the budget.
 """
 
 from __future__ import annotations
@@ -50,6 +52,9 @@ PATIENCE = 12
 #: set: a step costs in proportion to the candidates, and on 20,000 the optimum of a
 #: 4,000-sample is a few steps from the full one.
 SAMPLE = 4000
+#: Seeds of the starts: "mixed" (random subsets on even starts, Algorithm 1 on odd ones) or
+#: "paper" (Algorithm 1 on every start).
+SEEDING = "mixed"
 #: Contacts a kick replaces.
 KICK = 2
 #: A kick's optimum on the sample within this fraction of its run's quality is climbed on
@@ -67,7 +72,7 @@ GROW_SECONDS_PER_CONTACT = 0.05
 #: Upper-limit starts without a budget (upper_quality_bound's default).
 UPPER_STARTS = 6
 #: Share of the budget the upper limit may take at most (its starts are cut to fit).
-UPPER_SHARE = 0.25
+UPPER_SHARE = 0.15
 
 
 class Budget:
@@ -87,6 +92,8 @@ class Budget:
         self.reserve = 0.0
         self.reached = False
         self.upper_starts = UPPER_STARTS
+        self.upper = None  # (UpperBound, torque min, max), solved early (see search)
+        self._after = 0.0
 
     def plan(self, problem: Problem) -> None:
         """Set the search's deadline: the budget minus the estimated cost of what follows."""
@@ -99,7 +106,23 @@ class Budget:
         regions = REGIONS_SECONDS + REGIONS_SECONDS_PER_CANDIDATE * problem.N
         grown = max(s.restarts, s.alternatives + 1)
         grow = GROW_SECONDS_PER_CONTACT * grown * sum(range(1, n - 6)) if n > 7 else 0.0
-        self.reserve = upper + regions + grow
+        self._after = regions + grow
+        self.reserve = upper + self._after
+        self.search_end = self.t0 + self.seconds - self.reserve
+
+    def solve_upper(self, problem: Problem, rows: np.ndarray) -> None:
+        """Section 2.3's limit now, from ``rows`` (the first start's optimum).
+
+        Its cost is then measured, not estimated: the search gets exactly what is left. The
+        limit depends only on the contact set's torque box; the start from a fixture only
+        keeps the optimiser's value at or above that fixture's quality.
+        """
+        from . import stages
+
+        problem.clock.lap("search")
+        self.upper = stages.upper_of(problem, rows, self.upper_starts)
+        problem.clock.lap("upper_bound")
+        self.reserve = self._after
         self.search_end = self.t0 + self.seconds - self.reserve
 
     def expired(self) -> bool:
@@ -224,7 +247,9 @@ def search(problem: Problem):
 
     r = 0
     while r < s.restarts and not (runs and expired()):
-        start(r)
+        if start(r) and budget is not None and budget.upper is None and len(runs) == 1 \
+                and s.upper_bound and (s.contacts == 7 or s.auto):
+            budget.solve_upper(problem, runs[0].opt.contacts)
         r += 1
     if not runs:
         raise next((e for e in errors if isinstance(e, NoFormClosureError)), errors[0])
@@ -274,7 +299,7 @@ def _seed(problem: Problem, r: int):
     """Start ``r``'s fixture and the nested samples Algorithm 2 climbs through."""
     from . import stages
 
-    if r % 2:
+    if r % 2 or SEEDING == "paper":
         return stages.initial(problem, r, SAMPLE)
     problem.report("search", 0)
     rng = np.random.default_rng([problem.settings.seed, r])

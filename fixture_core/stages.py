@@ -342,22 +342,33 @@ def upper_limit(problem: Problem, rows: np.ndarray, quality: float):
     if len(rows) != 7:
         return None, {"method": "not computed: section 2.3 states the limit for 7 contacts"}
     problem.report("upper_bound", 0, quality)
-    torques = problem.W[problem.usable, 3:]
-    lo, hi = torques.min(0), torques.max(0)
     budget = problem.clock.budget
-    # Under a time budget the SLSQP starts are cut to what is left (the fixture's own start
-    # first, so the value is still at least the quality).
-    u = upper_quality_bound(lo, hi, start=problem.W[rows], seed=problem.settings.seed,
-                            tolerances=problem.settings.tolerances,
-                            **({"starts": budget.starts_for_upper()} if budget else {}))
+    early = budget.upper if budget is not None else None
+    if early is not None:
+        u, lo, hi = early
+    else:
+        u, lo, hi = upper_of(problem, rows, budget.starts_for_upper() if budget else None)
     # The fixture is itself a feasible point of section 2.3's problem and one of the
     # starts, so the optimiser's value is below its quality only by rounding, or by a
     # bug; either way the maximum is at least the quality. stats say when it happened.
+    # Under a time budget the limit is solved after the first start, from its optimum (see
+    # fixture_core.anytime), and may then end below the final quality: raised_to_quality.
     info = {"method": u.method, "starts": u.starts, "value": u.value,
             "raised_to_quality": bool(u.value < quality), "ceiling": quality_ceiling(lo, hi),
-            "torque_box": {"min": _list(lo), "max": _list(hi)}}
+            "torque_box": {"min": _list(lo), "max": _list(hi)},
+            **({"solved": "after the first start (time budget)"} if early else {})}
     problem.clock.lap("upper_bound")
     return max(u.value, quality), info
+
+
+def upper_of(problem: Problem, rows: np.ndarray, starts: int | None = None):
+    """Section 2.3's optimiser from the fixture ``rows``: ``(UpperBound, torque min, max)``."""
+    torques = problem.W[problem.usable, 3:]
+    lo, hi = torques.min(0), torques.max(0)
+    u = upper_quality_bound(lo, hi, start=problem.W[rows], seed=problem.settings.seed,
+                            tolerances=problem.settings.tolerances,
+                            **({"starts": starts} if starts else {}))
+    return u, lo, hi
 
 
 def fixture_of(problem: Problem, idx) -> Fixture:

@@ -1,0 +1,74 @@
+"""Equal-time comparison of the anytime search's choices (fixture_core.anytime constants).
+
+Each variant sets module constants of :mod:`fixture_core.anytime` (ELITE, PATIENCE, SAMPLE,
+KICK, NEAR, and SEEDING: "mixed" = random subsets on even starts and Algorithm 1 on odd ones,
+"paper" = Algorithm 1 on every start) and solves each part with the same ``time_budget_s``
+and seeds; variants alternate seed by seed, so that they share the machine's load. Prints
+the median and worst ratio to the best known value (bench/best_known.json) per variant.
+
+Usage: OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/search_policy.py [--budget 1]
+       [--seeds 0,1,2,3] [--parts cube_7_8,adis16480,cast_manifold]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import best_known  # noqa: E402
+from parts import all_parts, load  # noqa: E402
+
+import fixture_core as fc  # noqa: E402
+from fixture_core import anytime  # noqa: E402
+
+VARIANTS = {
+    "default": {},
+    "elite1": {"ELITE": 1},
+    "no-restart": {"PATIENCE": 10**9},
+    "patience4": {"PATIENCE": 4},
+    "no-sample": {"SAMPLE": 10**9},
+    "sample2000": {"SAMPLE": 2000},
+    "kick3": {"KICK": 3},
+    "paper-seeds": {"SEEDING": "paper"},
+}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--budget", type=float, default=1.0)
+    ap.add_argument("--seeds", default="0,1,2,3")
+    ap.add_argument("--parts", default="cube_7_8,adis16480,cast_manifold")
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    args = ap.parse_args(argv)
+    known = best_known.read()["parts"]
+    parts = {k: v for k, v in all_parts().items() if k in args.parts.split(",")}
+    names = args.variants.split(",")
+    base = {k: getattr(anytime, k) for k in ("ELITE", "PATIENCE", "SAMPLE", "KICK", "NEAR",
+                                             "SEEDING")}
+    ratios = {v: [] for v in names}
+    print(f"load average {os.getloadavg()}, budget {args.budget} s")
+    for name, src in parts.items():
+        part = fc.load_part(load(src))
+        best = known[name]["quality"]
+        for seed in [int(s) for s in args.seeds.split(",")]:
+            for v in names:
+                for k, val in {**base, **VARIANTS[v]}.items():
+                    setattr(anytime, k, val)
+                r = fc.solve(part, time_budget_s=args.budget, seed=seed)
+                ratios[v].append(r.quality / best)
+        for k, val in base.items():
+            setattr(anytime, k, val)
+    print(f"{'variant':12s} {'median':>7s} {'mean':>7s} {'worst':>7s}")
+    for v in names:
+        x = ratios[v]
+        print(f"{v:12s} {statistics.median(x):7.3f} {statistics.mean(x):7.3f} {min(x):7.3f}")
+    print(f"load average {os.getloadavg()}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
