@@ -85,6 +85,8 @@ def main(argv=None) -> int:
     if args.parts:
         parts = {k: v for k, v in parts.items() if k in args.parts.split(",")}
     extra = json.loads(args.extra)
+    # The solver this process runs is the one imported now: later commits do not change it.
+    commit = os.popen(f"git -C {ROOT} describe --always --dirty").read().strip()
     print(f"load {os.getloadavg()}", flush=True)
     for name, source in parts.items():
         for seed in [int(s) for s in args.seeds.split(",")]:
@@ -100,8 +102,7 @@ def main(argv=None) -> int:
                 break
             dt = time.perf_counter() - t0
             how = {"solver": "solve", "restarts": args.restarts, "kicks": args.kicks,
-                   "seed": seed, "seconds": round(dt, 1), **extra,
-                   "commit": os.popen(f"git -C {ROOT} rev-parse --short HEAD").read().strip()}
+                   "seed": seed, "seconds": round(dt, 1), **extra, "commit": commit}
             raised = record(name, r, how)
             q = r.fixture.quality
             print(f"{name}: seed {seed} Q={q:.6f} in {dt:.0f} s "

@@ -34,7 +34,14 @@ VARIANTS = {
     "sample2000": {"SAMPLE": 2000},
     "kick3": {"KICK": 3},
     "paper-seeds": {"SEEDING": "paper"},
+    "near0": {"NEAR": 0.0},
+    "near5": {"NEAR": 0.05},
+    "restarts1": {"restarts": 1},
+    "restarts2": {"restarts": 2},
+    "restarts5": {"restarts": 5},
 }
+#: Variant keys that are solve() arguments rather than module constants.
+SOLVE_ARGS = ("restarts", "kicks")
 
 
 def main(argv=None) -> int:
@@ -56,9 +63,11 @@ def main(argv=None) -> int:
         best = known[name]["quality"]
         for seed in [int(s) for s in args.seeds.split(",")]:
             for v in names:
+                kw = {k: val for k, val in VARIANTS[v].items() if k in SOLVE_ARGS}
                 for k, val in {**base, **VARIANTS[v]}.items():
-                    setattr(anytime, k, val)
-                r = fc.solve(part, time_budget_s=args.budget, seed=seed)
+                    if k not in SOLVE_ARGS:
+                        setattr(anytime, k, val)
+                r = fc.solve(part, time_budget_s=args.budget, seed=seed, **kw)
                 ratios[v].append(r.quality / best)
         for k, val in base.items():
             setattr(anytime, k, val)
