@@ -22,7 +22,7 @@ budgeted solve is not reproducible. The deadline of the search is the budget min
 estimate of what comes after it (ICRs, growth to more contacts), so that the whole solve fits
 (:class:`Budget`). The upper limit, whose cost varies most, is solved under a budget right
 after the first start (from its optimum), so that its real cost is known; its SLSQP starts are
-cut to 15 % of the budget.
+cut to 10 % of the budget.
 """
 
 from __future__ import annotations
@@ -58,21 +58,23 @@ SEEDING = "mixed"
 #: Contacts a kick replaces.
 KICK = 2
 #: A kick's optimum on the sample within this fraction of its run's quality is climbed on
-#: every candidate (which may lift it above).
-NEAR = 0.02
+#: every candidate (which may lift it above); 0: only one that beats the run (equal quality
+#: per second at 1 s in bench/search_policy.py, and cheaper kicks).
+NEAR = 0.0
 #: Swaps of Algorithm 2 between two looks at the deadline.
 CHUNK = 4
-#: The estimate of what follows the search, measured on this 2-core machine (BENCHMARKS.md):
-#: one SLSQP start of the upper limit; the regions per candidate and their fixed cost; one
-#: grown run per extra contact.
-UPPER_SECONDS_PER_START = 0.06
+#: The estimate of what follows the search, measured on the 2-core reference machine: one
+#: SLSQP start of the upper limit (0.03-0.06 s quiet, up to 0.17 s at load 8: the
+#: pessimistic side, since it only sets how many starts the limit gets); the regions per
+#: candidate and their fixed cost; one grown run per extra contact.
+UPPER_SECONDS_PER_START = 0.12
 REGIONS_SECONDS = 0.02
 REGIONS_SECONDS_PER_CANDIDATE = 2e-6
 GROW_SECONDS_PER_CONTACT = 0.05
 #: Upper-limit starts without a budget (upper_quality_bound's default).
 UPPER_STARTS = 6
 #: Share of the budget the upper limit may take at most (its starts are cut to fit).
-UPPER_SHARE = 0.15
+UPPER_SHARE = 0.1
 
 
 class Budget:
