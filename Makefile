@@ -64,6 +64,7 @@ constraints:
 	rm -rf .venv-lock
 
 bench: $(STAMP)
+	$(BIN)/python -m pip install -q -e '.[test,bench]'
 	$(BIN)/python bench/bench_core.py
 	$(BIN)/python bench/icr_anywhere.py
 	$(BIN)/python bench/bench_service.py
