@@ -100,7 +100,9 @@ class Budget:
     def plan(self, problem: Problem) -> None:
         """Set the search's deadline: the budget minus the estimated cost of what follows."""
         s = problem.settings
-        n = 12 if s.auto else s.contacts
+        # contacts="auto" stops at the first count reaching min_quality, mostly 7 or 8:
+        # reserved as 8 (a budget is overrun when it goes on to more).
+        n = 8 if s.auto else s.contacts
         self.upper_starts = max(1, min(UPPER_STARTS, math.floor(
             UPPER_SHARE * self.seconds / UPPER_SECONDS_PER_START)))
         upper = (UPPER_SECONDS_PER_START * self.upper_starts

@@ -141,14 +141,18 @@ def solve(
     runs7, failed, info = search(problem)
     optimize_iterations = info["optimize_iterations"]  # before the kicks
     improved = info["kicks_improved"]
+    # Growth to n > 7 costs Qhull work per run: only the best runs (the starts a plain
+    # solve makes; a budgeted search may make many more).
+    keep = max(settings.restarts, settings.alternatives + 1)
+    best_runs = sorted(runs7, key=lambda r: -r.opt.quality)[:keep]
     if auto:
-        n, runs, tried = choose_count(problem, runs7, failed)
+        n, runs, tried = choose_count(problem, best_runs, failed)
     else:
         n = settings.contacts
-        runs = stages.grow(problem, runs7, n, failed)
+        runs = stages.grow(problem, best_runs if n > 7 else runs7, n, failed)
         tried = [{"contacts": n, "quality": float(max(r.opt.quality for r in runs))}]
     chosen = stages.choose(runs, settings.alternatives)
-    low = low_quality_warnings(problem, runs7, n, chosen.history[-1])
+    low = low_quality_warnings(problem, best_runs, n, chosen.history[-1])
     problem, chosen, found, rounds = stages.regions(problem, chosen)
     fixture = stages.fixture_of(problem, chosen.best)
     ub, ub_info = stages.upper_limit(problem, chosen.best, fixture.quality)
