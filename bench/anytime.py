@@ -113,6 +113,7 @@ def main(argv=None) -> int:
                   f"{statistics.median(x['kicks'] for x in rs):6.0f} "
                   f"{statistics.median(rnd) if rnd else float('nan'):7.3f}", flush=True)
     summary = targets(table)
+    print("\n" + markdown(table, budgets))
     Path(args.out).write_text(json.dumps({"load_average_end": os.getloadavg(), "parts": table,
                                           "targets": summary}, indent=1) + "\n")
     plot(table, budgets, Path(args.png))
@@ -138,6 +139,24 @@ def targets(table: dict) -> dict:
         print(f"  {name:14s} " + " ".join(f"{k}={v:.3f}" if isinstance(v, float) else f"{k}={v}"
                                          for k, v in row.items()))
     return out
+
+
+def markdown(table: dict, budgets: list) -> str:
+    """Median (worst) ratio to the best known per part and budget; random sampling beside."""
+    head = "| part | " + " | ".join(f"{b:g} s" for b in budgets) + " | random, " + \
+        " / ".join(f"{b:g}" for b in budgets) + " s |"
+    rows = [head, "|---" * (len(budgets) + 2) + "|"]
+    for name, t in table.items():
+        cells = []
+        rnd = []
+        for b in budgets:
+            rs = [x for x in t["runs"] if x["budget"] == b]
+            r = [x["ratio"] for x in rs]
+            cells.append(f"{statistics.median(r):.3f} ({min(r):.3f})")
+            q = [x["random_ratio"] for x in rs if x["random_ratio"] is not None]
+            rnd.append(f"{statistics.median(q):.2f}" if q else "-")
+        rows.append(f"| {name} | " + " | ".join(cells) + " | " + " / ".join(rnd) + " |")
+    return "\n".join(rows)
 
 
 def plot(table: dict, budgets: list, path: Path) -> None:

@@ -73,6 +73,21 @@ def record(name: str, result, how: dict) -> bool:
     return True
 
 
+def markdown() -> str:
+    """bench/best_known.json as the BENCHMARKS.md table."""
+    rows = ["| part | best known Q (Qhull) | reported Q | found by | candidates |",
+            "|---|---|---|---|---|"]
+    for name, e in read()["parts"].items():
+        if e.get("quality") is None:
+            rows.append(f"| {name} | none: {e.get('no_form_closure', '')} | | | |")
+            continue
+        how = e["found_by"]
+        what = ", ".join(f"{k}={v}" for k, v in how.items() if k not in ("solver",))
+        rows.append(f"| {name} | {e['quality']:.6f} | {e['reported_quality']:.6f} | {what} | "
+                    f"{e['candidates']} |")
+    return "\n".join(rows)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--restarts", type=int, default=40)
@@ -80,7 +95,11 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--parts", default="", help="comma-separated names (default: all)")
     ap.add_argument("--extra", default="{}", help="JSON of further solve() arguments")
+    ap.add_argument("--markdown", action="store_true", help="print the table for BENCHMARKS.md")
     args = ap.parse_args(argv)
+    if args.markdown:
+        print(markdown())
+        return 0
     parts = all_parts()
     if args.parts:
         parts = {k: v for k, v in parts.items() if k in args.parts.split(",")}
