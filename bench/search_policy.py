@@ -36,6 +36,7 @@ VARIANTS = {
     "paper-seeds": {"SEEDING": "paper"},
     "near0": {"NEAR": 0.0},
     "near5": {"NEAR": 0.05},
+    "subsets500": {"SUBSETS": 500},
     "restarts1": {"restarts": 1},
     "restarts2": {"restarts": 2},
     "restarts5": {"restarts": 5},
@@ -55,7 +56,7 @@ def main(argv=None) -> int:
     parts = {k: v for k, v in all_parts().items() if k in args.parts.split(",")}
     names = args.variants.split(",")
     base = {k: getattr(anytime, k) for k in ("ELITE", "PATIENCE", "SAMPLE", "KICK", "NEAR",
-                                             "SEEDING")}
+                                             "SEEDING", "SUBSETS")}
     ratios = {v: [] for v in names}
     print(f"load average {os.getloadavg()}, budget {args.budget} s")
     for name, src in parts.items():

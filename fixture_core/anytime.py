@@ -168,7 +168,7 @@ def timed(optimizer, budget: Budget | None):
 
 
 def random_seed(problem: Problem, pool: np.ndarray, rng: np.random.Generator,
-                subsets: int = SUBSETS) -> InitialFixture | None:
+                subsets: int | None = None) -> InitialFixture | None:
     """The best of ``subsets`` random fixtures on ``pool``, or None if none has form closure.
 
     Each draws ``7 - k`` distinct candidates of ``pool`` beside the ``k`` fixed contacts;
@@ -181,6 +181,7 @@ def random_seed(problem: Problem, pool: np.ndarray, rng: np.random.Generator,
         subsets of the draw.
     """
     s, k = problem.settings, problem.k
+    subsets = subsets or SUBSETS
     free = 7 - k
     if len(pool) < free:
         return None
