@@ -14,7 +14,8 @@ A fixture better than the best known is checked with Qhull (bench/best_known.py)
 ``--update-best``, recorded there.
 
 Usage: OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/anytime.py
-       [--budgets 0.1,0.3,1,3,10] [--seeds 0,1,2,3] [--parts a,b] [--no-random] [--update-best]
+       [--budgets 0.1,0.3,1,3,10] [--seeds 0,1,2,3] [--parts a,b] [--no-random]
+       [--random-seeds 0] [--update-best]
 """
 
 from __future__ import annotations
@@ -60,6 +61,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="0,1,2,3")
     ap.add_argument("--parts", default="", help="comma-separated names (default: shared meshes)")
     ap.add_argument("--no-random", action="store_true")
+    ap.add_argument("--random-seeds", default="", help="seeds that also run random sampling "
+                    "(default: all)")
     ap.add_argument("--update-best", action="store_true")
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--png", default=str(PNG))
@@ -86,7 +89,9 @@ def main(argv=None) -> int:
                 t0 = time.perf_counter()
                 r = fc.solve(source, time_budget_s=b, seed=seed)
                 wall = time.perf_counter() - t0
-                rand = None if args.no_random else random_sampling(r, b, seed)
+                sampled = not args.no_random and (
+                    not args.random_seeds or str(seed) in args.random_seeds.split(","))
+                rand = random_sampling(r, b, seed) if sampled else None
                 st = r.stats["budget"]
                 rows.append({"budget": b, "seed": seed, "quality": r.quality,
                              "ratio": r.quality / best, "wall": wall, "starts": st["starts"],
