@@ -1,6 +1,6 @@
 """Equal-time comparison of the anytime search's choices (fixture_core.anytime constants).
 
-Each variant sets module constants of :mod:`fixture_core.anytime` (ELITE, PATIENCE, SAMPLE,
+Each variant sets module constants of :mod:`fixture_core.anytime` (PATIENCE, SAMPLE,
 KICK, NEAR, and SEEDING: "mixed" = random subsets on even starts and Algorithm 1 on odd ones,
 "paper" = Algorithm 1 on every start) and solves each part with the same ``time_budget_s``
 and seeds; variants alternate seed by seed, so that they share the machine's load. Prints
@@ -27,7 +27,6 @@ from fixture_core import anytime  # noqa: E402
 
 VARIANTS = {
     "default": {},
-    "elite1": {"ELITE": 1},
     "no-restart": {"PATIENCE": 10**9},
     "patience4": {"PATIENCE": 4},
     "no-sample": {"SAMPLE": 10**9},
@@ -55,7 +54,7 @@ def main(argv=None) -> int:
     known = best_known.read()["parts"]
     parts = {k: v for k, v in all_parts().items() if k in args.parts.split(",")}
     names = args.variants.split(",")
-    base = {k: getattr(anytime, k) for k in ("ELITE", "PATIENCE", "SAMPLE", "KICK", "NEAR",
+    base = {k: getattr(anytime, k) for k in ("PATIENCE", "SAMPLE", "KICK", "NEAR",
                                              "SEEDING", "SUBSETS")}
     ratios = {v: [] for v in names}
     print(f"load average {os.getloadavg()}, budget {args.budget} s")

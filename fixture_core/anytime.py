@@ -8,9 +8,9 @@ One schedule serves both stop rules:
    Q about 0.03 for 10 ms), odd starts with Algorithm 1 (the paper's; Q about 0.002). A
    random draw without a form-closure subset falls back to Algorithm 1.
 2. Kicks (iterated local search, :func:`fixture_core.optimize.iterated_local_search`, one
-   round at a time): always on the best run among the :data:`ELITE` best that has not yet
-   failed :data:`PATIENCE` kicks in a row; a kick that raises a run's quality resets its
-   count. When every elite run is stagnant, a new start joins them.
+   round at a time): always on the best run that has not yet failed :data:`PATIENCE` kicks
+   in a row; a kick that raises a run's quality resets its count. When every run is
+   stagnant, a new start joins them (and gets the kicks while it is the best live one).
 
 Without a budget the schedule stops after ``restarts`` starts and ``kicks`` kicks: a plain
 solve is deterministic for a given seed. With ``time_budget_s`` the deadline is the stop
@@ -44,8 +44,6 @@ __all__ = ["Budget", "search", "random_seed", "timed"]
 
 #: Random 7-subsets drawn per seeded start (about 10 ms for 2,000 on this machine).
 SUBSETS = 2000
-#: Runs that get kicks: the best few; a new start joins when all are stagnant.
-ELITE = 3
 #: Failed kicks in a row after which a run is left alone.
 PATIENCE = 12
 #: Candidates of the first (smallest) sample the starts and kicks climb on before the whole
@@ -263,10 +261,12 @@ def search(problem: Problem):
     levels = stages.levels(problem.pool, rng, SAMPLE)
     kicks = improved = 0
     while (not expired()) if budget is not None else kicks < s.kicks:
-        order = sorted(range(len(runs)), key=lambda i: -runs[i].opt.quality)[:ELITE]
-        pick = next((i for i in order if fails[i] < PATIENCE), None) if s.kicks else None
+        # The best run that is not stagnant; a run that was never kicked (a later start, or
+        # a weaker early one) is not.
+        live = [i for i in range(len(runs)) if fails[i] < PATIENCE]
+        pick = max(live, key=lambda i: runs[i].opt.quality) if live and s.kicks else None
         if pick is None:
-            if not start(r):  # a new start when every elite run is stagnant
+            if not start(r):  # a new start when every run is stagnant
                 break
             r += 1
             continue
