@@ -36,7 +36,7 @@ import numpy as np
 from .errors import NoFormClosureError, SolveCancelled
 from .optimize import Optimized, iterated_local_search
 from .problem import Problem, Run
-from .quality import simplex_quality
+from .quality import simplex, simplex_quality
 from .search import InitialFixture
 from .tolerances import DEFAULT_TOLERANCES
 
@@ -84,15 +84,17 @@ class Budget:
         The whole solve's budget, from the start of :func:`fixture_core.solve`.
     t0 : float
         ``time.perf_counter()`` at that start.
+    cache : MutableMapping, optional
+        The solve's per-part cache (:mod:`fixture_core.partcache`), for the upper limit.
     """
 
-    def __init__(self, seconds: float, t0: float):
-        self.seconds, self.t0 = float(seconds), t0
+    def __init__(self, seconds: float, t0: float, cache=None):
+        self.seconds, self.t0, self.cache = float(seconds), t0, cache
         self.search_end = t0 + self.seconds
         self.reserve = 0.0
         self.reached = False
         self.upper_starts = UPPER_STARTS
-        self.upper = None  # (UpperBound, torque min, max), solved early (see search)
+        self.upper = None  # stages.upper_of's dict, solved early (see search)
         self._after = 0.0
 
     def plan(self, problem: Problem) -> None:
@@ -122,7 +124,8 @@ class Budget:
         from . import stages
 
         problem.clock.lap("search")
-        self.upper = stages.upper_of(problem, rows, self.upper_starts)
+        self.upper = stages.upper_of(problem, rows, float(simplex(problem.W[rows]).quality),
+                                     self.cache, self.upper_starts)
         problem.clock.lap("upper_bound")
         self.reserve = self._after
         self.search_end = self.t0 + self.seconds - self.reserve

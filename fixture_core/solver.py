@@ -44,6 +44,7 @@ def solve(
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     max_triangles: int | None = None,
     time_budget_s: float | None = None,
+    cache=None,
 ) -> FixtureResult:
     """Find a high-quality form-closure fixture of a part and its ICRs.
 
@@ -108,6 +109,11 @@ def solve(
         deadline came and how many starts and kicks ran. A budgeted solve depends on the
         machine's speed: unlike a plain one, it is not reproducible from ``seed``. Loading
         and building the contact set are not cut: a budget shorter than them is overrun.
+    cache : MutableMapping, optional
+        What this part and contact set computed before (the default torque scale and the
+        upper limit), read and filled in place; key it by the part and
+        :func:`fixture_core.partcache.contact_set_key` of the parameters. See
+        :mod:`fixture_core.partcache` for why a reused limit stays correct.
 
     Notes
     -----
@@ -132,9 +138,9 @@ def solve(
     clock = Clock()
     budget = params["time_budget_s"]
     if budget is not None:
-        clock.budget = Budget(budget, clock._t0)
+        clock.budget = Budget(budget, clock._t0, cache)
     problem = stages.prepare(source, settings, fixed, forbidden, max_triangles,
-                             Reporter(progress), clock)
+                             Reporter(progress), clock, cache=cache)
     twist = stages.feasibility(problem)
     if clock.budget is not None:
         clock.budget.plan(problem)
@@ -155,7 +161,7 @@ def solve(
     low = low_quality_warnings(problem, best_runs, n, chosen.history[-1])
     problem, chosen, found, rounds = stages.regions(problem, chosen)
     fixture = stages.fixture_of(problem, chosen.best)
-    ub, ub_info = stages.upper_limit(problem, chosen.best, fixture.quality)
+    ub, ub_info = stages.upper_limit(problem, chosen.best, fixture.quality, cache=cache)
     icr = stages.icr_of(problem, found)
     stats = {
         "iterations": {

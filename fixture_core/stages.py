@@ -29,6 +29,7 @@ from .optimize import (
     optimize_paper,
 )
 from .part import load_part
+from .partcache import cached_upper, check_signature, store_upper, surface_torque_box
 from .problem import Chosen, Clock, Problem, Reporter, Run, Settings
 from .quality import quality as exact_quality
 from .regions import Regions
@@ -42,6 +43,8 @@ __all__ = [
     "optimise", "prepare", "regions", "starts", "upper_limit",
 ]
 
+#: SLSQP starts of the upper limit without a time budget (upper_quality_bound's default).
+UPPER_STARTS = 6
 #: Most rounds of splitting the triangles around contacts whose own triangle exceeds its zone.
 REGION_REFINE_ROUNDS = 3
 #: Above twice this many allowed candidates, each start first works on a random sample.
@@ -54,12 +57,15 @@ _OPTIMIZERS = OPTIMIZERS
 
 
 def prepare(source, settings: Settings, fixed=(), forbidden=None, max_triangles=None,
-            report: Reporter | None = None, clock: Clock | None = None) -> Problem:
+            report: Reporter | None = None, clock: Clock | None = None,
+            cache=None) -> Problem:
     """Load the part, build its contact set and the problem on it.
 
     The default torque scale is the largest distance from the reference point to a *vertex*
     of the contact mesh (of the chosen body), i.e. to any point of its surface: every
-    candidate of any later refinement (a point of a triangle) stays within it.
+    candidate of any later refinement (a point of a triangle) stays within it. It is read
+    from ``cache["torque_scale"]`` when there, and stored there otherwise
+    (:mod:`fixture_core.partcache`).
     """
     report, clock = report or Reporter(), clock or Clock()
     report("load", 0)
@@ -74,7 +80,14 @@ def prepare(source, settings: Settings, fixed=(), forbidden=None, max_triangles=
         cs = refine_for_forbidden(cs, part, forbidden, settings.tolerances)
     center = part.center_of_mass if choice is None else choice.center_of_mass
     mine = cs.faces if choice is None else cs.faces[choice.keep[cs.source_face]]
-    L = settings.torque_scale or default_torque_scale(cs.vertices[mine.ravel()], center)
+    check_signature(cache, len(cs), center)
+    L = settings.torque_scale
+    if not L and cache is not None and cache.get("torque_scale"):
+        L = float(cache["torque_scale"])
+    if not L:
+        L = default_torque_scale(cs.vertices[mine.ravel()], center)
+        if cache is not None and settings.torque_scale is None:
+            cache["torque_scale"] = L
     problem = Problem.build(part, cs, center, L, fixed, forbidden, settings, report, clock,
                             choice)
     fx = problem.fx
@@ -332,10 +345,14 @@ def regions(problem: Problem, chosen: Chosen):
     return problem, chosen, found, rounds
 
 
-def upper_limit(problem: Problem, rows: np.ndarray, quality: float):
+def upper_limit(problem: Problem, rows: np.ndarray, quality: float, cache=None):
     """Section 2.3's limit for 7 contacts: ``(value or None, stats dict or None)``.
 
-    ``rows`` are the best fixture's rows of ``problem.W`` (the optimiser's start).
+    ``rows`` are the best fixture's rows of ``problem.W`` (the optimiser's start). With a
+    ``cache`` (:mod:`fixture_core.partcache`) whose torque box contains this one, its value
+    is reused (``stats["source"] == "cache"``); otherwise the limit is solved and stored.
+    Under a time budget it was solved after the first start (:mod:`fixture_core.anytime`),
+    from that start's optimum, and is taken from there.
     """
     if not problem.settings.upper_bound:
         return None, None
@@ -344,31 +361,67 @@ def upper_limit(problem: Problem, rows: np.ndarray, quality: float):
     problem.report("upper_bound", 0, quality)
     budget = problem.clock.budget
     early = budget.upper if budget is not None else None
-    if early is not None:
-        u, lo, hi = early
-    else:
-        u, lo, hi = upper_of(problem, rows, budget.starts_for_upper() if budget else None)
+    u = early or upper_of(problem, rows, quality, cache,
+                          budget.starts_for_upper() if budget else None)
+    value = u["value"]
+    if early is not None and value < quality and u["full"]:
+        # Solved before the search ended: the final fixture is a feasible point above it.
+        store_upper(cache, quality, u["lo"], u["hi"], u["method"], u["starts"], u["ceiling"])
     # The fixture is itself a feasible point of section 2.3's problem and one of the
     # starts, so the optimiser's value is below its quality only by rounding, or by a
-    # bug; either way the maximum is at least the quality. stats say when it happened.
-    # Under a time budget the limit is solved after the first start, from its optimum (see
-    # fixture_core.anytime), and may then end below the final quality: raised_to_quality.
-    info = {"method": u.method, "starts": u.starts, "value": u.value,
-            "raised_to_quality": bool(u.value < quality), "ceiling": quality_ceiling(lo, hi),
-            "torque_box": {"min": _list(lo), "max": _list(hi)},
+    # bug (or, under a budget, because the search went on after the limit was solved);
+    # either way the maximum is at least the quality. stats say when it happened.
+    info = {"method": u["method"], "starts": u["starts"], "value": value,
+            "raised_to_quality": bool(value < quality), "ceiling": u["ceiling"],
+            "torque_box": {"min": _list(u["lo"]), "max": _list(u["hi"])},
+            "source": u["source"],
+            "torque_box_of": "candidates" if cache is None else "allowed surface",
             **({"solved": "after the first start (time budget)"} if early else {})}
     problem.clock.lap("upper_bound")
-    return max(u.value, quality), info
+    return max(value, quality), info
 
 
-def upper_of(problem: Problem, rows: np.ndarray, starts: int | None = None):
-    """Section 2.3's optimiser from the fixture ``rows``: ``(UpperBound, torque min, max)``."""
+def upper_of(problem: Problem, rows: np.ndarray, quality: float, cache=None,
+             starts: int | None = None) -> dict:
+    """Section 2.3's limit from the fixture ``rows`` (of quality ``quality``), or the cache's.
+
+    Returns
+    -------
+    dict
+        ``value``, ``method``, ``starts``, ``source`` ("computed" or "cache"), ``ceiling``
+        and the torque box ``lo``, ``hi`` (3,) it was solved over; stored in ``cache``.
+    """
     torques = problem.W[problem.usable, 3:]
     lo, hi = torques.min(0), torques.max(0)
-    u = upper_quality_bound(lo, hi, start=problem.W[rows], seed=problem.settings.seed,
-                            tolerances=problem.settings.tolerances,
-                            **({"starts": starts} if starts else {}))
-    return u, lo, hi
+    if cache is not None:
+        # The box of every point of the allowed surface: the same for every search, and a
+        # relaxation of the candidates' box (mod:`fixture_core.partcache`).
+        cs = problem.cs
+        slo, shi = surface_torque_box(cs.vertices, cs.faces, cs.normals, problem.pool,
+                                      problem.W[problem.fixed_rows, 3:], problem.center,
+                                      problem.L)
+        lo, hi = np.minimum(lo, slo), np.maximum(hi, shi)
+    ceiling = quality_ceiling(lo, hi)
+    hit = cached_upper(cache, lo, hi)
+    if hit is not None:
+        # A relaxation of this solve's problem (its box contains this one): its value is a
+        # limit here too. This fixture is a feasible point, hence the max with its quality.
+        value, method, n, source = float(hit["value"]), hit["method"], hit["starts"], "cache"
+    else:
+        u = upper_quality_bound(lo, hi, start=problem.W[rows], seed=problem.settings.seed,
+                                tolerances=problem.settings.tolerances,
+                                **({"starts": starts} if starts else {}))
+        value, method, n, source = u.value, u.method, u.starts, "computed"
+    # A limit from fewer starts than the default (a short time budget) is a weaker estimate:
+    # it is not kept for the solves that follow.
+    full = hit is not None or not starts or starts >= UPPER_STARTS
+    if full and (hit is None or value < quality):
+        keep_lo, keep_hi = (lo, hi) if hit is None else (  # keep the cached box: it contains this one
+            hit["torque_box"]["min"], hit["torque_box"]["max"])
+        store_upper(cache, max(value, quality), keep_lo, keep_hi, method, n,
+                    ceiling if hit is None else hit.get("ceiling"))
+    return {"value": value, "method": method, "starts": n, "source": source,
+            "ceiling": ceiling, "lo": lo, "hi": hi, "full": full}
 
 
 def fixture_of(problem: Problem, idx) -> Fixture:

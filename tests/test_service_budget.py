@@ -38,7 +38,7 @@ def test_bad_budget_is_422_naming_the_field(client, box_id, bad):
 
 def test_nan_budget_is_refused(client, box_id):
     # JSON has no NaN; a client that writes one anyway gets a 4xx, never a job.
-    body = '{"mesh_id": "%s", "time_budget_s": NaN}' % box_id
+    body = '{"mesh_id": "' + box_id + '", "time_budget_s": NaN}'
     response = client.post("/v1/jobs", content=body,
                            headers={"content-type": "application/json"})
     assert 400 <= response.status_code < 500, response.text
