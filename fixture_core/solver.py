@@ -162,7 +162,7 @@ def solve(
     problem, chosen, found, rounds = stages.regions(problem, chosen)
     fixture = stages.fixture_of(problem, chosen.best)
     ub, ub_info = stages.upper_limit(problem, chosen.best, fixture.quality, cache=cache)
-    icr = stages.icr_of(problem, found)
+    icr = stages.icr_of(problem, found, chosen.best)
     stats = {
         "iterations": {
             "search": [r.init.iterations for r in runs7],
