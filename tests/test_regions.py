@@ -160,7 +160,13 @@ def test_smaller_alpha_gives_larger_regions(bracket_part):
     # around the contacts as far as each alpha's zones need.
     assert [(c.face, c.point, c.normal) for c in a.fixture.contacts] == \
         [(c.face, c.point, c.normal) for c in b.fixture.contacts]
-    assert b.icr.fixture_count > a.icr.fixture_count
+    # On one contact mesh the zones of the smaller alpha contain the larger one's, so every
+    # region grows. (Across the two solves the meshes differ, refined as far as each alpha
+    # needed, so their fixture counts are not comparable.)
+    lower = fc.regions_for(a, 0.5)
+    assert lower.fixture_count > a.icr.fixture_count
+    for r75, r50 in zip(a.icr.regions, lower.regions, strict=True):
+        assert set(r75.candidates.tolist()) <= set(r50.candidates.tolist())
 
 
 @pytest.mark.parametrize("path", shared_params())
