@@ -15,9 +15,11 @@ One schedule serves both stop rules:
 Without a budget the schedule stops after ``restarts`` starts and ``kicks`` kicks: a plain
 solve is deterministic for a given seed. With ``time_budget_s`` the deadline is the stop
 rule: the starts stop early when it comes (at least one start always runs), and kicks (or, with
-``kicks=0``, further starts) go on until it. Algorithm 2 then runs in chunks of
-:data:`CHUNK` swaps with the deadline checked between them, so a run stopped by the deadline
-keeps the fixture reached so far; where it stops depends on the machine's speed, so a
+``kicks=0``, further starts) go on until it. A start's Algorithm 2 then runs in chunks of
+:data:`CHUNK` swaps with the deadline checked between them, so a start stopped by the deadline
+keeps the fixture reached so far; a kick is stopped from its progress callback and only
+loses itself (its climb is :func:`~fixture_core.optimize.iterated_local_search`'s, first
+improvement with the exact method); where it stops depends on the machine's speed, so a
 budgeted solve is not reproducible. The deadline of the search is the budget minus an
 estimate of what comes after it (ICRs, growth to more contacts), so that the whole solve fits
 (:class:`Budget`). The upper limit, whose cost varies most, is solved under a budget right
@@ -234,6 +236,13 @@ def search(problem: Problem):
     def expired():
         return budget is not None and budget.expired()
 
+    report = problem.progress()
+
+    def kick_progress(phase, iteration, q):
+        report(phase, iteration, q)
+        if expired():
+            raise _Deadline
+
     def start(r: int) -> bool:
         try:
             init, levels = _seed(problem, r)
@@ -280,9 +289,16 @@ def search(problem: Problem):
         q = run.opt.quality
         # The bar the kick's optimum on the sample must pass to be climbed on the rest.
         bar = Optimized(run.opt.contacts, q * (1 - NEAR) if len(levels) > 1 else q)
-        kicked, up = iterated_local_search(
-            optimizer, problem.W, bar, movable, levels[0], problem.P, rng, 1,
-            s.min_distance, tolerances=s.tolerances, progress=problem.progress(), kick=KICK)
+        # The method's own optimiser (the kick's climb may then go by first improvement,
+        # iterated_local_search's choice), stopped at the deadline through its progress
+        # callback: a kick cut short only loses itself, its run keeps its optimum.
+        try:
+            kicked, up = iterated_local_search(
+                stages.OPTIMIZERS[s.method], problem.W, bar, movable, levels[0], problem.P,
+                rng, 1, s.min_distance, tolerances=s.tolerances, progress=kick_progress,
+                kick=KICK)
+        except _Deadline:
+            break
         kicks += 1
         if up and len(levels) > 1:
             for level in levels[1:]:
@@ -317,6 +333,10 @@ def _seed(problem: Problem, r: int):
     if init is None:
         return stages.initial(problem, r, SAMPLE)
     return init, levels
+
+
+class _Deadline(Exception):
+    """The search's deadline came during a kick."""
 
 
 def _chain(first: Optimized, then: Optimized) -> Optimized:
