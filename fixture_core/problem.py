@@ -35,8 +35,8 @@ class Settings:
 
     contacts: int = 7
     alpha: float = 0.75
-    restarts: int = 3
-    kicks: int = 40
+    restarts: int = 4
+    kicks: int = 120
     alternatives: int = 0
     seed: int = 0
     method: str = "exact"
