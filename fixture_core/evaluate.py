@@ -223,7 +223,8 @@ def evaluate(
     rows = N + np.arange(n)
     q = float(q) if ok else 0.0
     items = tuple(Contact(int(seeds[j]), int(fx.faces[j]), tuple(fx.points[j]),
-                          tuple(fx.normals[j]), False) for j in range(n))
+                          tuple(fx.normals[j]), False,
+                          problem.part.brep_of([int(fx.faces[j])])[0]) for j in range(n))
     fixture = Fixture(items, q, bool(ok))
     t, strength, relative = weakest_twist(Wf)
     twist = twist_of_singular_vector(t, problem.center, problem.L)
@@ -247,7 +248,8 @@ def evaluate(
                 if optimise and not ok else {})}
     frame = Frame(tuple(problem.center), float(problem.L), N, problem.cs.max_edge,
                   "center_of_mass" if (problem.part.watertight if problem.choice is None
-                                       else problem.choice.watertight) else "surface_centroid")
+                                       else problem.choice.watertight) else "surface_centroid",
+                  problem.part.units)
     return Evaluation(fixture, icr, certificate, twist, ub,
                       tuple(float(d) for d in fx.snap_distance), optimised, frame, stats,
                       problem.part, problem.cs, basis)
@@ -327,7 +329,9 @@ def _optimise(problem, rows: np.ndarray, seeds: np.ndarray, alpha: float, ub) ->
     cand = np.where(moved, new, seeds[np.clip(new - problem.N, 0, None)])
     q, ok = exact_quality(problem.W[new], s.tolerances)
     items = tuple(Contact(int(cand[j]), int(cs.source_face[cand[j]]), tuple(points[j]),
-                          tuple(normals[j]), False) for j in range(n))
+                          tuple(normals[j]), False,
+                          problem.part.brep_of([int(cs.source_face[cand[j]])])[0])
+                  for j in range(n))
     basis = RegionBasis.of(problem, points, normals, np.ones(n, bool), cand)
     icr = regions_for(basis, alpha)
     upper = None if ub is None else max(float(ub), float(q))

@@ -92,6 +92,8 @@ class RegionBasis:
     min_distance: float = 0.0
     zones: str = "paper"
     tolerances: Tolerances = field(default=DEFAULT_TOLERANCES, compare=False)
+    #: (file_triangles,) int64: the STEP B-rep face of each file face (None otherwise).
+    brep_face: np.ndarray | None = field(default=None, compare=False)
 
     @classmethod
     def of(cls, problem, points: np.ndarray, normals: np.ndarray, movable: np.ndarray,
@@ -103,7 +105,8 @@ class RegionBasis:
                    float(problem.L), np.asarray(points, np.float64).reshape(-1, 3),
                    np.asarray(normals, np.float64).reshape(-1, 3), np.asarray(movable, bool),
                    np.asarray(seeds, np.int64), int(problem.part.file_triangles),
-                   float(problem.part.size), float(s.min_distance), s.zones, s.tolerances)
+                   float(problem.part.size), float(s.min_distance), s.zones, s.tolerances,
+                   problem.part.brep_face)
 
     @classmethod
     def of_rows(cls, problem, rows: np.ndarray) -> RegionBasis:
@@ -124,7 +127,8 @@ class RegionBasis:
                  allowed=self.allowed, center=self.center, torque_scale=self.torque_scale,
                  contact_points=self.contact_points, contact_normals=self.contact_normals,
                  movable=self.movable, seeds=self.seeds, file_triangles=self.file_triangles,
-                 size=self.size, min_distance=self.min_distance, zones=self.zones)
+                 size=self.size, min_distance=self.min_distance, zones=self.zones,
+                 **({} if self.brep_face is None else {"brep_face": self.brep_face}))
 
     def to_bytes(self) -> bytes:
         buf = io.BytesIO()
@@ -151,7 +155,8 @@ class RegionBasis:
                        z["source_face"], adjacency, z["allowed"], z["center"],
                        float(z["torque_scale"]), z["contact_points"], z["contact_normals"],
                        z["movable"], z["seeds"], int(z["file_triangles"]), float(z["size"]),
-                       float(z["min_distance"]), str(z["zones"]), tolerances)
+                       float(z["min_distance"]), str(z["zones"]), tolerances,
+                       z["brep_face"] if "brep_face" in z.files else None)
 
     @cached_property
     def triangles(self) -> np.ndarray:
@@ -202,8 +207,11 @@ def icr_from(found: Regions, basis: RegionBasis) -> ICR:
         faces = np.unique(source_face[members])
         whole = members if seed_whole else members[1:]
         inside = np.bincount(source_face[whole], minlength=basis.file_triangles)[faces]
+        breps = (() if basis.brep_face is None else
+                 tuple(int(b) for b in np.unique(basis.brep_face[faces]) if b >= 0))
         items.append(Region(j, members, faces, faces[inside == total_per_face[faces]],
-                            seed_whole, region_area(basis.areas, members, seed_whole), move))
+                            seed_whole, region_area(basis.areas, members, seed_whole), move,
+                            breps))
     return ICR(found.alpha, found.min_quality, tuple(items), found.fixture_count, found.zones)
 
 

@@ -23,6 +23,7 @@ CODES = {
                        "bodies='rigid'",
     "body_selected": "one body of a file with several was solved (body=<index>)",
     "rigid_assembly": "the bodies of a file were fixtured as one rigid assembly",
+    "units_assumed": "the file's length unit is unknown: the coordinates' unit is assumed",
     # The fixture's quality is below min_quality; the cause the solver found.
     "nearly_symmetric": "the part barely resists some twist at all (a sphere, a cylinder)",
     "too_few_contacts": "a short solve with more contacts reaches min_quality",

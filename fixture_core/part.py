@@ -2,22 +2,24 @@
 
 trimesh's default processing merges vertices and may drop or reorder faces. Clients refer to
 faces by their index in the uploaded file, so the mesh is built here with ``process=False``
-and every kept face carries the index of the file triangle it came from.
+and every kept face carries the index of the file triangle it came from. Files of every
+format are read by :mod:`fixture_core.formats`; a STEP part also keeps the B-rep face of
+each file triangle (``Part.brep_face``) and the faces' table (``Part.brep_faces``).
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import trimesh
 
 from .bodies import bodies_warning, label_bodies
 from .errors import InvalidMeshError
+from .formats import Tessellation, read_mesh
 from .keys import dense_rank, has_repeated_rows, unique_rows
 from .notices import FixtureWarning, warning
-from .stl import parse_stl
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
 __all__ = ["Part", "load_part"]
@@ -59,6 +61,17 @@ class Part:
     body_table : tuple of dict
         Each body (at most :data:`fixture_core.bodies.MAX_LISTED_BODIES`): triangles,
         file face range, watertight, volume, area, bounding box, centre of mass.
+    format : str
+        The file's format (:data:`fixture_core.formats.FORMATS`); ``"mesh"`` for arrays and
+        ``trimesh.Trimesh`` objects.
+    units : str or None
+        The length unit the file states (STEP, 3MF), else None.
+    brep_face : (file_triangles,) int64 or None
+        STEP: the B-rep face of each file triangle (-1: none); None for other formats.
+    brep_faces : tuple of dict
+        STEP: ``index``, ``type``, ``parameters``, ``area``, ``triangles`` of each B-rep face.
+    source_info : dict
+        What the reader reports beyond that (the STEP tessellation's tolerances).
     """
 
     mesh: trimesh.Trimesh
@@ -76,6 +89,11 @@ class Part:
     warnings: tuple[FixtureWarning, ...] = field(default_factory=tuple)
     body_of: np.ndarray | None = None
     body_table: tuple = ()
+    format: str = "mesh"
+    units: str | None = None
+    brep_face: np.ndarray | None = None
+    brep_faces: tuple = ()
+    source_info: dict = field(default_factory=dict)
 
     @property
     def dropped(self) -> int:
@@ -86,9 +104,19 @@ class Part:
         """(2, 3) float64: minimum and maximum corner."""
         return self.mesh.bounds
 
-    def summary(self) -> dict:
-        """Plain-JSON description (the service's mesh body uses it)."""
-        return {
+    def brep_of(self, faces) -> list:
+        """The B-rep face of each file face index (None for non-STEP parts)."""
+        if self.brep_face is None:
+            return [None for _ in faces]
+        return [None if (b := int(self.brep_face[int(f)])) < 0 else b for f in faces]
+
+    def summary(self, brep_table: bool = True) -> dict:
+        """Plain-JSON description (the service's mesh body uses it).
+
+        ``brep_table=False`` leaves the B-rep face table out (a result carries only the
+        count; the mesh lists the faces).
+        """
+        out = {
             "triangles": self.file_triangles,
             "triangles_dropped": self.dropped,
             "dropped_degenerate": self.dropped_degenerate,
@@ -104,23 +132,42 @@ class Part:
             "volume": None if self.volume is None else float(self.volume),
             "center_of_mass": [float(x) for x in self.center_of_mass],
             "warnings": [w.to_dict() for w in self.warnings],
+            "format": self.format,
+            "units": self.units,
+            "brep_face_count": None if self.brep_face is None else len(self.brep_faces),
+            **self.source_info,
         }
+        if brep_table:
+            out["brep_faces"] = (None if self.brep_face is None
+                                 else [dict(b) for b in self.brep_faces])
+        return out
 
 
 def load_part(
     source,
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     max_triangles: int | None = None,
+    *,
+    linear_deflection: float | None = None,
+    filename: str | None = None,
+    media_type: str | None = None,
 ) -> Part:
-    """Build a :class:`Part` from STL bytes, a path, a ``trimesh.Trimesh`` or triangles.
+    """Build a :class:`Part` from a file's bytes, a path, a ``trimesh.Trimesh`` or triangles.
 
     Parameters
     ----------
-    source : bytes, str, os.PathLike, trimesh.Trimesh or (F, 3, 3) array_like
-        A ``Trimesh`` is taken face by face in its current order.
+    source : bytes, str, os.PathLike, Tessellation, trimesh.Trimesh or (F, 3, 3) array_like
+        Bytes and files may be STL, STEP, OBJ, PLY, 3MF or GLB (detected from the bytes,
+        the name and the media type: :func:`fixture_core.formats.detect_format`). A
+        ``Trimesh`` is taken face by face in its current order.
     tolerances : Tolerances
     max_triangles : int, optional
         Refuse larger files before parsing them.
+    linear_deflection : float, optional
+        STEP only: the tessellation tolerance in the file's unit (default 0.001 times the
+        part size).
+    filename, media_type : str, optional
+        Format hints for bytes.
 
     Returns
     -------
@@ -128,13 +175,15 @@ def load_part(
     """
     if isinstance(source, Part):
         return source
-    if isinstance(source, trimesh.Trimesh):
+    read = None
+    if isinstance(source, Tessellation):
+        read = source
+    elif isinstance(source, trimesh.Trimesh):
         triangles = np.asarray(source.vertices, dtype=np.float64)[np.asarray(source.faces)]
-    elif isinstance(source, (bytes, bytearray, memoryview)):
-        triangles = parse_stl(bytes(source), max_triangles)
-    elif isinstance(source, (str, os.PathLike)):
-        with open(source, "rb") as fh:
-            triangles = parse_stl(fh.read(), max_triangles)
+    elif isinstance(source, (bytes, bytearray, memoryview, str, os.PathLike)):
+        read = read_mesh(source if isinstance(source, (str, os.PathLike)) else bytes(source),
+                         filename=filename, media_type=media_type,
+                         linear_deflection=linear_deflection, max_triangles=max_triangles)
     else:
         triangles = np.asarray(source, dtype=np.float64)
         if triangles.ndim != 3 or triangles.shape[1:] != (3, 3):
@@ -142,7 +191,14 @@ def load_part(
                 f"triangles must have shape (F, 3, 3), got {triangles.shape}",
                 reason="not_stl",
             )
-    return part_from_triangles(triangles, tolerances)
+    if read is None:
+        return part_from_triangles(triangles, tolerances)
+    part = part_from_triangles(read.triangles, tolerances)
+    notes = tuple(warning("units_assumed", n) for n in read.notes)
+    info = read.info()
+    return replace(part, format=info.pop("format"), units=info.pop("units"),
+                   brep_face=read.brep_face, brep_faces=tuple(read.brep_faces),
+                   source_info=info, warnings=part.warnings + notes)
 
 
 def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_TOLERANCES) -> Part:

@@ -22,18 +22,23 @@ def _floats(v) -> list[float]:
 
 @dataclass(frozen=True)
 class Contact:
-    """One contact: ``normal`` points into the part (the direction a locator pushes)."""
+    """One contact: ``normal`` points into the part (the direction a locator pushes).
+
+    ``brep_face`` is the STEP B-rep face of ``face`` (None for other formats).
+    """
 
     candidate: int
     face: int
     point: tuple
     normal: tuple
     fixed: bool
+    brep_face: int | None = None
 
     def to_dict(self) -> dict:
         return {
             "candidate": int(self.candidate),
             "face": int(self.face),
+            "brep_face": None if self.brep_face is None else int(self.brep_face),
             "point": _floats(self.point),
             "normal": _floats(self.normal),
             "fixed": bool(self.fixed),
@@ -69,6 +74,8 @@ class Region:
     ``max_move`` the largest distance from the contact within which every surface point is
     in the region: how far the locator may move (:mod:`fixture_core.extent`; 0 when
     ``seed_whole`` is false; ``None`` in JSON when unbounded).
+    ``brep_faces`` are the STEP B-rep faces of ``faces`` (sorted, unique; empty for
+    other formats).
     """
 
     contact: int
@@ -78,6 +85,7 @@ class Region:
     seed_whole: bool = True
     area: float = 0.0
     max_move: float = 0.0
+    brep_faces: tuple = ()
 
     def to_dict(self) -> dict:
         return {
@@ -89,6 +97,7 @@ class Region:
             "size": int(len(self.candidates)),
             "area": float(self.area),
             "max_move": float(self.max_move) if np.isfinite(self.max_move) else None,
+            "brep_faces": [int(x) for x in self.brep_faces],
         }
 
 
@@ -117,6 +126,7 @@ class Frame:
     candidate_count: int
     max_edge: float
     reference: str = "center_of_mass"
+    units: str | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -125,6 +135,7 @@ class Frame:
             "candidate_count": int(self.candidate_count),
             "max_edge": None if not np.isfinite(self.max_edge) else float(self.max_edge),
             "reference": self.reference,
+            "units": self.units,
         }
 
 
@@ -197,6 +208,6 @@ class FixtureResult:
             "warnings": [w.to_dict() for w in self.warnings],
             "stats": self.stats,
             "weakest_twist": self.weakest_twist,
-            "mesh": self.part.summary(),
+            "mesh": self.part.summary(brep_table=False),
             "contacts_tried": [dict(t) for t in self.contacts_tried],
         }

@@ -9,6 +9,7 @@ Contact set -> infeasibility certificate -> ``restarts`` x (Algorithm 1 -> Algor
 from __future__ import annotations
 
 from . import stages
+from .brep import flatten_fixed
 from .diagnosis import choose_count, low_quality_warnings, solve_warnings
 from .params import MAX_CONTACTS, validate_params
 from .problem import Clock, Reporter, Settings
@@ -43,19 +44,25 @@ def solve(
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     max_triangles: int | None = None,
     cache=None,
+    linear_deflection: float | None = None,
 ) -> FixtureResult:
     """Find a high-quality form-closure fixture of a part and its ICRs.
 
     Parameters
     ----------
     source : bytes, path, trimesh.Trimesh or Part
+        Files and bytes may be STL, STEP, OBJ, PLY, 3MF or GLB
+        (:mod:`fixture_core.formats`).
     contacts : int or "auto"
         Number of contacts, at least 7. ``"auto"``: the smallest count from 7 to 12 whose
         quality reaches ``min_quality`` (or the best count); ``contacts_tried`` lists each.
     fixed : sequence
-        Contacts fixed beforehand: face indices, ``{"face": f}`` or ``{"point": [x, y, z]}``.
+        Contacts fixed beforehand: face indices, ``{"face": f}``, ``{"point": [x, y, z]}``,
+        or for STEP parts ``{"brep_face": k}`` / ``{"brep_faces": [...]}``
+        (:mod:`fixture_core.brep`).
     forbidden : dict, optional
-        See :func:`fixture_core.constraints.allowed_candidates`.
+        See :func:`fixture_core.constraints.allowed_candidates`; STEP parts also take
+        ``brep_faces`` (:mod:`fixture_core.brep`).
     min_distance : float
         Least distance between any two contacts (also across regions), in model units.
     alpha : float
@@ -93,6 +100,9 @@ def solve(
     bodies : {"one", "rigid"}
         ``"one"`` refuses a file with several bodies (:class:`MultipleBodiesError`, listing
         them) unless ``body`` is given; ``"rigid"`` solves them as one rigid assembly.
+    linear_deflection : float, optional
+        STEP files: the tessellation tolerance, in the file's length unit (default 0.001
+        times the part size; see :func:`fixture_core.formats.read_step`).
     progress : callable, optional
         ``progress(phase, iteration, best_quality)``; returning True stops the solver with
         :class:`SolveCancelled`.
@@ -106,11 +116,12 @@ def solve(
     -------
     FixtureResult
     """
+    fixed = flatten_fixed(fixed)
     params = validate_params(
         contacts=contacts, alpha=alpha, restarts=restarts, kicks=kicks, alternatives=alternatives,
         seed=seed, method=method, min_distance=min_distance, torque_scale=torque_scale,
         target_candidates=target_candidates, max_edge=max_edge, min_quality=min_quality,
-        zones=zones, fixed=fixed or (), body=body, bodies=bodies,
+        zones=zones, fixed=fixed, body=body, bodies=bodies,
     )
     auto = params["contacts"] == "auto"
     settings = Settings.from_params(params, contacts=7 if auto else params["contacts"],
@@ -118,7 +129,8 @@ def solve(
                                     tolerances=tolerances)
     clock = Clock()
     problem = stages.prepare(source, settings, fixed, forbidden, max_triangles,
-                             Reporter(progress), clock, cache=cache)
+                             Reporter(progress), clock, cache=cache,
+                             linear_deflection=linear_deflection)
     twist = stages.feasibility(problem)
     runs7, failed = stages.starts(problem)
     optimize_iterations = [r.opt.iterations for r in runs7]  # before the kicks

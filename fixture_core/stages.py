@@ -16,6 +16,7 @@ from dataclasses import replace
 import numpy as np
 
 from .bodies import select_body
+from .brep import resolve_brep
 from .constraints import points_in_shapes, refine_for_forbidden
 from .contacts import build_contact_set, refine_around
 from .errors import InvalidParameterError, NoFormClosureError, SolveCancelled
@@ -55,8 +56,11 @@ _OPTIMIZERS = {"exact": optimize_exact, "paper": optimize_paper}
 
 def prepare(source, settings: Settings, fixed=(), forbidden=None, max_triangles=None,
             report: Reporter | None = None, clock: Clock | None = None,
-            cache=None) -> Problem:
+            cache=None, linear_deflection: float | None = None) -> Problem:
     """Load the part, build its contact set and the problem on it.
+
+    B-rep constraints (``{"brep_face": k}``, ``forbidden.brep_faces``) become file-face ones
+    first (:func:`fixture_core.brep.resolve_brep`).
 
     The default torque scale is the largest distance from the reference point to a *vertex*
     of the contact mesh (of the chosen body), i.e. to any point of its surface: every
@@ -66,7 +70,9 @@ def prepare(source, settings: Settings, fixed=(), forbidden=None, max_triangles=
     """
     report, clock = report or Reporter(), clock or Clock()
     report("load", 0)
-    part = load_part(source, settings.tolerances, max_triangles)
+    part = load_part(source, settings.tolerances, max_triangles,
+                     linear_deflection=linear_deflection)
+    fixed, forbidden = resolve_brep(fixed, forbidden, part)
     choice = select_body(part, settings.body, settings.bodies)
     clock.lap("load")
     report("contact_set", 0)
@@ -388,16 +394,18 @@ def upper_limit(problem: Problem, rows: np.ndarray, quality: float, cache=None):
 
 def fixture_of(problem: Problem, idx) -> Fixture:
     """The :class:`Fixture` of rows ``idx``, its quality recomputed from the contacts."""
-    cs, fx, N = problem.cs, problem.fx, problem.N
+    cs, fx, N, part = problem.cs, problem.fx, problem.N, problem.part
     items = []
     for row in np.asarray(idx):
         if row >= N:
             j = row - N
-            items.append(Contact(int(fx.candidates[j]), int(fx.faces[j]),
-                                 tuple(fx.points[j]), tuple(fx.normals[j]), True))
+            face = int(fx.faces[j])
+            items.append(Contact(int(fx.candidates[j]), face, tuple(fx.points[j]),
+                                 tuple(fx.normals[j]), True, part.brep_of([face])[0]))
         else:
-            items.append(Contact(int(row), int(cs.source_face[row]), tuple(cs.points[row]),
-                                 tuple(cs.normals[row]), False))
+            face = int(cs.source_face[row])
+            items.append(Contact(int(row), face, tuple(cs.points[row]),
+                                 tuple(cs.normals[row]), False, part.brep_of([face])[0]))
     q, ok = exact_quality(problem.W[np.asarray(idx)], problem.settings.tolerances)
     return Fixture(tuple(items), float(q), bool(ok))
 
@@ -422,7 +430,7 @@ def assemble(problem: Problem, chosen: Chosen, icr: ICR, upper, twist: dict, war
     choice = problem.choice
     watertight = part.watertight if choice is None else choice.watertight
     frame = Frame(tuple(problem.center), float(problem.L), problem.N, cs.max_edge,
-                  "center_of_mass" if watertight else "surface_centroid")
+                  "center_of_mass" if watertight else "surface_centroid", part.units)
     return FixtureResult(
         fixture_of(problem, chosen.best), fixture_of(problem, chosen.initial),
         tuple(fixture_of(problem, a) for a in chosen.alternatives), icr, upper, frame,

@@ -11,7 +11,7 @@ from . import independent as ind
 from .conftest import shared_params
 
 FIXTURE_KEYS = {"contacts", "quality", "form_closure"}
-CONTACT_KEYS = {"candidate", "face", "point", "normal", "fixed"}
+CONTACT_KEYS = {"candidate", "face", "brep_face", "point", "normal", "fixed"}
 
 
 @pytest.fixture(scope="module")
