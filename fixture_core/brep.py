@@ -123,8 +123,9 @@ def resolve_brep(fixed, forbidden: dict | None, part: Part):
         return out, forbidden
     forbidden = dict(forbidden)
     listed = list(forbidden.pop("brep_faces", None) or [])
-    if "brep_face" in forbidden:
-        listed.append(forbidden.pop("brep_face"))
+    if forbidden.get("brep_face") is not None:
+        listed.append(forbidden["brep_face"])
+    forbidden.pop("brep_face", None)
     faces = list(forbidden.get("faces") or [])
     for j, k in enumerate(listed):
         what = f"forbidden.brep_faces[{j}]"

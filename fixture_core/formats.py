@@ -40,7 +40,7 @@ from .errors import InvalidMeshError, InvalidParameterError
 from .stl import MAX_COORDINATE, parse_stl
 
 __all__ = ["DEFAULT_DEFLECTION_REL", "FORMATS", "MEDIA_TYPES", "EXTENSIONS", "Tessellation",
-           "detect_format", "read_mesh", "read_tessellation", "save_tessellation",
+           "detect_file_format", "detect_format", "read_mesh", "read_tessellation", "save_tessellation",
            "step_length_unit"]
 
 #: Formats read, by the names results and the service use.
@@ -167,6 +167,17 @@ def detect_format(data: bytes, filename: str | None = None, media_type: str | No
     if _looks_like_obj(data):
         return "obj"
     return "stl"
+
+
+def detect_file_format(path, filename: str | None = None, media_type: str | None = None
+                       ) -> str:
+    """:func:`detect_format` of a file, reading only its head unless the head is a ZIP or
+    could start an OBJ (so a large STL is not read twice)."""
+    with open(path, "rb") as fh:
+        head = fh.read(65536)
+        if head[:4] == b"PK\x03\x04" or re.search(rb"(?m)^v\s+\S", head):
+            head += fh.read()
+    return detect_format(head, filename or os.path.basename(os.fspath(path)), media_type)
 
 
 _SIGNATURES = {"step": "a STEP file starts with 'ISO-10303-21;'",
@@ -311,16 +322,24 @@ def _checked(triangles: np.ndarray, fmt: str, max_triangles: int | None) -> np.n
 def step_length_unit(data: bytes) -> tuple[str | None, float | None, str | None]:
     """The length unit a STEP file declares: ``(units, metres per unit, name as written)``.
 
-    Reads the first ``LENGTH_UNIT`` entity of the DATA section: ``SI_UNIT(prefix, .METRE.)``
-    or ``CONVERSION_BASED_UNIT('INCH', ...)``. ``(None, None, name)`` for a unit that is
-    none of um, mm, cm, m, in, ft; ``(None, None, None)`` when there is none.
+    The ``LENGTH_UNIT`` that a ``GLOBAL_UNIT_ASSIGNED_CONTEXT`` names (the first such
+    context), else the first ``LENGTH_UNIT`` entity: ``SI_UNIT(prefix, .METRE.)`` or
+    ``CONVERSION_BASED_UNIT('INCH', ...)``. ``(None, None, name)`` for a unit that is none
+    of um, mm, cm, m, in, ft; ``(None, None, None)`` when there is none.
     """
     text = data.decode("latin-1")
-    for match in re.finditer(r"LENGTH_UNIT\s*\(", text):
-        # The complex entity instance around it: from the '=' before to the ';' after.
-        start = text.rfind("=", 0, match.start()) + 1
-        end = text.find(";", match.end())
-        entity = re.sub(r"\s+", "", text[start:end if end >= 0 else None]).upper()
+    entities = {m.group(1): re.sub(r"\s+", "", m.group(2)).upper()
+                for m in re.finditer(r"#(\d+)\s*=\s*([^;]*(?:LENGTH_UNIT|UNIT_ASSIGNED)[^;]*);",
+                                     text)}
+    order = []
+    for body in entities.values():
+        ctx = re.search(r"GLOBAL_UNIT_ASSIGNED_CONTEXT\(\(([^)]*)\)\)", body)
+        if ctx:
+            order = [r.strip("#") for r in ctx.group(1).split(",")]
+            break
+    candidates = [entities[r] for r in order if r in entities and "LENGTH_UNIT" in entities[r]]
+    candidates += [b for b in entities.values() if "LENGTH_UNIT(" in b]
+    for entity in candidates:
         si = re.search(r"SI_UNIT\((\$|\.\w+\.),\.METRE\.\)", entity)
         if si:
             units = _SI_PREFIX.get(si.group(1))

@@ -30,7 +30,8 @@ from fixture_core.notices import CODES
 from .jobs import JobStatus
 
 __all__ = [
-    "Cone", "ContactsTried", "FixedFace", "FixedPoint", "FixtureWarning", "Forbidden", "Health",
+    "BrepFace", "Cone", "ContactsTried", "FixedBrepFace", "FixedBrepFaces", "FixedFace",
+    "FixedPoint", "FixtureWarning", "Forbidden", "Health",
     "Job", "JobCreate", "JobList", "JobSettings", "JobSummary", "Mesh", "Problem", "ProblemType",
     "Progress", "Readiness", "Sphere", "Box", "Units", "WebhookDelivery", "WebhookSecret",
     "error_location",
@@ -75,6 +76,23 @@ class FixedPoint(_Strict):
     point: Vec3 = Field(description="Snapped to the nearest surface point")
 
 
+BrepIndex = Annotated[StrictInt, Field(ge=0, description="B-rep face index of a STEP mesh "
+                                                         "(the mesh's brep_faces)")]
+
+
+class FixedBrepFace(_Strict):
+    """A contact on a STEP B-rep face: at the centroid of the face's non-sliver triangle
+    nearest to the face's area-weighted centroid (as ``{"face": f}`` for that triangle)."""
+
+    brep_face: BrepIndex
+
+
+class FixedBrepFaces(_Strict):
+    """One contact on each listed B-rep face, as ``{"brep_face": k}`` items in this order."""
+
+    brep_faces: list[BrepIndex] = Field(min_length=1, max_length=MAX_FIXED)
+
+
 class Box(_Strict):
     min: Vec3
     max: Vec3
@@ -112,17 +130,25 @@ class Forbidden(_Strict):
     boxes: list[Box] = Field(default_factory=list, max_length=P.MAX_FORBIDDEN_SHAPES)
     spheres: list[Sphere] = Field(default_factory=list, max_length=P.MAX_FORBIDDEN_SHAPES)
     cones: list[Cone] = Field(default_factory=list, max_length=P.MAX_FORBIDDEN_SHAPES)
+    brep_faces: list[BrepIndex] = Field(
+        default_factory=list, max_length=P.MAX_FORBIDDEN_FACES,
+        description="STEP meshes: B-rep faces whose every triangle is forbidden")
+    brep_face: BrepIndex | None = Field(default=None, description="One more such B-rep face")
 
 
 def _fixed_kind(value) -> str | None:
     if isinstance(value, dict):
-        return "point" if "point" in value else "face" if "face" in value else None
+        for key in ("point", "face", "brep_face", "brep_faces"):
+            if key in value:
+                return key
+        return None
     if isinstance(value, BaseModel):
-        return "point" if isinstance(value, FixedPoint) else "face"
+        return {FixedPoint: "point", FixedBrepFace: "brep_face",
+                FixedBrepFaces: "brep_faces"}.get(type(value), "face")
     return "index"
 
 
-_FIXED_TAGS = frozenset({"index", "face", "point"})
+_FIXED_TAGS = frozenset({"index", "face", "point", "brep_face", "brep_faces"})
 
 
 def error_location(loc) -> list:
@@ -141,12 +167,13 @@ def error_location(loc) -> list:
 
 FixedItem = Annotated[
     Annotated[FaceIndex, Tag("index")] | Annotated[FixedFace, Tag("face")]
-    | Annotated[FixedPoint, Tag("point")],
+    | Annotated[FixedPoint, Tag("point")] | Annotated[FixedBrepFace, Tag("brep_face")]
+    | Annotated[FixedBrepFaces, Tag("brep_faces")],
     Discriminator(
         _fixed_kind,
         custom_error_type="fixed_contact",
-        custom_error_message='a fixed contact is a face index, {"face": i} or '
-                             '{"point": [x, y, z]}',
+        custom_error_message='a fixed contact is a face index, {"face": i}, '
+                             '{"point": [x, y, z]}, {"brep_face": k} or {"brep_faces": [...]}',
     ),
 ]
 
@@ -178,8 +205,10 @@ class JobSettings(_Strict):
     contacts: Contacts = 7
     fixed: list[FixedItem] = Field(
         default_factory=list, max_length=MAX_FIXED,
-        description="Contacts fixed beforehand: face indices, {face} or {point} (a point "
-                    "must lie within the snap tolerance, 2% of the part size, of the surface)",
+        description="Contacts fixed beforehand: face indices, {face}, {point} (a point "
+                    "must lie within the snap tolerance, 2% of the part size, of the surface), "
+                    "or on STEP meshes {brep_face} and {brep_faces} (one contact per B-rep "
+                    "face)",
     )
     forbidden: Forbidden | None = None
     min_distance: Annotated[FiniteFloat, Field(
@@ -261,14 +290,48 @@ class BodyInfo(BaseModel):
         description="Of the solid when watertight, else the area-weighted surface centroid")
 
 
-class Mesh(BaseModel):
-    """A stored STL and what loading it found."""
+class BrepFace(BaseModel):
+    """One B-rep face of a STEP mesh and its analytic surface."""
 
-    id: str = Field(description="SHA-256 of the file's bytes")
+    index: int = Field(description="What contacts' brep_face, regions' brep_faces and the "
+                                   "job parameters fixed/forbidden brep_face(s) refer to")
+    type: str = Field(description="plane, cylinder, cone, sphere, torus, or other (a "
+                                  "free-form surface)")
+    parameters: dict[str, Any] = Field(
+        description="The surface's parameters as cascadio gives them, lengths in the file's "
+                    "unit: plane origin/normal/x_dir/extent_x/extent_y; cylinder origin/"
+                    "axis/radius/extent_angle/extent_height; cone apex/axis/semi_angle/"
+                    "ref_radius/...; sphere center/radius/...; torus center/axis/"
+                    "major_radius/minor_radius/...")
+    area: float = Field(description="Area of its triangles")
+    triangles: int = Field(description="Triangles of the tessellation on it")
+
+
+class Tessellation(BaseModel):
+    """How a STEP file was tessellated."""
+
+    linear_deflection: float = Field(description="In the file's unit (the upload's "
+                                                 "tolerance, or its default)")
+    angular_deflection: float = Field(description="Radians")
+
+
+class Mesh(BaseModel):
+    """A stored part and what loading it found."""
+
+    id: str = Field(description="SHA-256 of the file's bytes (for a STEP upload with an "
+                                "explicit tolerance: of '<that>;tolerance=<value>')")
     bytes: int
-    format: Literal["binary", "ascii"]
+    format: Literal["binary", "ascii", "step", "obj", "ply", "3mf", "glb"] = Field(
+        description="binary or ascii: an STL; otherwise the file's format")
     filename: str | None
-    units: Units | None = Field(description="As declared by the client; null if not declared")
+    units: Units | None = Field(description="As the file states it (STEP, 3MF), else as "
+                                            "declared by the client; null if neither")
+    file_units: Units | None = Field(default=None, description="The length unit the file "
+                                     "states (STEP, 3MF); null for STL, OBJ, PLY, GLB")
+    brep_faces: list[BrepFace] | None = Field(
+        default=None, description="STEP: every B-rep face; face indices of the tessellation "
+                                  "(file order) map to them. Null for other formats")
+    tessellation: Tessellation | None = Field(default=None, description="STEP only")
     created_at: datetime
     triangles: int = Field(description="Triangles in the file: face indices are 0..triangles-1")
     triangles_dropped: int
@@ -334,6 +397,8 @@ class ProblemType(BaseModel):
 class Contact(BaseModel):
     candidate: int = Field(description="Triangle index in the job's contact mesh")
     face: int = Field(description="Triangle index in the uploaded file")
+    brep_face: int | None = Field(default=None, description="STEP meshes: the B-rep face "
+                                  "of that triangle; null for other formats")
     point: list[float]
     normal: list[float] = Field(description="Unit normal pointing into the part")
     fixed: bool
@@ -367,6 +432,8 @@ class Region(BaseModel):
         description="How far the locator may move: every surface point closer than this to "
                     "the contact (straight-line distance) lies in the region; 0 when "
                     "seed_whole is false, null when unbounded")
+    brep_faces: list[int] = Field(default_factory=list, description="STEP meshes: the B-rep "
+                                  "faces of faces (sorted); empty for other formats")
 
 
 class ICR(BaseModel):
@@ -384,6 +451,8 @@ class Frame(BaseModel):
     candidate_count: int
     max_edge: float | None
     reference: str
+    units: Units | None = Field(default=None, description="The length unit the file states "
+                                "(STEP, 3MF) of every coordinate; null when unknown")
 
 
 class Iterations(BaseModel):

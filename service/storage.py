@@ -1,7 +1,13 @@
-"""Meshes: content-addressed STL blobs on disk and their rows in the database.
+"""Meshes: content-addressed blobs on disk and their rows in the database.
 
 A mesh's id is the SHA-256 of its bytes, so the same upload twice is the same mesh, and the
-blob lives at ``blobs/<first two hex>/<id>.stl``. A blob is written by renaming a finished
+blob lives at ``blobs/<first two hex>/<id>.stl`` (the uploaded bytes, whatever their format).
+A file of another format than STL also has its tessellation stored beside it, at
+``<id>.tess.npz`` (:func:`fixture_core.formats.save_tessellation`), written at upload by the
+inspection: jobs read that, so a stored mesh keeps its face indices even if the STEP
+tessellator changes. A STEP upload with an explicit ``tolerance`` is another tessellation
+of the same bytes, so its id is the SHA-256 of ``"<SHA-256 of the bytes>;tolerance=<value>"``.
+A blob is written by renaming a finished
 temporary file into place, so a reader never sees half a file, and a crash leaves at most a
 stray temporary (swept at start-up).
 
@@ -24,7 +30,21 @@ from .core.problems import ProblemError
 from .quotas import Quotas, check_stored_bytes
 from .uploads import ReceivedFile
 
-__all__ = ["MeshRecord", "MeshStore", "inspect_stl", "mesh_geometry"]
+__all__ = ["MeshRecord", "MeshStore", "inspect_stl", "inspect_upload", "mesh_geometry",
+           "mesh_id_of"]
+
+#: Suffix of the stored tessellation of a non-STL upload.
+TESSELLATION_SUFFIX = ".tess.npz"
+
+
+def mesh_id_of(sha256: str, tolerance: float | None) -> str:
+    """The mesh id of an upload: its SHA-256, or for an explicit STEP tolerance a hash of
+    that and the tolerance (another tessellation of the same bytes is another mesh)."""
+    if tolerance is None:
+        return sha256
+    import hashlib
+
+    return hashlib.sha256(f"{sha256};tolerance={float(tolerance)!r}".encode()).hexdigest()
 
 
 @dataclass(frozen=True)
@@ -89,6 +109,49 @@ def inspect_stl(path: Path, max_triangles: int) -> tuple[dict, str]:
     return summary, stl_format(path)
 
 
+def inspect_upload(path: Path, max_triangles: int, filename: str | None = None,
+                   media_type: str | None = None, tolerance: float | None = None
+                   ) -> tuple[dict, str]:
+    """Read an upload of any supported format, summarise it, and store its tessellation.
+
+    STL goes through :func:`inspect_stl` unchanged. Any other format is read by
+    :func:`fixture_core.formats.read_mesh`, and its tessellation is written to
+    ``<path>.tess.npz`` for :meth:`MeshStore.commit` to move beside the blob.
+
+    Returns
+    -------
+    summary : dict
+    format : str
+        ``binary`` or ``ascii`` (STL), else the format's name (``step``, ``obj``, ...).
+    """
+    import fixture_core as fc
+    from fixture_core.formats import detect_file_format, read_mesh, save_tessellation
+
+    fmt = detect_file_format(path, filename, media_type)
+    if fmt == "stl" and tolerance is None:
+        return inspect_stl(path, max_triangles)
+    # (An STL with a tolerance is refused by read_mesh, naming the parameter.)
+    read = read_mesh(path, filename=filename, format=fmt, linear_deflection=tolerance,
+                     max_triangles=max_triangles)
+    part = fc.load_part(read)
+    summary = part.summary()
+    summary["measure"] = fc.PartMeasure.of(part).to_dict()
+    save_tessellation(read, os.fspath(path) + TESSELLATION_SUFFIX)
+    return summary, read.format
+
+
+def _file_triangles(path: Path, buf, max_triangles: int | None):
+    """Chunks of a stored mesh's triangles: its tessellation, or the STL itself."""
+    if os.fspath(path).endswith(TESSELLATION_SUFFIX):
+        from fixture_core.formats import read_tessellation
+
+        yield read_tessellation(path).triangles
+        return
+    from fixture_core.stl import iter_triangles
+
+    yield from iter_triangles(buf, max_triangles=max_triangles)
+
+
 def mesh_geometry(path: Path, summary: dict, points: list, max_triangles: int | None = None):
     """A stored mesh's :class:`fixture_core.PartMeasure` and its distances to ``points``.
 
@@ -109,7 +172,6 @@ def mesh_geometry(path: Path, summary: dict, points: list, max_triangles: int | 
 
     import fixture_core as fc
     from fixture_core.params import surface_distance
-    from fixture_core.stl import iter_triangles
 
     stored = summary.get("measure")
     measure = fc.PartMeasure(**stored) if stored else None
@@ -119,7 +181,7 @@ def mesh_geometry(path: Path, summary: dict, points: list, max_triangles: int | 
         if measure is None:
             n, area, edge_sq = 0, 0.0, 0.0
             lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-            for tri in iter_triangles(buf, max_triangles=max_triangles):
+            for tri in _file_triangles(path, buf, max_triangles):
                 m = fc.PartMeasure.of_triangles(tri)
                 n, area, edge_sq = n + m.triangles, area + m.area, edge_sq + m.edge_sq
                 pts = tri.reshape(-1, 3)
@@ -129,7 +191,7 @@ def mesh_geometry(path: Path, summary: dict, points: list, max_triangles: int | 
             return measure, np.zeros(0)
         min_area = fc.DEFAULT_TOLERANCES.area(measure.size)
         distances = surface_distance(np.asarray(points, np.float64),
-                                     iter_triangles(buf, max_triangles=max_triangles), min_area)
+                                     _file_triangles(path, buf, max_triangles), min_area)
     return measure, distances
 
 
@@ -152,7 +214,23 @@ class MeshStore:
         self._lock = threading.Lock()
 
     def blob_path(self, mesh_id: str) -> Path:
+        """The uploaded bytes."""
         return self.blob_dir / mesh_id[:2] / f"{mesh_id}.stl"
+
+    def tessellation_path(self, mesh_id: str) -> Path:
+        return self.blob_dir / mesh_id[:2] / f"{mesh_id}{TESSELLATION_SUFFIX}"
+
+    def geometry_path(self, mesh_id: str) -> Path:
+        """What a job loads: the stored tessellation of a non-STL mesh, else the STL."""
+        tess = self.tessellation_path(mesh_id)
+        return tess if tess.exists() else self.blob_path(mesh_id)
+
+    def _unlink_blob(self, mesh_id: str) -> None:
+        for path in (self.blob_path(mesh_id), self.tessellation_path(mesh_id)):
+            try:
+                os.unlink(path)
+            except FileNotFoundError:
+                pass
 
     def get(self, mesh_id: str, *, owner: str) -> MeshRecord | None:
         """The mesh, as ``owner`` sees it (their declared units, file name and time).
@@ -185,7 +263,7 @@ class MeshStore:
         one transaction; when that fails the blob is removed again (unless it was there
         before).
         """
-        mesh_id = upload.sha256
+        mesh_id = upload.mesh_id
         owner = _owner(owner)
         with self._lock:
             exists = self.db.connect().execute(
@@ -224,6 +302,10 @@ class MeshStore:
                 return self._as_owner(mesh_id, owner), True
             target = self.blob_path(mesh_id)
             target.parent.mkdir(parents=True, exist_ok=True)
+            if upload.tessellation_path.exists():
+                # First the tessellation, then the blob: a blob without its tessellation
+                # would be solved from the raw bytes.
+                os.replace(upload.tessellation_path, self.tessellation_path(mesh_id))
             os.replace(upload.path, target)
             record = MeshRecord(
                 id=mesh_id,
@@ -253,10 +335,7 @@ class MeshStore:
             except BaseException:
                 # No row, so no blob either: a blob without a row would never be served,
                 # and never cleaned up.
-                try:
-                    os.unlink(target)
-                except FileNotFoundError:
-                    pass
+                self._unlink_blob(mesh_id)
                 raise
             return record, True
 
@@ -300,10 +379,7 @@ class MeshStore:
                               (mesh_id,)).fetchone() is not None:
                     return  # another tenant still has it
                 tx.execute("DELETE FROM meshes WHERE id = ?", (mesh_id,))
-            try:
-                os.unlink(self.blob_path(mesh_id))
-            except FileNotFoundError:
-                pass
+            self._unlink_blob(mesh_id)
             self._drop_cache(mesh_id)
 
     def _drop_cache(self, mesh_id: str) -> None:
@@ -335,10 +411,7 @@ class MeshStore:
                 ids = [r["id"] for r in rows]
                 tx.executemany("DELETE FROM meshes WHERE id = ?", [(i,) for i in ids])
             for mesh_id in ids:
-                try:
-                    os.unlink(self.blob_path(mesh_id))
-                except FileNotFoundError:
-                    pass
+                self._unlink_blob(mesh_id)
                 self._drop_cache(mesh_id)
         return ids
 

@@ -20,9 +20,11 @@ from python_multipart.exceptions import FormParserError
 from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.requests import Request
 
+from fixture_core.formats import MEDIA_TYPES
+
 from .core.problems import ProblemError, field_error, validation_problem
 
-__all__ = ["RAW_STL_TYPES", "ReceivedFile", "receive_upload"]
+__all__ = ["RAW_STL_TYPES", "RAW_TYPES", "ReceivedFile", "receive_upload"]
 
 #: Media types accepted as a raw STL body. curl sends application/x-www-form-urlencoded for
 #: ``--data-binary`` unless told otherwise; STL bytes are never a form, so that type is taken
@@ -38,6 +40,9 @@ RAW_STL_TYPES = frozenset(
         "application/x-www-form-urlencoded",
     }
 )
+#: Every raw body type: STL's and those of the other formats (STEP, OBJ, PLY, 3MF, GLB),
+#: whose names the format detection of ``fixture_core.formats`` reads.
+RAW_TYPES = RAW_STL_TYPES | frozenset(MEDIA_TYPES)
 
 #: Room for the non-file multipart fields (``params``, ``units``) and the part headers.
 _FORM_OVERHEAD = 1024 * 1024
@@ -59,12 +64,27 @@ class ReceivedFile:
     size: int
     filename: str | None = None
     fields: dict[str, str] = field(default_factory=dict)
+    media_type: str | None = None
+    #: The mesh id (``service.storage.mesh_id_of``): the SHA-256 unless a STEP tolerance
+    #: was given.
+    mesh_id: str = ""
+    #: STEP tessellation tolerance (linear deflection, file units), from the query or form.
+    tolerance: float | None = None
+
+    def __post_init__(self):
+        self.mesh_id = self.mesh_id or self.sha256
+
+    @property
+    def tessellation_path(self) -> Path:
+        """Where the inspection writes a non-STL upload's tessellation."""
+        return Path(os.fspath(self.path) + ".tess.npz")
 
     def discard(self) -> None:
-        try:
-            os.unlink(self.path)
-        except OSError:
-            pass  # gone already, or a read-only disk (which the start-up sweep retries)
+        for path in (self.path, self.tessellation_path):
+            try:
+                os.unlink(path)
+            except OSError:
+                pass  # gone already, or a read-only disk (which the start-up sweep retries)
 
 
 class _Sink:
@@ -90,13 +110,15 @@ class _Sink:
         while view:
             view = view[self.file.write(view):]
 
-    def finish(self, filename: str | None, fields: dict[str, str]) -> ReceivedFile:
+    def finish(self, filename: str | None, fields: dict[str, str],
+               media_type: str | None = None) -> ReceivedFile:
         try:
             self.file.close()
         except BaseException:
             self.abort()
             raise
-        return ReceivedFile(self.path, self.hash.hexdigest(), self.size, filename, fields)
+        return ReceivedFile(self.path, self.hash.hexdigest(), self.size, filename, fields,
+                            media_type)
 
     def abort(self) -> None:
         try:
@@ -135,7 +157,10 @@ async def receive_upload(
     form_fields: frozenset[str] = frozenset({"units"}),
     max_parts: int = 8,
 ) -> ReceivedFile:
-    """Stream the request's STL (raw body or multipart field ``file``) to a temporary file.
+    """Stream the request's file (raw body or multipart field ``file``) to a temporary file.
+
+    The file may be STL, STEP, OBJ, PLY, 3MF or GLB; it is not read here (the inspection
+    does that), only its media type (raw) or file name (multipart) is kept as a hint.
 
     Parameters
     ----------
@@ -171,7 +196,7 @@ async def receive_upload(
                                f"at most {MAX_BOUNDARY} are allowed (RFC 2046: 70)")
         return await _receive_multipart(request, boundary, tmp_dir, max_bytes, form_fields,
                                         max_parts)
-    if media_type in RAW_STL_TYPES or not media_type:
+    if media_type in RAW_TYPES or not media_type:
         if announced is not None and announced > max_bytes:
             raise _too_large(max_bytes)
         sink = _Sink(tmp_dir, max_bytes)
@@ -181,12 +206,13 @@ async def receive_upload(
         except BaseException:
             sink.abort()
             raise
-        return sink.finish(None, {})
+        return sink.finish(None, {}, media_type or None)
     raise ProblemError(
         "unsupported-media-type",
         f"Content-Type {media_type or '(none)'!r} is not accepted; send multipart/form-data "
-        f"with a 'file' field or a raw body as model/stl or application/octet-stream",
-        accepted=["multipart/form-data", *sorted(RAW_STL_TYPES)],
+        f"with a 'file' field or a raw body as model/stl, model/step, model/obj, model/ply, "
+        f"model/3mf, model/gltf-binary or application/octet-stream",
+        accepted=["multipart/form-data", *sorted(RAW_TYPES)],
     )
 
 
@@ -204,9 +230,12 @@ class _FormReader:
         self._header_name = b""
         self._header_value = b""
         self._disposition = b""
+        self._content_type = b""
         self._name = ""
         self._buffer = bytearray()
         self._into_file = False
+        self._content_type = b""
+        self.media_type: str | None = None
         self.problem: ProblemError | None = None
 
     def callbacks(self) -> dict:
@@ -226,6 +255,7 @@ class _FormReader:
             raise _field_problem("(form)", f"more than {self.max_parts} parts in the multipart "
                                            f"body (max_form_fields)")
         self._disposition = b""
+        self._content_type = b""
         self._name = ""
         self._buffer = bytearray()
         self._into_file = False
@@ -239,6 +269,8 @@ class _FormReader:
     def _header_end(self) -> None:
         if self._header_name.lower() == b"content-disposition":
             self._disposition = self._header_value
+        elif self._header_name.lower() == b"content-type":
+            self._content_type = self._header_value
         self._header_name = b""
         self._header_value = b""
 
@@ -252,6 +284,8 @@ class _FormReader:
             self._into_file = True
             raw_name = options.get(b"filename")
             self.filename = clean_filename(raw_name) if raw_name else None
+            kind = parse_options_header(self._content_type)[0].decode("latin-1").lower()
+            self.media_type = kind or None
         elif self._name in self.fields:
             raise _field_problem(self._name, "this form field is given twice")
         elif self._name not in self.form_fields:
@@ -320,8 +354,9 @@ async def _receive_multipart(
         except FormParserError as exc:
             raise ProblemError("bad-request", f"malformed multipart body: {exc}") from None
         if not reader.got_file:
-            raise _field_problem("file", "a multipart upload needs a 'file' part with the STL")
+            raise _field_problem("file", "a multipart upload needs a 'file' part with the "
+                                         "mesh or STEP file")
     except BaseException:
         sink.abort()
         raise
-    return sink.finish(reader.filename, reader.fields)
+    return sink.finish(reader.filename, reader.fields, reader.media_type)

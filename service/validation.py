@@ -24,7 +24,15 @@ from fixture_core.params import fixed_points
 
 from .core.config import Settings
 from .core.problems import field_error, validation_problem
-from .models import FixedFace, FixedPoint, JobSettings, Units, error_location
+from .models import (
+    FixedBrepFace,
+    FixedBrepFaces,
+    FixedFace,
+    FixedPoint,
+    JobSettings,
+    Units,
+    error_location,
+)
 from .storage import MeshRecord, mesh_geometry
 
 __all__ = ["check_callback", "check_size", "check_units", "parse_settings_json", "request_hash", "resolve_job"]
@@ -59,10 +67,11 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
     errors: list[dict] = []
     # callback_url is the job's, not the solver's: stored in its own column.
     params = settings_in.model_dump(mode="json", exclude={"mesh_id", "callback_url"})
+    params["fixed"], params["forbidden"] = _brep_params(settings_in, mesh, errors)
 
     fixed_faces: dict[int, int] = {}
     for i, item in enumerate(settings_in.fixed):
-        if isinstance(item, FixedPoint):
+        if isinstance(item, (FixedPoint, FixedBrepFace, FixedBrepFaces)):
             continue
         face, path = (item.face, ["fixed", i, "face"]) if isinstance(item, FixedFace) else (
             item, ["fixed", i])
@@ -74,9 +83,9 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
         else:
             fixed_faces[face] = i
     least = 7 if settings_in.contacts == "auto" else settings_in.contacts
-    if len(settings_in.fixed) >= least:
+    if len(params["fixed"]) >= least:
         errors.append(field_error(
-            ["fixed"], f"{len(settings_in.fixed)} fixed contacts leave none to place: "
+            ["fixed"], f"{len(params['fixed'])} fixed contacts leave none to place: "
                        f"there must be fewer than contacts={least}"))
 
     forbidden = settings_in.forbidden
@@ -136,6 +145,53 @@ def check_callback(url: str, settings: Settings) -> list[dict]:
     except TargetRefused as exc:
         return [field_error(["callback_url"], f"refused by the {exc.rule} rule: {exc}")]
     return []
+
+
+def _brep_params(settings_in: JobSettings, mesh: MeshRecord, errors: list) -> tuple:
+    """The stored ``fixed`` (``{"brep_faces": [...]}`` spelled out as one ``{"brep_face"}``
+    item each) and ``forbidden`` (``brep_face`` folded into ``brep_faces``), with an error
+    for each B-rep index the mesh does not have."""
+    count = mesh.summary.get("brep_face_count")
+    if count is None and mesh.summary.get("brep_faces") is not None:
+        count = len(mesh.summary["brep_faces"])
+
+    def check(k: int, path: list) -> None:
+        if count is None:
+            errors.append(field_error(path, f"B-rep face {k} was given, but mesh {mesh.id} "
+                                            f"has no B-rep faces (only STEP uploads have "
+                                            f"them; this one is {mesh.format})"))
+        elif k >= count:
+            errors.append(field_error(path, f"unknown B-rep face {k}: the mesh has {count} "
+                                            f"B-rep faces (0..{count - 1})"))
+
+    fixed: list = []
+    for i, item in enumerate(settings_in.fixed):
+        if isinstance(item, FixedBrepFace):
+            check(item.brep_face, ["fixed", i, "brep_face"])
+            fixed.append({"brep_face": item.brep_face})
+        elif isinstance(item, FixedBrepFaces):
+            for j, k in enumerate(item.brep_faces):
+                check(k, ["fixed", i, "brep_faces", j])
+                fixed.append({"brep_face": k})
+        else:
+            fixed.append(item if isinstance(item, int) else item.model_dump(mode="json"))
+    forbidden = settings_in.forbidden
+    if forbidden is None:
+        return fixed, None
+    listed = list(forbidden.brep_faces) + ([forbidden.brep_face]
+                                           if forbidden.brep_face is not None else [])
+    for j, k in enumerate(listed):
+        path = (["forbidden", "brep_faces", j] if j < len(forbidden.brep_faces)
+                else ["forbidden", "brep_face"])
+        check(k, path)
+    seen = set(listed)
+    for i, item in enumerate(fixed):
+        if isinstance(item, dict) and item.get("brep_face") in seen:
+            errors.append(field_error(["fixed", i], f"B-rep face {item['brep_face']} is both "
+                                                    f"fixed and forbidden"))
+    out = forbidden.model_dump(mode="json", exclude={"brep_face"})
+    out["brep_faces"] = sorted(seen)
+    return fixed, out
 
 
 def check_size(params: dict, mesh: MeshRecord, settings: Settings,

@@ -61,6 +61,9 @@ def mesh_body(mesh: MeshRecord) -> dict:
         "bodies": s.get("bodies", 1),
         "body_details": s.get("body_details"),
         "warnings": [_warning(w) for w in s["warnings"]],
+        "file_units": s.get("units"),
+        "brep_faces": s.get("brep_faces"),
+        "tessellation": s.get("tessellation"),
     }
 
 

@@ -51,7 +51,9 @@ def solver_kwargs(params: dict) -> dict:
     kwargs = {k: v for k, v in params.items() if k != "time_limit_s"}
     if kwargs.get("forbidden") is not None:
         # Empty kinds are left out: "cones: []" must not mean "no approach allowed".
-        kwargs["forbidden"] = {k: v for k, v in kwargs["forbidden"].items() if v}
+        # (A B-rep face index 0 is a value, not an empty kind.)
+        kwargs["forbidden"] = {k: v for k, v in kwargs["forbidden"].items()
+                               if v is not None and v != [] and v != {}}
     return kwargs
 
 

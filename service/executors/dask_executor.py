@@ -151,7 +151,7 @@ class DaskExecutor(Executor):
         self._distributed.Variable(progress_variable_name(job.id, job.attempt),
                                    client=self.client).set(None)
         future = self.client.submit(
-            run_attempt, job.id, job.attempt, str(self.store.blob_path(job.mesh_id)),
+            run_attempt, job.id, job.attempt, str(self.store.geometry_path(job.mesh_id)),
             job.params, str(self.settings.jobs_dir / job.id), self.settings.max_triangles,
             self.settings.result_inline_max_bytes, asdict(self.settings.job_limits()),
             key=f"fixture-job-{job.id}-{job.attempt}", pure=False, retries=0)

@@ -39,15 +39,21 @@ def _limit(address_space: int) -> None:
         resource.setrlimit(resource.RLIMIT_AS, (address_space, address_space))
 
 
-def _inspect(path: str, max_triangles: int):
-    """In the child: ``("ok", summary, format)`` or ``("problem", body)``."""
+def _inspect(path: str, max_triangles: int, filename: str | None = None,
+             media_type: str | None = None, tolerance: float | None = None):
+    """In the child: ``("ok", summary, format)`` or ``("problem", body)``.
+
+    Every format is read here (STEP tessellated, the others parsed), so the conversion's
+    memory and any crash of Open CASCADE stay in this one-shot process.
+    """
     import fixture_core as fc
 
     from ..core.problems import problem_from_fixture_error
-    from ..storage import inspect_stl
+    from ..storage import inspect_upload
 
     try:
-        summary, fmt = inspect_stl(Path(path), max_triangles)
+        summary, fmt = inspect_upload(Path(path), max_triangles, filename, media_type,
+                                      tolerance)
         return "ok", summary, fmt
     except fc.FixtureError as exc:
         # As a problem body, not the exception: errors with keyword fields do not unpickle.
@@ -109,13 +115,19 @@ class Inspector:
                                    max_tasks_per_child=1, initializer=_limit,
                                    initargs=(self._address_space,))
 
-    async def inspect(self, path, max_triangles: int) -> tuple[dict, str]:
-        """``(summary, format)`` of the STL at ``path``; a problem for a bad or huge file."""
+    async def inspect(self, path, max_triangles: int, filename: str | None = None,
+                      media_type: str | None = None, tolerance: float | None = None
+                      ) -> tuple[dict, str]:
+        """``(summary, format)`` of the file at ``path``; a problem for a bad or huge file.
+
+        A non-STL file's tessellation is left at ``<path>.tess.npz``.
+        """
         with self._lock:
             pool = self._pool
         try:
             outcome = await asyncio.wrap_future(
-                pool.submit(_inspect, os.fspath(path), max_triangles))
+                pool.submit(_inspect, os.fspath(path), max_triangles, filename, media_type,
+                            tolerance))
         except BrokenProcessPool:
             # The child died (killed, or past its memory limit in native code): a fresh pool
             # for the next upload, and a clear answer for this one.
@@ -124,7 +136,8 @@ class Inspector:
                     self._pool = self._new_pool()
             raise ProblemError("payload-too-large",
                                "the mesh could not be inspected within the memory an upload "
-                               "may use (the upload_memory_bytes setting)") from None
+                               "may use (the upload_memory_bytes setting), or its reader "
+                               "crashed on it") from None
         if outcome[0] == "problem":
             raise _problem(outcome[1])
         return outcome[1], outcome[2]

@@ -217,7 +217,7 @@ class LocalExecutor(Executor):
         process = self._ctx.Process(
             target=run_job,
             name=f"fixture-job-{job.id}",
-            args=(writer, job.id, os.fspath(self.store.blob_path(job.mesh_id)), job.params,
+            args=(writer, job.id, os.fspath(self.store.geometry_path(job.mesh_id)), job.params,
                   os.fspath(out_dir), self.settings.max_triangles,
                   self.settings.worker_memory_bytes, self.settings.result_inline_max_bytes),
             kwargs={"limits": asdict(self.settings.job_limits())},

@@ -51,12 +51,14 @@ def _check(services: Services, body: EvaluationCreate, owner: str) -> tuple[dict
     contacts = body.model_dump(mode="json")["contacts"]
     # The job limits, for a "job" of as many movable contacts: the same size prediction.
     check_size({**params, "contacts": len(contacts), "fixed": []}, mesh, services.settings,
-               services.store.blob_path(body.mesh_id))
+               services.store.geometry_path(body.mesh_id))
     if params.get("forbidden") is not None:
         # Empty kinds are left out, as for jobs: "cones: []" must not mean "no approach".
-        params["forbidden"] = {k: v for k, v in params["forbidden"].items() if v}
+        # (A B-rep face index 0 is a value.)
+        params["forbidden"] = {k: v for k, v in params["forbidden"].items()
+                               if v is not None and v != [] and v != {}}
     return {**params, "contacts": contacts, "optimise": body.optimise}, \
-        services.store.blob_path(body.mesh_id)
+        services.store.geometry_path(body.mesh_id)
 
 
 @router.post(

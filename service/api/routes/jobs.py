@@ -48,7 +48,7 @@ def submit_job(services: Services, mesh_id: str, job_settings: JobSettings,
     if mesh is None:
         raise validation_problem([field_error(["mesh_id"], f"no mesh with id {mesh_id}")])
     params = resolve_job(job_settings, mesh, services.settings,
-                         services.store.blob_path(mesh_id))
+                         services.store.geometry_path(mesh_id))
     callback = job_settings.callback_url
     job, created = services.queue.submit(
         mesh_id, params, params["time_limit_s"], idempotency_key,

@@ -18,7 +18,7 @@ from ..deps import ServicesDep, owner_of
 from ..errors import problem_responses
 from ..views import job_response
 from .jobs import IdempotencyKey, submit_job
-from .meshes import UPLOAD_BODY, receive_stl, store_stl
+from .meshes import TOLERANCE_DOC, UPLOAD_BODY, receive_stl, store_stl
 
 router = APIRouter(tags=["solve"])
 
@@ -71,14 +71,17 @@ async def solve(
                                  description="Hold the response up to this many seconds "
                                              "until the job ends")] = 0,
     units: Annotated[Units | None, Query(description="Units of the coordinates")] = None,
+    tolerance: Annotated[float | None, Query(gt=0, allow_inf_nan=False,
+                                             description=TOLERANCE_DOC)] = None,
     idempotency_key: IdempotencyKey = None,
 ) -> Response:
-    """Upload an STL (field ``file``) with job ``params`` (a JSON field) and queue the job.
+    """Upload a part (field ``file``: STL, STEP, OBJ, PLY, 3MF or GLB, as for
+    ``POST /v1/meshes``) with job ``params`` (a JSON field) and queue the job.
 
     With ``?wait=S`` the answer comes when the job ends (200) or after S seconds (202).
     """
     upload, units = await receive_stl(request, services, units,
-                                      frozenset({"units", "params"}))
+                                      frozenset({"units", "params"}), tolerance)
     try:
         # Parameters are checked before the mesh is parsed and stored: a typo costs nothing.
         job_settings = parse_settings_json(upload.fields.get("params"))
