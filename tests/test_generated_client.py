@@ -27,9 +27,11 @@ from tests.service_support.stl import binary_stl, box_triangles
 
 SPEC_PATH = REPO / "openapi" / "openapi.json"
 PACKAGE = "fixture_service_client"
-#: Generator warnings the spec accepts: the raw upload is declared as model/stl (for
-#: generators that know it) and as application/octet-stream (the one this generator uses).
-ACCEPTED_WARNINGS = ("Unsupported content type model/stl",)
+#: Generator warnings the spec accepts: the raw upload is declared as model/stl, model/step,
+#: ... (for generators that know them) and as application/octet-stream (the one this
+#: generator uses; the service reads the format from the bytes).
+ACCEPTED_WARNINGS = tuple(f"Unsupported content type {t}" for t in (
+    "model/stl", "model/step", "model/obj", "model/ply", "model/3mf", "model/gltf-binary"))
 
 pytestmark = pytest.mark.e2e
 
@@ -143,6 +145,32 @@ def test_raw_and_multipart_uploads_are_one_mesh(generated, client, stl, walk_thr
     assert isinstance(fetched, models.Mesh) and fetched.watertight
     original = _api("meshes.download_mesh_stl").sync(mesh.id, client=client)
     assert original.payload.read() == stl
+
+
+def test_step_upload_and_brep_constraints(generated, client):
+    """A STEP file through the generated client: B-rep faces typed, fixed/forbidden by them."""
+    from tests.step_files import lblock_step
+
+    models = _models()
+    data = lblock_step("mm")
+    response = _api("meshes.upload_mesh").sync_detailed(
+        client=client, body=_file(generated, data, "lblock.step"), tolerance=0.05)
+    assert response.status_code in (200, 201), response.content
+    mesh = response.parsed
+    assert mesh.format_.value == "step" and mesh.units == models.MeshUnitsType0.MM
+    assert len(mesh.brep_faces) == 8 and isinstance(mesh.brep_faces[0], models.BrepFace)
+    assert mesh.brep_faces[0].type_ == "plane"
+    body = models.JobCreate.from_dict({"mesh_id": mesh.id, "fixed": [{"brep_face": 7}],
+                                       "forbidden": {"brep_faces": [3, 6]}, **FAST})
+    created = _api("jobs.create_job").sync_detailed(client=client, body=body)
+    assert created.status_code == 202, created.content
+    job = _wait_finished(client, created.parsed.id)
+    assert job.status.value == "succeeded", job.error
+    contacts = job.result.fixture.contacts
+    assert [c.brep_face for c in contacts if c.fixed] == [7]
+    assert all(isinstance(c.brep_face, int) and c.brep_face not in (3, 6) for c in contacts)
+    assert all(r.brep_faces for r in job.result.icr.regions)
+    assert job.result.frame.units == models.FrameUnitsType0.MM
 
 
 def test_job_result_is_typed(walk_through):

@@ -96,7 +96,13 @@ def test_spec_is_written_for_code_generators():
     spec = json.loads(openapi_text())
     paths = spec["paths"]
     upload = paths["/v1/meshes"]["post"]["requestBody"]["content"]
-    assert sorted(upload) == ["application/octet-stream", "model/stl", "multipart/form-data"]
+    # One raw type per format (issue 14: STEP, OBJ, PLY, 3MF, GLB) and octet-stream, all
+    # binary: generators fold them into one bytes body.
+    assert sorted(upload) == ["application/octet-stream", "model/3mf", "model/gltf-binary",
+                              "model/obj", "model/ply", "model/step", "model/stl",
+                              "multipart/form-data"]
+    assert all(upload[t]["schema"] == {"type": "string", "format": "binary"}
+               for t in upload if t != "multipart/form-data")
     # Keys are optional: the empty requirement, at the top level only.
     assert spec["security"] == [{}, {"bearerAuth": []}, {"apiKeyHeader": []}]
     for path, item in paths.items():
