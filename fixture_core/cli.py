@@ -1,4 +1,8 @@
-"""Command line: ``python -m fixture_core solve PART.stl [options]``.
+"""Command line: ``python -m fixture_core solve PART [options]``.
+
+``PART`` is STL, STEP (``.stp``/``.step``, tessellated at ``--tolerance``), OBJ, PLY, 3MF or
+GLB; for STEP every contact carries its ``brep_face``, and ``--fixed-brep``/``--forbid-brep``
+name B-rep faces.
 
 Prints the result's JSON on stdout (or writes it to ``--json OUT``), a one-line summary on
 stderr, and, on a terminal, a progress bar over the starts of the multi-start search.
@@ -80,7 +84,7 @@ class _Progress:
 PARAM_KEYS = ("contacts", "fixed", "forbidden", "min_distance", "alpha", "restarts", "kicks",
               "alternatives", "seed", "method", "torque_scale", "target_candidates",
               "max_edge", "upper_bound", "min_quality", "zones", "body", "bodies",
-              "max_triangles")
+              "max_triangles", "linear_deflection")
 IGNORED_KEYS = ("mesh_id", "time_limit_s")
 
 
@@ -97,11 +101,13 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m fixture_core", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser(
-        "solve", help="find a fixture and its ICRs for an STL part",
+        "solve", help="find a fixture and its ICRs for a part (STL, STEP, OBJ, PLY, 3MF, GLB)",
         description="Every option is a parameter of fixture_core.solve(). Constraints that do "
                     "not fit flags (boxes, spheres, cones, points) come from --params FILE.json, "
                     "in the JSON of POST /v1/jobs; flags given override the file.")
-    s.add_argument("part", help="STL file (binary or ASCII)")
+    s.add_argument("part", help="the part: STL (binary or ASCII), STEP (.stp, .step), OBJ, "
+                                "PLY, 3MF or GLB; the format is read from the bytes and the "
+                                "name")
     s.add_argument("--params", metavar="FILE.json",
                    help="solver parameters as in the body of POST /v1/jobs (mesh_id and "
                         "time_limit_s are ignored); flags override them")
@@ -118,6 +124,13 @@ def _parser() -> argparse.ArgumentParser:
         "e.g. 3,17 (points: use --params)")
     add("--forbid-faces", type=_int_list, help="input face indices no contact may use "
         "(replaces forbidden.faces of --params; boxes, spheres, cones: use --params)")
+    add("--fixed-brep", type=_int_list, help="STEP: one fixed contact on each of these B-rep "
+        "faces, e.g. 4,7 (added after --fixed)")
+    add("--forbid-brep", type=_int_list, help="STEP: B-rep faces no contact may use (replaces "
+        "forbidden.brep_faces of --params)")
+    add("--tolerance", type=float, dest="linear_deflection", help="STEP: tessellation "
+        "tolerance (linear deflection) in the file's length unit (default 0.001 x the part "
+        "size)")
     add("--min-distance", type=float, help="least distance between contacts, model units "
         "(default 0)")
     add("--target-candidates", type=int, help="about this many contact candidates "
@@ -175,10 +188,18 @@ def solve_kwargs(args) -> dict:
             params[key] = value
     if args.forbid_faces is not None:
         params["forbidden"] = {**(params.get("forbidden") or {}), "faces": args.forbid_faces}
+    if args.forbid_brep is not None:
+        params["forbidden"] = {**(params.get("forbidden") or {}),
+                               "brep_faces": args.forbid_brep}
+    if args.fixed_brep:
+        params["fixed"] = [*(params.get("fixed") or []),
+                           *({"brep_face": k} for k in args.fixed_brep)]
     forbidden = params.get("forbidden")
     if isinstance(forbidden, dict):
-        # As the service does: an empty list of cones must not mean "no approach allowed".
-        params["forbidden"] = {k: v for k, v in forbidden.items() if v} or None
+        # As the service does: an empty list of cones must not mean "no approach allowed"
+        # (and B-rep face 0 is a value).
+        params["forbidden"] = {k: v for k, v in forbidden.items()
+                               if v is not None and v != [] and v != {}} or None
     return params
 
 

@@ -33,8 +33,10 @@ from .uploads import ReceivedFile
 __all__ = ["MeshRecord", "MeshStore", "inspect_stl", "inspect_upload", "mesh_geometry",
            "mesh_id_of"]
 
-#: Suffix of the stored tessellation of a non-STL upload.
+#: Suffix of the stored tessellation of a non-STL upload, and of the same triangles as a
+#: binary STL (facet k is face k: what the web page draws and a client may download).
 TESSELLATION_SUFFIX = ".tess.npz"
+TESSELLATION_STL_SUFFIX = ".tess.stl"
 
 
 def mesh_id_of(sha256: str, tolerance: float | None) -> str:
@@ -137,7 +139,24 @@ def inspect_upload(path: Path, max_triangles: int, filename: str | None = None,
     summary = part.summary()
     summary["measure"] = fc.PartMeasure.of(part).to_dict()
     save_tessellation(read, os.fspath(path) + TESSELLATION_SUFFIX)
+    _write_binary_stl(read.triangles, os.fspath(path) + TESSELLATION_STL_SUFFIX)
     return summary, read.format
+
+
+def _write_binary_stl(triangles, path: str) -> None:
+    import numpy as np
+
+    records = np.zeros(len(triangles), [("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)),
+                                        ("attr", "<u2")])
+    tri = np.asarray(triangles, np.float64)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    records["normal"] = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+    records["vertices"] = tri
+    with open(path, "wb") as fh:
+        fh.write(b"fixture-service tessellation: facet k is face k".ljust(80, b" "))
+        fh.write(np.uint32(len(records)).tobytes())
+        fh.write(records.tobytes())
 
 
 def _file_triangles(path: Path, buf, max_triangles: int | None):
@@ -217,8 +236,13 @@ class MeshStore:
         """The uploaded bytes."""
         return self.blob_dir / mesh_id[:2] / f"{mesh_id}.stl"
 
-    def tessellation_path(self, mesh_id: str) -> Path:
-        return self.blob_dir / mesh_id[:2] / f"{mesh_id}{TESSELLATION_SUFFIX}"
+    def tessellation_path(self, mesh_id: str, suffix: str = TESSELLATION_SUFFIX) -> Path:
+        return self.blob_dir / mesh_id[:2] / f"{mesh_id}{suffix}"
+
+    def triangles_stl_path(self, mesh_id: str) -> Path:
+        """The mesh's triangles in file order as a binary STL: the blob itself for an STL."""
+        tess = self.tessellation_path(mesh_id, TESSELLATION_STL_SUFFIX)
+        return tess if tess.exists() else self.blob_path(mesh_id)
 
     def geometry_path(self, mesh_id: str) -> Path:
         """What a job loads: the stored tessellation of a non-STL mesh, else the STL."""
@@ -226,7 +250,8 @@ class MeshStore:
         return tess if tess.exists() else self.blob_path(mesh_id)
 
     def _unlink_blob(self, mesh_id: str) -> None:
-        for path in (self.blob_path(mesh_id), self.tessellation_path(mesh_id)):
+        for path in (self.blob_path(mesh_id), self.tessellation_path(mesh_id),
+                     self.tessellation_path(mesh_id, TESSELLATION_STL_SUFFIX)):
             try:
                 os.unlink(path)
             except FileNotFoundError:
@@ -302,10 +327,12 @@ class MeshStore:
                 return self._as_owner(mesh_id, owner), True
             target = self.blob_path(mesh_id)
             target.parent.mkdir(parents=True, exist_ok=True)
-            if upload.tessellation_path.exists():
+            for suffix in (TESSELLATION_STL_SUFFIX, TESSELLATION_SUFFIX):
                 # First the tessellation, then the blob: a blob without its tessellation
                 # would be solved from the raw bytes.
-                os.replace(upload.tessellation_path, self.tessellation_path(mesh_id))
+                src = Path(os.fspath(upload.path) + suffix)
+                if src.exists():
+                    os.replace(src, self.tessellation_path(mesh_id, suffix))
             os.replace(upload.path, target)
             record = MeshRecord(
                 id=mesh_id,

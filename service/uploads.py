@@ -80,7 +80,8 @@ class ReceivedFile:
         return Path(os.fspath(self.path) + ".tess.npz")
 
     def discard(self) -> None:
-        for path in (self.path, self.tessellation_path):
+        for path in (self.path, self.tessellation_path,
+                     Path(os.fspath(self.path) + ".tess.stl")):
             try:
                 os.unlink(path)
             except OSError:

@@ -117,6 +117,8 @@ def _route_requests(mesh_id: str, job_id: str) -> dict:
         ("POST", "/v1/meshes"): ("/v1/meshes", raw),
         ("GET", "/v1/meshes/{mesh_id}"): (f"/v1/meshes/{mesh_id}", {}),
         ("GET", "/v1/meshes/{mesh_id}/stl"): (f"/v1/meshes/{mesh_id}/stl", {}),
+        ("GET", "/v1/meshes/{mesh_id}/triangles.stl"): (f"/v1/meshes/{mesh_id}/triangles.stl",
+                                                         {}),
         ("DELETE", "/v1/meshes/{mesh_id}"): (f"/v1/meshes/{mesh_id}", {}),
         ("POST", "/v1/jobs"): ("/v1/jobs", {"json": {"mesh_id": mesh_id, **FAST}}),
         ("GET", "/v1/jobs"): ("/v1/jobs", {}),

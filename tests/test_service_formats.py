@@ -73,6 +73,20 @@ def test_step_upload_lists_brep_faces_and_units(client, lblock_mesh):
     assert again.status_code == 200 and again.json()["id"] == body["id"], again.text
     blob = client.get(f"/v1/meshes/{body['id']}/stl")
     assert blob.content == data and blob.headers["content-type"] == "model/step"
+    # The tessellation as STL: facet k is face k, each on the polygon of its B-rep face.
+    stl = client.get(f"/v1/meshes/{body['id']}/triangles.stl")
+    assert stl.status_code == 200 and stl.headers["content-type"] == "model/stl"
+    record = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attr", "<u2")])
+    facets = np.frombuffer(stl.content, record, offset=84)
+    assert len(facets) == body["triangles"] == int.from_bytes(stl.content[80:84], "little")
+    tri = facets["vertices"].astype(np.float64)
+    job = _succeeded(client, body["id"])
+    for c in job["fixture"]["contacts"]:
+        # The contact point is in its face's triangle: barycentric coordinates >= 0.
+        a, b, d = tri[c["face"]]
+        m = np.column_stack([b - a, d - a, np.cross(b - a, d - a)])
+        u, v, off = np.linalg.solve(m, np.array(c["point"]) - a)
+        assert min(u, v, 1 - u - v) > -1e-5 and abs(off) < 1e-5, (c, u, v, off)
 
 
 def test_step_job_reports_brep_face_on_every_contact(client, lblock_mesh):
@@ -157,6 +171,7 @@ def test_mesh_formats_round_trip(client, fmt, media_type, units):
     multipart = client.post("/v1/meshes", files={"file": (f"part.{fmt}", data,
                                                           "application/octet-stream")})
     assert multipart.status_code == 200 and multipart.json()["id"] == body["id"]
+    assert client.get(f"/v1/meshes/{body['id']}/stl").content == data
     # Faces keep the file's order: a contact's face is a triangle of the exported mesh
     # whose plane holds the contact point.
     result = _succeeded(client, body["id"], body=0)

@@ -46,6 +46,8 @@ OPERATIONS = {
     # issue 14: webhooks, signed with the caller's secret
     ("get", "/v1/webhooks/secret"): "getWebhookSecret",
     ("post", "/v1/jobs/{job_id}/webhook:retry"): "retryJobWebhook",
+    # issue 14: the triangles face indices refer to, for STEP and other non-STL meshes
+    ("get", "/v1/meshes/{mesh_id}/triangles.stl"): "downloadMeshTriangles",
 }
 
 

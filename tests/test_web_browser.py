@@ -525,3 +525,24 @@ def test_a_view_url_opens_in_the_browser_without_a_key(browser_context, tmp_path
     finally:
         tab.close()
         keyed.stop()
+
+
+def test_a_step_part_is_drawn_from_its_tessellation_and_solved(page, client, tmp_path):
+    """A STEP file dropped on the page: drawn from triangles.stl (facet k is face k)."""
+    from tests.step_files import lblock_step
+
+    part = tmp_path / "lblock.step"
+    part.write_bytes(lblock_step("mm"))
+    page.goto("/")
+    page.page.set_input_files("#file", str(part))
+    page.wait("window.fixtureState.meshId && !document.getElementById('submit').disabled", 60)
+    mesh = client.get(f"/v1/meshes/{page.state()['meshId']}").json()
+    assert mesh["format"] == "step"
+    assert page.state()["faceCount"] == mesh["triangles"]
+    assert "8 B-rep faces" in page.page.locator("#mesh-info").inner_text()
+    page.solve_settings()
+    page.page.click("#submit")
+    page.wait("window.fixtureState.jobStatus === 'succeeded' && window.fixtureState.markers > 0")
+    job = wait_job(client, page.state()["jobId"])
+    assert all(isinstance(c["brep_face"], int) for c in job["result"]["fixture"]["contacts"])
+    assert not page.errors, page.errors

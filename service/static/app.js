@@ -1,4 +1,4 @@
-// fixture-service web page: upload an STL, set up and submit a job, follow it through
+// fixture-service web page: upload a part (STL, STEP, OBJ, PLY, 3MF, GLB), set up and submit a job, follow it through
 // server-sent events, and show the fixture and its regions in 3-D. No build step: plain ES
 // modules and the vendored three.js (see vendor/README.md).
 //
@@ -321,14 +321,24 @@ function showError(message) {
 function clearError() { $("error").hidden = true; }
 
 // --- upload ------------------------------------------------------------------------------------
+// The raw body's type names the format (the service also reads signatures and file names).
+const UPLOAD_TYPES = { stl: "model/stl", stp: "model/step", step: "model/step", obj: "model/obj",
+  ply: "model/ply", "3mf": "model/3mf", glb: "model/gltf-binary" };
+const DROP_TEXT = "Drop a part here (STL, STEP, OBJ, PLY, 3MF, GLB), or click to choose a file";
+
 async function handleFile(file) {
   clearError();
   try {
-    const buffer = await file.arrayBuffer();
+    let buffer = await file.arrayBuffer();
     $("drop-text").textContent = `${file.name} (${(file.size / 1024).toFixed(0)} kB): uploading…`;
+    const ext = file.name.includes(".") ? file.name.split(".").pop().toLowerCase() : "";
     const response = await api("/v1/meshes", { method: "POST", body: buffer,
-      headers: { "Content-Type": "model/stl" } });
+      headers: { "Content-Type": UPLOAD_TYPES[ext] || "application/octet-stream" } });
     const mesh = await response.json();
+    if (mesh.format !== "binary" && mesh.format !== "ascii") {
+      // Not an STL: draw the service's tessellation, whose facet k is face k.
+      buffer = await (await api(`/v1/meshes/${mesh.id}/triangles.stl`)).arrayBuffer();
+    }
     state.meshId = mesh.id;
     state.faceCount = mesh.triangles;
     state.fixed = [];
@@ -342,13 +352,14 @@ async function handleFile(file) {
     }
     $("drop-text").textContent = file.name;
     const bb = mesh.bounding_box;
-    const ext = bb.max.map((v, i) => (v - bb.min[i]).toPrecision(4)).join(" × ");
-    $("mesh-info").textContent = `${mesh.triangles} triangles, ${ext}` +
+    const size = bb.max.map((v, i) => (v - bb.min[i]).toPrecision(4)).join(" × ");
+    $("mesh-info").textContent = `${mesh.triangles} triangles, ${size}` +
       (mesh.units ? ` ${mesh.units}` : "") + (mesh.watertight ? ", watertight" : ", not watertight") +
+      (mesh.brep_faces ? `, STEP with ${mesh.brep_faces.length} B-rep faces` : "") +
       (mesh.warnings.length ? `. ${mesh.warnings.map(warningText).join(" ")}` : "");
     $("submit").disabled = false;
   } catch (err) {
-    $("drop-text").textContent = "Drop an STL here, or click to choose a file";
+    $("drop-text").textContent = DROP_TEXT;
     showError(`upload failed: ${err.message}`);
   }
 }
@@ -370,7 +381,7 @@ async function loadPartOfMesh() {
   // On the view page the uploaded part is fetched only when needed (picking faces).
   if (!state.meshId) return false;
   try {
-    const response = await api(`/v1/meshes/${state.meshId}/stl`);
+    const response = await api(`/v1/meshes/${state.meshId}/triangles.stl`);
     state.faceCount = showPart(await response.arrayBuffer(), false);
     return true;
   } catch (err) {

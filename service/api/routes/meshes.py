@@ -227,6 +227,30 @@ def download_mesh(mesh_id: str, request: Request, store: MeshStoreDep) -> FileRe
                             or f"{mesh.id}.{_EXTENSION.get(mesh.format, 'stl')}")
 
 
+@router.get(
+    "/{mesh_id}/triangles.stl",
+    operation_id="downloadMeshTriangles",
+    name="downloadMeshTriangles",
+    summary="The mesh's triangles as STL, facet k being face k",
+    response_class=FileResponse,
+    responses={200: {"content": {"model/stl": _BINARY},
+                     "description": "For an STL upload its own bytes; for STEP, OBJ, PLY, "
+                                    "3MF and GLB the stored tessellation (float32), in the "
+                                    "file order that face indices refer to"},
+               **problem_responses("mesh-not-found")},
+)
+def download_mesh_triangles(mesh_id: str, request: Request, store: MeshStoreDep
+                            ) -> FileResponse:
+    """The triangles face indices refer to, as STL: what a viewer draws to pick faces."""
+    mesh = store.require(mesh_id, owner=owner_of(request))
+    return HeldFileResponse(store.triangles_stl_path(mesh.id),
+                            ProblemError("mesh-not-found", f"no mesh with id {mesh_id!r}",
+                                         mesh_id=mesh_id),
+                            media_type=binary_media_type(request.headers.get("accept"),
+                                                         "model/stl"),
+                            filename=f"{mesh.id}-triangles.stl")
+
+
 @router.delete(
     "/{mesh_id}",
     operation_id="deleteMesh",
