@@ -78,8 +78,10 @@ _METRES = {"um": 1e-6, "mm": 1e-3, "cm": 1e-2, "m": 1.0, "in": 0.0254, "ft": 0.3
 _SI_PREFIX = {"$": "m", ".MILLI.": "mm", ".CENTI.": "cm", ".MICRO.": "um"}
 _CONVERSION = {"INCH": "in", "IN": "in", "FOOT": "ft", "FT": "ft", "MILLIMETRE": "mm",
                "MILLIMETER": "mm", "METRE": "m", "METER": "m", "CENTIMETRE": "cm"}
+#: 3MF's unit attribute values, and trimesh's plural spelling of its default.
 _3MF_UNITS = {"micron": "um", "millimeter": "mm", "centimeter": "cm", "meter": "m",
-              "inch": "in", "foot": "ft"}
+              "inch": "in", "foot": "ft", "microns": "um", "millimeters": "mm",
+              "centimeters": "cm", "meters": "m", "inches": "in", "feet": "ft"}
 #: B-rep parameters that are lengths or points (scaled with the unit); others are angles or
 #: unit vectors.
 _LENGTH_KEYS = {"origin", "extent_x", "extent_y", "extent_height", "radius", "apex",
@@ -265,7 +267,10 @@ def read_mesh(source, *, filename: str | None = None, media_type: str | None = N
                                reason="unsupported_format")
     scene = _load_scene(data, fmt)
     triangles, _, _ = _scene_triangles(scene, fmt)
-    units = _3MF_UNITS.get(str(scene.units).lower()) if fmt == "3mf" else None
+    units = None
+    if fmt == "3mf":
+        # The 3MF core specification's default unit is the millimetre.
+        units = _3MF_UNITS.get(str(scene.units).lower()) if scene.units else "mm"
     return Tessellation(_checked(triangles, fmt, max_triangles), fmt, units)
 
 
@@ -304,9 +309,11 @@ def _scene_triangles(scene, fmt: str):
 
 def _checked(triangles: np.ndarray, fmt: str, max_triangles: int | None) -> np.ndarray:
     if max_triangles is not None and len(triangles) > max_triangles:
+        hint = (": pass a larger tolerance (linear deflection) for a coarser tessellation"
+                if fmt == "step" else "")
         raise InvalidMeshError(
             f"the {_NAMES[fmt]} file has {len(triangles)} triangles, more than the limit of "
-            f"{max_triangles}", reason="too_many_triangles", triangles=len(triangles),
+            f"{max_triangles}{hint}", reason="too_many_triangles", triangles=len(triangles),
             limit=max_triangles)
     if not np.isfinite(triangles).all():
         raise InvalidMeshError(f"the {_NAMES[fmt]} file has NaN or infinite coordinates",

@@ -188,6 +188,27 @@ def test_mesh_formats_round_trip_in_order(fmt, units):
     assert part.summary()["brep_faces"] is None
 
 
+@pytest.mark.parametrize(("unit", "expected"), [(None, "mm"), ("inch", "in"),
+                                              ("micron", "um"), ("meter", "m")])
+def test_3mf_unit_attribute(unit, expected):
+    import re
+    import zipfile
+
+    src = zipfile.ZipFile(io.BytesIO(trimesh.creation.box((1, 2, 3)).export(file_type="3mf")))
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as z:
+        for name in src.namelist():
+            data = src.read(name)
+            if name.endswith(".model"):
+                data = re.sub(rb' unit="[a-z]+"', b"", data)
+                if unit:
+                    data = data.replace(b"<model ", b'<model unit="%s" ' % unit.encode(), 1)
+            z.writestr(name, data)
+    part = fc.load_part(out.getvalue())
+    assert part.format == "3mf" and part.units == expected
+    assert part.bounds[1].max() == pytest.approx(1.5)  # coordinates as written, not scaled
+
+
 def test_format_detection_and_refusals():
     stl = trimesh.creation.box((1, 1, 1)).export(file_type="stl")
     step = lblock_step("mm")
@@ -228,3 +249,24 @@ def test_glb_of_a_step_keeps_no_brep_but_reads():
     glb = trimesh.creation.box((1, 2, 3)).export(file_type="glb")
     part = fc.load_part(io.BytesIO(glb).getvalue())
     assert part.format == "glb" and part.units is None and part.brep_face is None
+
+
+def test_cli_solves_a_step_file_by_brep_face(tmp_path, capsys):
+    from fixture_core.cli import main
+
+    part = tmp_path / "lblock.step"
+    part.write_bytes(lblock_step("mm"))
+    out = tmp_path / "result.json"
+    code = main(["solve", str(part), "--target-candidates", "1500", "--restarts", "1",
+                 "--kicks", "2", "--no-upper-bound", "--tolerance", "0.1",
+                 "--fixed-brep", "7", "--forbid-brep", "3,6", "--json", str(out)])
+    assert code == 0, capsys.readouterr().err
+    import json
+
+    result = json.loads(out.read_text())
+    contacts = result["fixture"]["contacts"]
+    assert [c["brep_face"] for c in contacts if c["fixed"]] == [7]
+    assert not {3, 6} & {c["brep_face"] for c in contacts}
+    assert result["mesh"]["tessellation"]["linear_deflection"] == 0.1
+    assert main(["solve", str(part), "--fixed-brep", "9"]) == 2
+    assert "unknown B-rep face 9" in capsys.readouterr().err
