@@ -362,9 +362,10 @@ def read_step(data: bytes, linear_deflection: float | None = None,
               max_triangles: int | None = None) -> Tessellation:
     """Tessellate STEP bytes with Open CASCADE (``cascadio``), keeping each triangle's face.
 
-    The geometry is returned in the file's length unit (cascadio writes metres). Without
-    ``linear_deflection`` a coarse pass measures the part first, and the deflection is
-    :data:`DEFAULT_DEFLECTION_REL` times its bounding-box diagonal.
+    The geometry is returned in the file's length unit (cascadio writes metres). A coarse
+    pass measures the part first: without ``linear_deflection`` the deflection is
+    :data:`DEFAULT_DEFLECTION_REL` times its bounding-box diagonal, and a given one is
+    checked against :data:`DEFLECTION_REL_RANGE` before the real pass.
     """
     units, metres, unit_name = step_length_unit(data)
     notes = []
@@ -375,62 +376,116 @@ def read_step(data: bytes, linear_deflection: float | None = None,
                      f"{', '.join(_METRES)}: coordinates are in metres" if unit_name else
                      "the STEP file declares no length unit: coordinates are in metres")
     mm_per_unit = metres * 1000.0
+    if linear_deflection is not None:
+        linear_deflection = float(linear_deflection)
+        if not (np.isfinite(linear_deflection) and linear_deflection > 0):
+            raise InvalidParameterError(
+                f"tolerance must be a positive number (linear deflection in the file's "
+                f"unit), got {linear_deflection!r}", parameter="tolerance")
     with tempfile.TemporaryDirectory(prefix="fixture-step-") as tmp:
         src = os.path.join(tmp, "part.step")
         with open(src, "wb") as fh:
             fh.write(data)
-        if linear_deflection is None:
-            # Relative deflection (a share of each edge's length) gives the bounding box
-            # whatever the unit; then the real pass at a share of the part size.
-            coarse = _cascadio_scene(src, os.path.join(tmp, "coarse.glb"), 0.5, 0.5, True)
-            tri, _, _ = _scene_triangles(coarse, "step")
-            pts = tri.reshape(-1, 3) / metres
-            size = float(np.linalg.norm(pts.max(0) - pts.min(0)))
-            linear_deflection = DEFAULT_DEFLECTION_REL * size
-            checked = False
-        else:
-            linear_deflection = float(linear_deflection)
-            if not (np.isfinite(linear_deflection) and linear_deflection > 0):
-                raise InvalidParameterError(
-                    f"tolerance must be a positive number (linear deflection in the file's "
-                    f"unit), got {linear_deflection!r}", parameter="tolerance")
-            checked = True
-        scene = _cascadio_scene(src, os.path.join(tmp, "part.glb"),
-                                linear_deflection * mm_per_unit, ANGULAR_DEFLECTION, False)
+        scene, info = _cascadio_scene(
+            src, tmp, None if linear_deflection is None else linear_deflection * mm_per_unit)
+    size = info["size_m"] / metres
+    if info["refused"]:
+        lo, hi = (r * size for r in DEFLECTION_REL_RANGE)
+        raise InvalidParameterError(
+            f"tolerance {linear_deflection:.6g} is outside [{lo:.3g}, {hi:.3g}]: "
+            f"{DEFLECTION_REL_RANGE[0]:g} to {DEFLECTION_REL_RANGE[1]:g} times the "
+            f"part size {size:.6g} ({units})", parameter="tolerance",
+            value=linear_deflection, minimum=lo, maximum=hi)
+    linear_deflection = info["tol_mm"] / mm_per_unit
     triangles, meshes, _ = _scene_triangles(scene, "step")
     triangles = _checked(triangles / metres, "step", max_triangles)
-    if checked:
-        pts = triangles.reshape(-1, 3)
-        size = float(np.linalg.norm(pts.max(0) - pts.min(0)))
-        lo, hi = (r * size for r in DEFLECTION_REL_RANGE)
-        if not lo <= linear_deflection <= hi:
-            raise InvalidParameterError(
-                f"tolerance {linear_deflection:.6g} is outside [{lo:.3g}, {hi:.3g}]: "
-                f"{DEFLECTION_REL_RANGE[0]:g} to {DEFLECTION_REL_RANGE[1]:g} times the "
-                f"part size {size:.6g} ({units or 'file units'})", parameter="tolerance",
-                value=linear_deflection, minimum=lo, maximum=hi)
     brep_face, table = _brep(triangles, meshes, metres)
     return Tessellation(triangles, "step", units, brep_face, table, linear_deflection,
                         ANGULAR_DEFLECTION, tuple(notes))
 
 
-def _cascadio_scene(src: str, out: str, tol: float, angular: float, relative: bool):
-    import cascadio
+#: Longest a STEP conversion may take, in seconds (a pathological file must not hold an
+#: upload or a job for ever).
+STEP_TIMEOUT_S = 600.0
+#: The conversion, in a child process: a coarse pass (deflection relative to each edge, so
+#: whatever the unit) whose bounding box (the GLB accessors' min/max) sizes the real pass.
+#: argv: src, out, info, tolerance in mm or "auto", angular, default and range (relative).
+_CONVERT = """
+import json, math, struct, sys, cascadio
+src, out, info, tol, ang, rel, lo, hi = sys.argv[1:9]
+kw = dict(merge_primitives=True, use_parallel=False, include_brep=True)
+code = cascadio.step_to_glb(src, out, tol_linear=0.5, tol_angular=0.5, tol_relative=True, **kw)
+if code != 0:
+    sys.exit(code)
+with open(out, "rb") as fh:
+    glb = fh.read()
+doc = json.loads(glb[20:20 + struct.unpack_from("<I", glb, 12)[0]])
+low, high = [math.inf] * 3, [-math.inf] * 3
+for mesh in doc.get("meshes", []):
+    for prim in mesh.get("primitives", []):
+        if prim.get("mode", 4) != 4:
+            continue  # PMI polylines, not the part's surface
+        acc = doc["accessors"][prim["attributes"]["POSITION"]]
+        low = [min(a, b) for a, b in zip(low, acc["min"])]
+        high = [max(a, b) for a, b in zip(high, acc["max"])]
+size = math.dist(low, high) if high[0] >= low[0] else 0.0
+if not size > 0:
+    sys.exit(3)
+mm = float(rel) * size * 1000.0 if tol == "auto" else float(tol)
+refused = not float(lo) * size * 1000.0 <= mm <= float(hi) * size * 1000.0
+with open(info, "w") as fh:
+    json.dump({"size_m": size, "tol_mm": mm, "refused": refused}, fh)
+if refused:
+    sys.exit(0)
+sys.exit(cascadio.step_to_glb(src, out, tol_linear=mm, tol_angular=float(ang),
+                              tol_relative=False, **kw))
+"""
 
+
+def _cascadio_scene(src: str, tmp: str, tol_mm: float | None):
+    """cascadio's GLB of ``src`` (a trimesh Scene) and the child's ``info`` (part size in
+    metres, the deflection used in mm, whether the given one was refused).
+
+    The conversion runs in a child process: Open CASCADE crashes (SIGSEGV) on some
+    malformed files, which is then a clear ``unreadable`` error instead of the death of the
+    caller's process.
+    """
+    import json
+    import subprocess
+    import sys
+
+    out, info_path = os.path.join(tmp, "part.glb"), os.path.join(tmp, "info.json")
     try:
-        status = cascadio.step_to_glb(src, out, tol_linear=float(tol), tol_angular=angular,
-                                      tol_relative=relative, merge_primitives=True,
-                                      use_parallel=False, include_brep=True)
-    except Exception as exc:
-        raise InvalidMeshError(f"the STEP file could not be read: {exc}",
-                               reason="unreadable", format="step") from None
-    if status != 0 or not os.path.exists(out) or os.path.getsize(out) == 0:
+        run = subprocess.run(
+            [sys.executable, "-c", _CONVERT, src, out, info_path,
+             "auto" if tol_mm is None else repr(float(tol_mm)), repr(ANGULAR_DEFLECTION),
+             repr(DEFAULT_DEFLECTION_REL), *(repr(r) for r in DEFLECTION_REL_RANGE)],
+            capture_output=True, timeout=STEP_TIMEOUT_S, stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
         raise InvalidMeshError(
-            "the STEP file could not be read: Open CASCADE found no shape in it (a syntax "
-            "error, or a file without B-rep geometry)", reason="unreadable", format="step",
-            status=int(status) if isinstance(status, int) else None)
+            f"the STEP file could not be tessellated within {STEP_TIMEOUT_S:g} s",
+            reason="unreadable", format="step") from None
+    said = _occ_errors(run.stdout + run.stderr)
+    if run.returncode != 0 or not os.path.exists(info_path):
+        what = (f"Open CASCADE crashed on it (signal {-run.returncode})" if run.returncode < 0
+                else "Open CASCADE found no shape in it (a syntax error, or a file without "
+                     "B-rep geometry)")
+        raise InvalidMeshError(f"the STEP file could not be read: {what}"
+                               + (f"; it reported: {said}" if said else ""),
+                               reason="unreadable", format="step", status=run.returncode)
+    with open(info_path) as fh:
+        info = json.load(fh)
+    if info["refused"]:
+        return None, info
     with open(out, "rb") as fh:
-        return _load_scene(fh.read(), "glb")
+        return _load_scene(fh.read(), "glb"), info
+
+
+def _occ_errors(output: bytes) -> str:
+    """Open CASCADE's error lines (``*** ERR ... ***``), without colour codes, for a message."""
+    text = re.sub(r"\x1b\[[0-9;]*m", "", output.decode("utf-8", "replace"))
+    lines = [ln.strip(" *") for ln in text.splitlines() if "ERR" in ln]
+    return "; ".join(dict.fromkeys(lines))[:500]
 
 
 def _brep(triangles: np.ndarray, meshes, metres: float):

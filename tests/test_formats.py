@@ -22,6 +22,12 @@ from .step_files import LBLOCK_FACES, lblock, lblock_step
 FAST = {"target_candidates": 1500, "restarts": 1, "kicks": 2, "upper_bound": False}
 
 
+@pytest.fixture(scope="module")
+def lblock_part():
+    """The millimetre L-block, tessellated once (a STEP conversion takes a second or two)."""
+    return fc.load_part(lblock_step("mm"))
+
+
 def _polygon_checks(triangles, brep_face, vertices, faces, tol):
     """Every triangle lies in its B-rep face's polygon (plane and 2-D inside test), and each
     face's triangles add up to the polygon's area."""
@@ -84,9 +90,9 @@ def _on_polygon_plane(point, k, vertices, faces):
     return abs(np.dot(point - pts[0], n / np.linalg.norm(n)))
 
 
-def test_solve_step_reports_brep_faces_and_units():
+def test_solve_step_reports_brep_faces_and_units(lblock_part):
     vertices, faces = lblock()
-    r = fc.solve(lblock_step("mm"), **FAST).to_dict()
+    r = fc.solve(lblock_part, **FAST).to_dict()
     assert r["frame"]["units"] == "mm" and r["mesh"]["format"] == "step"
     assert r["mesh"]["brep_face_count"] == 8 and "brep_faces" not in r["mesh"]
     for c in r["fixture"]["contacts"]:
@@ -99,9 +105,8 @@ def test_solve_step_reports_brep_faces_and_units():
         assert r["fixture"]["contacts"][region["contact"]]["brep_face"] in region["brep_faces"]
 
 
-def test_fixed_and_forbidden_brep_faces():
-    vertices, faces = lblock()
-    part = fc.load_part(lblock_step("mm"))
+def test_fixed_and_forbidden_brep_faces(lblock_part):
+    part = lblock_part
     r = fc.solve(part, fixed=[{"brep_face": 7}], forbidden={"brep_faces": [3, 6]},
                  **FAST).to_dict()
     contacts = r["fixture"]["contacts"]
@@ -132,9 +137,9 @@ def test_fixed_and_forbidden_brep_faces():
     ({"forbidden": {"brep_faces": [1, 99]}}, "forbidden.brep_faces[1]"),
     ({"fixed": [{"brep_face": 7}], "forbidden": {"brep_face": 7}}, "fixed"),
 ])
-def test_unknown_or_clashing_brep_face_is_named(kwargs, parameter):
+def test_unknown_or_clashing_brep_face_is_named(lblock_part, kwargs, parameter):
     with pytest.raises(fc.InvalidParameterError) as info:
-        fc.solve(lblock_step("mm"), **FAST, **kwargs)
+        fc.solve(lblock_part, **FAST, **kwargs)
     assert info.value.parameter == parameter, info.value.message
 
 
@@ -229,6 +234,15 @@ def test_format_detection_and_refusals():
         assert info.value.reason == reason, (name, info.value.message)
     with pytest.raises(fc.InvalidMeshError):  # a face naming a vertex that is not there
         fc.load_part(b"v 0 0 0\nv 1 0 0\nf 1 2 3\n", filename="part.obj")
+
+
+def test_a_step_file_that_crashes_open_cascade_is_an_error_not_a_crash():
+    # Unknown entity names where directions are referenced make Open CASCADE 7.8 (cascadio
+    # 0.1.1) die of SIGSEGV; the conversion runs in a child process, so this process lives.
+    broken = lblock_step("mm").replace(b"=DIRECTION(", b"=D\x01RECTION(")
+    with pytest.raises(fc.InvalidMeshError) as info:
+        fc.load_part(broken)
+    assert info.value.reason == "unreadable" and "Incorrect Syntax" in info.value.message
 
 
 def test_tessellation_file_round_trip(tmp_path):

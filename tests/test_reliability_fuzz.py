@@ -26,6 +26,7 @@ from schemathesis import checks as st_checks
 from service.uploads import RAW_STL_TYPES
 from tests.service_support.server import REPO, ServiceProcess
 from tests.service_support.stl import ascii_stl, binary_stl, box_triangles
+from tests.step_files import lblock_step
 
 pytestmark = pytest.mark.server
 
@@ -77,6 +78,26 @@ STL_BODIES = st.one_of(
 
 for _media in sorted(RAW_STL_TYPES):
     schemathesis.openapi.media_type(_media, STL_BODIES)
+
+_STEP = lblock_step("mm")
+
+
+@st.composite
+def _mutated_step(draw) -> bytes:
+    data = bytearray(_STEP)
+    if draw(st.booleans()):
+        return bytes(data[:draw(st.integers(0, len(data) - 1))])
+    for _ in range(draw(st.integers(1, 8))):
+        data[draw(st.integers(0, len(data) - 1))] = draw(st.integers(0, 255))
+    return bytes(data)
+
+
+#: Issue 14's formats: a valid STEP file, broken ones (fed to Open CASCADE in the inspection
+#: process), STL bodies under another name, and noise.
+OTHER_BODIES = st.one_of(st.just(_STEP), _mutated_step(), STL_BODIES,
+                         st.text(max_size=200).map(lambda t: ("v 0 0 0\nf " + t).encode()))
+for _media in ("model/step", "model/obj", "model/ply", "model/3mf", "model/gltf-binary"):
+    schemathesis.openapi.media_type(_media, OTHER_BODIES)
 
 schema = schemathesis.openapi.from_path(REPO / "openapi" / "openapi.json")
 schema = schema.include(operation_id=OPERATIONS)
