@@ -35,7 +35,8 @@ from .models import (
 )
 from .storage import MeshRecord, mesh_geometry
 
-__all__ = ["check_callback", "check_size", "check_units", "parse_settings_json", "request_hash", "resolve_job"]
+__all__ = ["brep_params", "check_callback", "check_size", "check_units", "parse_settings_json",
+           "request_hash", "resolve_job"]
 
 
 def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
@@ -147,10 +148,13 @@ def check_callback(url: str, settings: Settings) -> list[dict]:
     return []
 
 
-def _brep_params(settings_in: JobSettings, mesh: MeshRecord, errors: list) -> tuple:
+def _brep_params(settings_in, mesh: MeshRecord, errors: list, field: str = "fixed") -> tuple:
     """The stored ``fixed`` (``{"brep_faces": [...]}`` spelled out as one ``{"brep_face"}``
     item each) and ``forbidden`` (``brep_face`` folded into ``brep_faces``), with an error
-    for each B-rep index the mesh does not have."""
+    for each B-rep index the mesh does not have.
+
+    ``settings_in`` is a :class:`JobSettings` (``field="fixed"``) or an evaluation body
+    (``field="contacts"``)."""
     count = mesh.summary.get("brep_face_count")
     if count is None and mesh.summary.get("brep_faces") is not None:
         count = len(mesh.summary["brep_faces"])
@@ -165,13 +169,13 @@ def _brep_params(settings_in: JobSettings, mesh: MeshRecord, errors: list) -> tu
                                             f"B-rep faces (0..{count - 1})"))
 
     fixed: list = []
-    for i, item in enumerate(settings_in.fixed):
+    for i, item in enumerate(getattr(settings_in, field)):
         if isinstance(item, FixedBrepFace):
-            check(item.brep_face, ["fixed", i, "brep_face"])
+            check(item.brep_face, [field, i, "brep_face"])
             fixed.append({"brep_face": item.brep_face})
         elif isinstance(item, FixedBrepFaces):
             for j, k in enumerate(item.brep_faces):
-                check(k, ["fixed", i, "brep_faces", j])
+                check(k, [field, i, "brep_faces", j])
                 fixed.append({"brep_face": k})
         else:
             fixed.append(item if isinstance(item, int) else item.model_dump(mode="json"))
@@ -187,11 +191,14 @@ def _brep_params(settings_in: JobSettings, mesh: MeshRecord, errors: list) -> tu
     seen = set(listed)
     for i, item in enumerate(fixed):
         if isinstance(item, dict) and item.get("brep_face") in seen:
-            errors.append(field_error(["fixed", i], f"B-rep face {item['brep_face']} is both "
-                                                    f"fixed and forbidden"))
+            errors.append(field_error([field, i], f"B-rep face {item['brep_face']} is both "
+                                                  f"fixed and forbidden"))
     out = forbidden.model_dump(mode="json", exclude={"brep_face"})
     out["brep_faces"] = sorted(seen)
     return fixed, out
+
+
+brep_params = _brep_params
 
 
 def check_size(params: dict, mesh: MeshRecord, settings: Settings,

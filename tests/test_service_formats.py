@@ -242,3 +242,20 @@ def test_shared_step_parts_upload_and_solve(client, path):
         assert isinstance(c["brep_face"], int) and 0 <= c["brep_face"] < count, c
     assert all(r["brep_faces"] for r in result["icr"]["regions"])
     assert result["frame"]["units"] == expected
+
+
+def test_step_regions_at_a_new_alpha_and_evaluations_carry_brep_faces(client, lblock_mesh):
+    job = wait_job(client, submit(client, lblock_mesh["id"], **FAST)["id"])
+    assert job["status"] == "succeeded", job
+    r = client.post(f"/v1/jobs/{job['id']}/regions", json={"alpha": 0.5})
+    assert r.status_code == 201, r.text
+    assert all(g["brep_faces"] for g in r.json()["icr"]["regions"])
+    contacts = [{"brep_face": 7}, {"point": job["result"]["fixture"]["contacts"][1]["point"]}]
+    contacts += [{"point": c["point"]} for c in job["result"]["fixture"]["contacts"][2:]]
+    e = client.post("/v1/evaluations", json={"mesh_id": lblock_mesh["id"], "contacts": contacts,
+                                             "target_candidates": 1500, "upper_bound": False})
+    assert e.status_code == 200, e.text
+    body = e.json()
+    assert body["fixture"]["contacts"][0]["brep_face"] == 7
+    assert all(isinstance(c["brep_face"], int) for c in body["fixture"]["contacts"])
+    assert body["frame"]["units"] == "mm"

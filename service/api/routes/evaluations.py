@@ -17,8 +17,15 @@ from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
 from ...core.problems import field_error, validation_problem
-from ...models import Evaluation, EvaluationCreate, FixedFace, FixedPoint
-from ...validation import check_size
+from ...models import (
+    Evaluation,
+    EvaluationCreate,
+    FixedBrepFace,
+    FixedBrepFaces,
+    FixedFace,
+    FixedPoint,
+)
+from ...validation import brep_params, check_size
 from ..deps import Services, ServicesDep, owner_of
 from ..errors import problem_responses
 from ..views import JSONBytes
@@ -33,8 +40,9 @@ def _check(services: Services, body: EvaluationCreate, owner: str) -> tuple[dict
         raise validation_problem([field_error(["mesh_id"], f"no mesh with id {body.mesh_id}")])
     n = mesh.triangles
     errors = []
+    contacts, forbidden = brep_params(body, mesh, errors, field="contacts")
     for i, item in enumerate(body.contacts):
-        if isinstance(item, FixedPoint):
+        if isinstance(item, (FixedPoint, FixedBrepFace, FixedBrepFaces)):
             continue
         face, path = (item.face, ["contacts", i, "face"]) if isinstance(item, FixedFace) else (
             item, ["contacts", i])
@@ -48,7 +56,7 @@ def _check(services: Services, body: EvaluationCreate, owner: str) -> tuple[dict
     if errors:
         raise validation_problem(errors)
     params = body.model_dump(mode="json", exclude={"mesh_id", "contacts", "optimise"})
-    contacts = body.model_dump(mode="json")["contacts"]
+    params["forbidden"] = forbidden
     # The job limits, for a "job" of as many movable contacts: the same size prediction.
     check_size({**params, "contacts": len(contacts), "fixed": []}, mesh, services.settings,
                services.store.geometry_path(body.mesh_id))
