@@ -543,7 +543,7 @@ async function showResult(jobId) {
     const meshResponse = await api(`/v1/jobs/${jobId}/contact-mesh.stl`);
     const buffer = await meshResponse.arrayBuffer();
     if (jobId !== state.jobId) return;
-    shown = { job, buffer };
+    onShow = { job, buffer };
     renderResult(job, buffer, raw);
   } catch (err) {
     showError(`could not show the result: ${err.message}`);
@@ -833,7 +833,7 @@ function fillSummary(job, result, triangles) {
 // contact mesh and its candidate numbers stay the job's, so the mesh already shown is reused.
 // A job finished before the service stored what that needs (404) is solved again instead:
 // the seed makes the search repeat exactly.
-let shown = null;  // {job, buffer} of the job on show, for the slider
+let onShow = null;  // {job, buffer} of the job on show, for the slider
 let sliderSeq = 0;  // only the latest slider move is drawn
 $("alpha-slider").addEventListener("input", (e) => { $("alpha-out").value = e.target.value; });
 $("alpha-slider").addEventListener("change", async (e) => {
@@ -841,7 +841,7 @@ $("alpha-slider").addEventListener("change", async (e) => {
   const alpha = Number(e.target.value);
   if (alpha === state.alpha) return;
   $("alpha").value = String(alpha);
-  const on = shown;
+  const on = onShow;
   if (!on || on.job.id !== state.jobId) return submit({ ...lastParams, alpha });
   const seq = ++sliderSeq;
   clearError();
@@ -857,7 +857,7 @@ $("alpha-slider").addEventListener("change", async (e) => {
     state.regionsUrl = regions.url;
     const job = { ...on.job, result: { ...on.job.result, icr: regions.icr } };
     renderResult(job, on.buffer, raw);
-    shown = on;  // the job's own result stays the base of the next move
+    onShow = on;  // the job's own result stays the base of the next move
   } catch (err) {
     showError(`could not compute the regions at alpha ${alpha}: ${err.message}`);
   }
