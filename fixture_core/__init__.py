@@ -16,6 +16,7 @@ from .errors import (
     SolveCancelled,
 )
 from .evaluate import Evaluation, evaluate
+from .formats import Tessellation, read_mesh
 from .icr import RegionBasis, regions_for
 from .notices import FixtureWarning
 from .params import JobEstimate, JobLimits, PartMeasure, check_job, validate_params
@@ -42,6 +43,7 @@ __all__ = [
     "NoFormClosureError",
     "Part",
     "PartMeasure",
+    "Tessellation",
     "RegionBasis",
     "SnapError",
     "SolveCancelled",
@@ -53,6 +55,7 @@ __all__ = [
     "load_part",
     "parse_stl",
     "quality",
+    "read_mesh",
     "regions_for",
     "simplex_quality",
     "solve",

@@ -102,7 +102,7 @@ def solve(
         them) unless ``body`` is given; ``"rigid"`` solves them as one rigid assembly.
     linear_deflection : float, optional
         STEP files: the tessellation tolerance, in the file's length unit (default 0.001
-        times the part size; see :func:`fixture_core.formats.read_step`).
+        times the part size; see :func:`fixture_core.step.read_step`).
     progress : callable, optional
         ``progress(phase, iteration, best_quality)``; returning True stops the solver with
         :class:`SolveCancelled`.

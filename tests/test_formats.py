@@ -15,7 +15,8 @@ import pytest
 import trimesh
 
 import fixture_core as fc
-from fixture_core.formats import detect_format, read_mesh, step_length_unit
+from fixture_core.formats import detect_format, read_mesh
+from fixture_core.step import step_length_unit
 
 from .step_files import LBLOCK_FACES, lblock, lblock_step
 
