@@ -191,8 +191,15 @@ def _sniff(data: bytes) -> str | None:
 
 
 def _looks_like_obj(data: bytes) -> bool:
+    """Text with ``v`` and ``f`` lines; never a binary STL (its size matches its count) or
+    text that starts with ``solid``, which the STL parser reads."""
     head = data[:65536]
     if head.lstrip()[:5].lower() == b"solid":
+        return False
+    if len(data) >= 84 and 84 + 50 * int.from_bytes(data[80:84], "little") == len(data):
+        return False
+    sample = head[:4096]
+    if sum(32 <= b < 127 or b in (9, 10, 13) for b in sample) < 0.97 * len(sample):
         return False
     return (re.search(rb"(?m)^v\s+\S", head) is not None
             and re.search(rb"(?m)^f\s+\S", data) is not None)

@@ -221,6 +221,9 @@ def test_format_detection_and_refusals():
     assert detect_format(step, "part.stl") == "step"  # the signature wins over the name
     assert detect_format(stl, None, "model/stl") == "stl"
     assert detect_format(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n") == "obj"
+    # A binary STL whose header happens to hold OBJ-like lines is still an STL.
+    odd = b"\nv 0 0 0\nf 1 2 3\n".ljust(80, b" ") + stl[80:]
+    assert detect_format(odd) == "stl" and fc.load_part(odd).file_triangles == 12
     cases = [
         (stl, "part.step", "wrong_format"),
         (stl, "part.glb", "wrong_format"),
