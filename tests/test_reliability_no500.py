@@ -134,6 +134,18 @@ def _route_requests(mesh_id: str, job_id: str) -> dict:
         ("GET", "/v1/jobs/{job_id}/result"): (f"{job}/result", {}),
         ("GET", "/v1/jobs/{job_id}/events"): (f"{job}/events", {}),
         ("GET", "/v1/jobs/{job_id}/view"): (f"{job}/view", {}),
+        ("POST", "/v1/jobs/{job_id}/webhook:retry"): (f"{job}/webhook:retry", {}),
+        ("POST", "/v1/jobs/{job_id}/regions"): (f"{job}/regions", {"json": {"alpha": 0.5}}),
+        ("GET", "/v1/jobs/{job_id}/regions"): (f"{job}/regions", {}),
+        ("GET", "/v1/jobs/{job_id}/regions/{regions_id}"): (f"{job}/regions/0.5", {}),
+        ("GET", "/v1/jobs/{job_id}/regions/{regions_id}/regions.csv"): (
+            f"{job}/regions/0.5/regions.csv", {}),
+        ("POST", "/v1/evaluations"): ("/v1/evaluations", {"json": {
+            "mesh_id": mesh_id, "contacts": [0, 2, 4, 6, 8, 10, 11]}}),
+        ("GET", "/v1/webhooks/secret"): ("/v1/webhooks/secret", {}),
+        ("GET", "/docs"): ("/docs", {}),
+        ("GET", "/redoc"): ("/redoc", {}),
+        ("GET", "/docs/assets/{name}"): ("/docs/assets/swagger-ui.css", {}),
         ("POST", "/v1/solve"): ("/v1/solve", raw),
         ("GET", "/healthz"): ("/healthz", {}),
         ("GET", "/readyz"): ("/readyz", {}),
@@ -145,12 +157,18 @@ def _route_requests(mesh_id: str, job_id: str) -> dict:
 
 
 def _service_routes() -> set:
+    """Every route of every module in ``service.api.routes``: a new module cannot be missed."""
+    import importlib
+    import pkgutil
+
     from fastapi.routing import APIRoute
 
-    from service.api.routes import events, exports, health, jobs, meshes, solve, view
+    import service.api.routes as package
 
+    modules = [importlib.import_module(f"{package.__name__}.{m.name}")
+               for m in pkgutil.iter_modules(package.__path__)]
     return {(method, route.path)
-            for module in (meshes, jobs, solve, health, events, exports, view)
+            for module in modules if hasattr(module, "router")
             for route in module.router.routes if isinstance(route, APIRoute)
             for method in route.methods}
 
