@@ -1,4 +1,4 @@
-// fixture-service web page: upload an STL, set up and submit a job, follow it through
+// fixture-service web page: upload a part (STL, STEP, OBJ, PLY, 3MF, GLB), set up and submit a job, follow it through
 // server-sent events, and show the fixture and its regions in 3-D. No build step: plain ES
 // modules and the vendored three.js (see vendor/README.md).
 //
@@ -321,14 +321,24 @@ function showError(message) {
 function clearError() { $("error").hidden = true; }
 
 // --- upload ------------------------------------------------------------------------------------
+// The raw body's type names the format (the service also reads signatures and file names).
+const UPLOAD_TYPES = { stl: "model/stl", stp: "model/step", step: "model/step", obj: "model/obj",
+  ply: "model/ply", "3mf": "model/3mf", glb: "model/gltf-binary" };
+const DROP_TEXT = "Drop a part here (STL, STEP, OBJ, PLY, 3MF, GLB), or click to choose a file";
+
 async function handleFile(file) {
   clearError();
   try {
-    const buffer = await file.arrayBuffer();
+    let buffer = await file.arrayBuffer();
     $("drop-text").textContent = `${file.name} (${(file.size / 1024).toFixed(0)} kB): uploading…`;
+    const ext = file.name.includes(".") ? file.name.split(".").pop().toLowerCase() : "";
     const response = await api("/v1/meshes", { method: "POST", body: buffer,
-      headers: { "Content-Type": "model/stl" } });
+      headers: { "Content-Type": UPLOAD_TYPES[ext] || "application/octet-stream" } });
     const mesh = await response.json();
+    if (mesh.format !== "binary" && mesh.format !== "ascii") {
+      // Not an STL: draw the service's tessellation, whose facet k is face k.
+      buffer = await (await api(`/v1/meshes/${mesh.id}/triangles.stl`)).arrayBuffer();
+    }
     state.meshId = mesh.id;
     state.faceCount = mesh.triangles;
     state.fixed = [];
@@ -342,13 +352,14 @@ async function handleFile(file) {
     }
     $("drop-text").textContent = file.name;
     const bb = mesh.bounding_box;
-    const ext = bb.max.map((v, i) => (v - bb.min[i]).toPrecision(4)).join(" × ");
-    $("mesh-info").textContent = `${mesh.triangles} triangles, ${ext}` +
+    const size = bb.max.map((v, i) => (v - bb.min[i]).toPrecision(4)).join(" × ");
+    $("mesh-info").textContent = `${mesh.triangles} triangles, ${size}` +
       (mesh.units ? ` ${mesh.units}` : "") + (mesh.watertight ? ", watertight" : ", not watertight") +
+      (mesh.brep_faces ? `, STEP with ${mesh.brep_faces.length} B-rep faces` : "") +
       (mesh.warnings.length ? `. ${mesh.warnings.map(warningText).join(" ")}` : "");
     $("submit").disabled = false;
   } catch (err) {
-    $("drop-text").textContent = "Drop an STL here, or click to choose a file";
+    $("drop-text").textContent = DROP_TEXT;
     showError(`upload failed: ${err.message}`);
   }
 }
@@ -370,7 +381,7 @@ async function loadPartOfMesh() {
   // On the view page the uploaded part is fetched only when needed (picking faces).
   if (!state.meshId) return false;
   try {
-    const response = await api(`/v1/meshes/${state.meshId}/stl`);
+    const response = await api(`/v1/meshes/${state.meshId}/triangles.stl`);
     state.faceCount = showPart(await response.arrayBuffer(), false);
     return true;
   } catch (err) {
@@ -532,7 +543,7 @@ async function showResult(jobId) {
     const meshResponse = await api(`/v1/jobs/${jobId}/contact-mesh.stl`);
     const buffer = await meshResponse.arrayBuffer();
     if (jobId !== state.jobId) return;
-    shown = { job, buffer };
+    onShow = { job, buffer };
     renderResult(job, buffer, raw);
   } catch (err) {
     showError(`could not show the result: ${err.message}`);
@@ -822,7 +833,7 @@ function fillSummary(job, result, triangles) {
 // contact mesh and its candidate numbers stay the job's, so the mesh already shown is reused.
 // A job finished before the service stored what that needs (404) is solved again instead:
 // the seed makes the search repeat exactly.
-let shown = null;  // {job, buffer} of the job on show, for the slider
+let onShow = null;  // {job, buffer} of the job on show, for the slider
 let sliderSeq = 0;  // only the latest slider move is drawn
 $("alpha-slider").addEventListener("input", (e) => { $("alpha-out").value = e.target.value; });
 $("alpha-slider").addEventListener("change", async (e) => {
@@ -830,7 +841,7 @@ $("alpha-slider").addEventListener("change", async (e) => {
   const alpha = Number(e.target.value);
   if (alpha === state.alpha) return;
   $("alpha").value = String(alpha);
-  const on = shown;
+  const on = onShow;
   if (!on || on.job.id !== state.jobId) return submit({ ...lastParams, alpha });
   const seq = ++sliderSeq;
   clearError();
@@ -846,7 +857,7 @@ $("alpha-slider").addEventListener("change", async (e) => {
     state.regionsUrl = regions.url;
     const job = { ...on.job, result: { ...on.job.result, icr: regions.icr } };
     renderResult(job, on.buffer, raw);
-    shown = on;  // the job's own result stays the base of the next move
+    onShow = on;  // the job's own result stays the base of the next move
   } catch (err) {
     showError(`could not compute the regions at alpha ${alpha}: ${err.message}`);
   }
