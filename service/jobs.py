@@ -1,4 +1,4 @@
-"""Jobs and the queue that holds them, in the job store (modelled on arq's ``jobs.py``).
+"""The queue that holds the jobs, in the job store (the records: :mod:`service.job_types`).
 
 The queue is the ``jobs`` table: a job is *queued* until the dispatcher claims it for a free
 worker, so cancelling a queued job is a row update. Every state change is one conditional
@@ -11,105 +11,24 @@ from __future__ import annotations
 import json
 import time
 import uuid
-from dataclasses import dataclass, replace
-from enum import StrEnum
 
 from .core.db import Database
 from .core.problems import ProblemError, field_error, validation_problem
 from .job_events import JobEnds
+from .job_types import (
+    ACTIVE,
+    JOB_COLUMNS,
+    LEASE_S,
+    TERMINAL,
+    ClaimedJob,
+    JobRecord,
+    JobStatus,
+    require_owner,
+)
 from .quotas import Quotas, quota_problem
-from .summaries import webhook_event, webhook_view
 from .webhooks import outbox
 
 __all__ = ["ACTIVE", "LEASE_S", "ClaimedJob", "JobQueue", "JobRecord", "JobStatus", "TERMINAL"]
-
-#: How long a claimed attempt stays its executor's without a renewal (see JobQueue.renew);
-#: the default of the ``lease_s`` setting, which the executors pass in.
-LEASE_S = 30.0
-
-
-class JobStatus(StrEnum):
-    """Life cycle: queued -> running -> succeeded | failed, and cancelled from either."""
-
-    queued = "queued"
-    running = "running"
-    succeeded = "succeeded"
-    failed = "failed"
-    cancelled = "cancelled"
-
-
-ACTIVE = frozenset({JobStatus.queued, JobStatus.running})
-TERMINAL = frozenset({JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled})
-
-
-@dataclass(frozen=True)
-class JobRecord:
-    """A row of ``jobs``. ``result`` stays JSON text: it is large and rarely needed decoded.
-
-    ``result_json`` is the stored text only when it is at most the queue's ``inline_max``
-    bytes (and only for the single-job reads): a larger result is served from the job's
-    ``result.json`` file. ``result_bytes`` is its size either way.
-    """
-
-    seq: int
-    id: str
-    mesh_id: str
-    params: dict
-    time_limit_s: float
-    status: JobStatus
-    progress: dict | None
-    created_at: float
-    started_at: float | None
-    finished_at: float | None
-    attempts: int
-    error: dict | None
-    result_json: str | None
-    idempotency_key: str | None
-    request_hash: str | None
-    result_bytes: int | None = None
-    #: Where the job's end is posted (``None``: nowhere), and the delivery's record
-    #: (:func:`service.summaries.webhook_view`; only the single-job reads fill it in).
-    callback_url: str | None = None
-    webhook: dict | None = None
-
-    @classmethod
-    def from_row(cls, row) -> JobRecord:
-        return cls(
-            seq=row["seq"],
-            id=row["id"],
-            mesh_id=row["mesh_id"],
-            params=json.loads(row["params"]),
-            time_limit_s=row["time_limit_s"],
-            status=JobStatus(row["status"]),
-            progress=json.loads(row["progress"]) if row["progress"] else None,
-            created_at=row["created_at"],
-            started_at=row["started_at"],
-            finished_at=row["finished_at"],
-            attempts=row["attempts"],
-            error=json.loads(row["error"]) if row["error"] else None,
-            # Read only where a body embeds it (JobQueue._one); lists never select it.
-            result_json=row["result"] if "result" in row.keys() else None,
-            idempotency_key=row["idempotency_key"],
-            request_hash=row["request_hash"],
-            result_bytes=row["result_bytes"],
-            callback_url=row["callback_url"] if "callback_url" in row.keys() else None,
-        )
-
-    @property
-    def finished(self) -> bool:
-        return self.status in TERMINAL
-
-
-@dataclass(frozen=True)
-class ClaimedJob:
-    """What the dispatcher needs to run one attempt of a job."""
-
-    id: str
-    mesh_id: str
-    params: dict
-    time_limit_s: float
-    attempt: int
-
 
 #: Jobs running for the owner of queued row ``q``: the dispatcher takes the oldest job of the
 #: tenant with the fewest, so one tenant's backlog never holds another's first job for more
@@ -149,7 +68,7 @@ class JobQueue:
         self.ends = JobEnds()
         self.quotas = quotas if quotas is not None else Quotas()
         self.inline_max = int(inline_max)
-        self._one = (f"SELECT {_COLUMNS}, CASE WHEN result_bytes <= {self.inline_max} "
+        self._one = (f"SELECT {JOB_COLUMNS}, CASE WHEN result_bytes <= {self.inline_max} "
                      f"THEN result END AS result FROM jobs")
 
     # -- API side ---------------------------------------------------------------------------
@@ -175,7 +94,7 @@ class JobQueue:
             ``idempotency-key-reused`` (422), ``validation-error`` (422: the mesh is gone),
             ``queue-full`` (503).
         """
-        owner = _owner(owner)
+        owner = require_owner(owner)
         shown_key = idempotency_key
         if idempotency_key is not None and owner:
             # Keys are per tenant: another tenant's key of the same spelling is another key.
@@ -193,7 +112,7 @@ class JobQueue:
                             f"with a different request body",
                             job_id=row["id"],
                         )
-                    return _with_webhook(tx, JobRecord.from_row(row)), False
+                    return outbox.with_webhook(tx, JobRecord.from_row(row)), False
             held = tx.execute("SELECT 1 FROM mesh_owners WHERE mesh_id = ? AND owner = ?",
                               (mesh_id, owner))
             if held.fetchone() is None:
@@ -223,14 +142,14 @@ class JobQueue:
                  idempotency_key, request_hash, owner, callback_url),
             )
             row = tx.execute(self._one + " WHERE id = ?", (job_id,)).fetchone()
-        return _with_webhook(None, JobRecord.from_row(row)), True
+        return outbox.with_webhook(None, JobRecord.from_row(row)), True
 
     def get(self, job_id: str, *, owner: str) -> JobRecord | None:
         """``owner``'s job (another tenant's job is ``None``, as a missing one)."""
         sql, args = _scoped(self._one + " WHERE id = ?", (job_id,), owner)
         conn = self.db.connect()
         row = conn.execute(sql, args).fetchone()
-        return None if row is None else _with_webhook(conn, JobRecord.from_row(row))
+        return None if row is None else outbox.with_webhook(conn, JobRecord.from_row(row))
 
     def stored_result(self, job_id: str, *, owner: str) -> str | None:
         """The result text kept in the job store, whatever its size (``None``: none kept).
@@ -258,7 +177,7 @@ class JobQueue:
         owner: str,
     ) -> list[JobRecord]:
         """``owner``'s jobs, newest first; ``before_seq`` continues a listing (keyset)."""
-        where, args = ["owner = ?"], [_owner(owner)]
+        where, args = ["owner = ?"], [require_owner(owner)]
         if statuses:
             where.append(f"status IN ({','.join('?' * len(statuses))})")
             args.extend(s.value for s in statuses)
@@ -268,7 +187,7 @@ class JobQueue:
         if before_seq is not None:
             where.append("seq < ?")
             args.append(before_seq)
-        sql = f"SELECT {_COLUMNS} FROM jobs"  # never the result column
+        sql = f"SELECT {JOB_COLUMNS} FROM jobs"  # never the result column
         if where:
             sql += " WHERE " + " AND ".join(where)
         sql += " ORDER BY seq DESC LIMIT ?"
@@ -282,7 +201,7 @@ class JobQueue:
         """
         now = time.time()
         with self.db.transaction() as tx:
-            row = tx.execute(*_scoped(f"SELECT {_COLUMNS} FROM jobs WHERE id = ?",
+            row = tx.execute(*_scoped(f"SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?",
                                       (job_id,), owner)).fetchone()
             if row is None:
                 raise ProblemError("job-not-found", f"no job with id {job_id!r}", job_id=job_id)
@@ -293,14 +212,14 @@ class JobQueue:
                     job_id=job_id, status=status.value,
                 )
             if status is JobStatus.cancelled:
-                return _with_webhook(tx, JobRecord.from_row(row)), False
+                return outbox.with_webhook(tx, JobRecord.from_row(row)), False
             tx.execute(
                 "UPDATE jobs SET status = 'cancelled', finished_at = ? WHERE id = ?",
                 (now, job_id),
             )
             queued_webhook = self._queue_webhooks(tx, [job_id])
-            row = tx.execute(f"SELECT {_COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchone()
-            job = _with_webhook(tx, JobRecord.from_row(row))
+            row = tx.execute(f"SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            job = outbox.with_webhook(tx, JobRecord.from_row(row))
         self._webhooks_queued(queued_webhook)
         self.ends.notify(job_id)
         return job, status is JobStatus.running
@@ -540,18 +459,7 @@ class JobQueue:
 
     # -- webhooks: the outbox ---------------------------------------------------------------
     def _queue_webhooks(self, tx, job_ids: list[str]) -> bool:
-        """Queue the delivery of each just-ended job of ``job_ids`` that has a callback_url,
-        inside the transaction that ended it (:func:`service.webhooks.outbox.insert`)."""
-        if not job_ids:
-            return False
-        rows = tx.execute(
-            f"SELECT {_COLUMNS}, owner FROM jobs WHERE id IN ({','.join('?' * len(job_ids))}) "
-            "AND callback_url IS NOT NULL", tuple(job_ids)).fetchall()
-        for row in rows:
-            job = JobRecord.from_row(row)
-            event = webhook_event(job, self.public_base_url)
-            outbox.insert(tx, job.id, row["owner"], job.callback_url, event["type"], event)
-        return bool(rows)
+        return outbox.queue_ended(tx, job_ids, self.public_base_url)
 
     def retry_webhook(self, job_id: str, *, owner: str) -> JobRecord:
         """Send a failed delivery again: pending at once, with a new round of attempts.
@@ -565,7 +473,7 @@ class JobQueue:
             row = tx.execute(*_scoped(self._one + " WHERE id = ?", (job_id,), owner)).fetchone()
             if row is None:
                 raise ProblemError("job-not-found", f"no job with id {job_id!r}", job_id=job_id)
-            job = _with_webhook(tx, JobRecord.from_row(row))
+            job = outbox.with_webhook(tx, JobRecord.from_row(row))
             state = None if job.webhook is None else job.webhook["status"]
             if state != "failed":
                 raise ProblemError(
@@ -574,7 +482,7 @@ class JobQueue:
                     f"the webhook delivery of job {job_id} is {state}, not failed",
                     job_id=job_id, webhook_status=state)
             outbox.restart_failed(tx, job_id)
-            job = _with_webhook(tx, job)
+            job = outbox.with_webhook(tx, job)
         self._webhooks_queued(True)
         return job
 
@@ -583,29 +491,6 @@ class JobQueue:
             self.on_webhook()
 
 
-#: Every column of ``jobs`` but ``result`` (a result may be megabytes: only the single-job
-#: reads select it, and only when it is small enough to embed).
-_COLUMNS = ("seq, id, mesh_id, params, time_limit_s, status, progress, created_at, "
-            "started_at, finished_at, attempts, error, idempotency_key, request_hash, "
-            "result_bytes, callback_url")
-
-
-def _with_webhook(conn, job: JobRecord) -> JobRecord:
-    """``job`` with its ``webhook`` member (``conn`` ``None``: it has no delivery yet)."""
-    if job.callback_url is None:
-        return job
-    delivery = None if conn is None else outbox.delivery_of(conn, job.id)
-    return replace(job, webhook=webhook_view(job.callback_url, delivery))
-
-
-def _owner(owner) -> str:
-    """The tenant a store call acts for; there is no "everyone" (``''``: no keys)."""
-    if not isinstance(owner, str):
-        raise TypeError(f"a tenant's job-store call needs owner= (a str, '' without keys), "
-                        f"got {owner!r}")
-    return owner
-
-
 def _scoped(sql: str, args: tuple, owner: str) -> tuple[str, tuple]:
     """``sql`` (with a WHERE clause) restricted to ``owner``'s jobs."""
-    return sql + " AND owner = ?", (*args, _owner(owner))
+    return sql + " AND owner = ?", (*args, require_owner(owner))

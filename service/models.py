@@ -27,7 +27,7 @@ from pydantic import (
 from fixture_core import params as P
 from fixture_core.notices import CODES
 
-from .jobs import JobStatus
+from .job_types import JobStatus
 
 __all__ = [
     "BrepFace", "Cone", "ContactsTried", "FixedBrepFace", "FixedBrepFaces", "FixedFace",

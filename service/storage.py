@@ -27,6 +27,7 @@ from pathlib import Path
 
 from .core.db import Database
 from .core.problems import ProblemError
+from .job_types import require_owner
 from .quotas import Quotas, check_stored_bytes
 from .uploads import ReceivedFile
 
@@ -265,7 +266,7 @@ class MeshStore:
         row = self.db.connect().execute(
             "SELECT m.id, m.bytes, m.triangles, m.format, m.summary, o.units, o.filename,"
             " o.created_at FROM meshes m JOIN mesh_owners o ON o.mesh_id = m.id "
-            "WHERE m.id = ? AND o.owner = ?", (mesh_id, _owner(owner))).fetchone()
+            "WHERE m.id = ? AND o.owner = ?", (mesh_id, require_owner(owner, "mesh"))).fetchone()
         return None if row is None else MeshRecord.from_row(row)
 
     def require(self, mesh_id: str, *, owner: str) -> MeshRecord:
@@ -289,7 +290,7 @@ class MeshStore:
         before).
         """
         mesh_id = upload.mesh_id
-        owner = _owner(owner)
+        owner = require_owner(owner, "mesh")
         with self._lock:
             exists = self.db.connect().execute(
                 "SELECT 1 FROM meshes WHERE id = ?", (mesh_id,)).fetchone() is not None
@@ -379,7 +380,7 @@ class MeshStore:
 
         The blob and the mesh row go when no tenant holds the mesh any more.
         """
-        owner = _owner(owner)
+        owner = require_owner(owner, "mesh")
         with self._lock:
             with self.db.transaction() as tx:
                 found = tx.execute("SELECT 1 FROM mesh_owners WHERE mesh_id = ? AND "
@@ -441,11 +442,3 @@ class MeshStore:
                 self._unlink_blob(mesh_id)
                 self._drop_cache(mesh_id)
         return ids
-
-
-def _owner(owner) -> str:
-    """The tenant a store call acts for; there is no "everyone" (``''``: no keys)."""
-    if not isinstance(owner, str):
-        raise TypeError(f"a tenant's mesh-store call needs owner= (a str, '' without keys), "
-                        f"got {owner!r}")
-    return owner

@@ -12,7 +12,7 @@ from datetime import UTC, datetime
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from .jobs import JobRecord
+    from .job_types import JobRecord
 
 __all__ = ["iso", "job_summary", "webhook_event", "webhook_view"]
 

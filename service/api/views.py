@@ -18,7 +18,7 @@ from fastapi import Request
 from fastapi.responses import Response
 
 from ..core.problems import field_error, validation_problem
-from ..jobs import JobRecord, JobStatus
+from ..job_types import JobRecord, JobStatus
 from ..storage import MeshRecord
 from ..summaries import iso, job_summary
 

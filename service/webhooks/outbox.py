@@ -13,9 +13,13 @@ from __future__ import annotations
 import json
 import time
 import uuid
+from dataclasses import replace
 
-__all__ = ["DELIVERY_COLUMNS", "claim", "delivery_of", "due", "forget", "insert",
-           "next_due", "purge_orphans", "record", "restart_failed", "to_send"]
+from ..job_types import JOB_COLUMNS, JobRecord
+from ..summaries import webhook_event, webhook_view
+
+__all__ = ["DELIVERY_COLUMNS", "claim", "delivery_of", "due", "forget", "insert", "next_due",
+           "purge_orphans", "queue_ended", "record", "restart_failed", "to_send", "with_webhook"]
 
 #: What a job's ``webhook`` member shows of its delivery.
 DELIVERY_COLUMNS = ("id, url, event, status, attempts, next_attempt_at, last_status_code, "
@@ -40,6 +44,21 @@ def insert(tx, job_id: str, owner: str, url: str, event: str, payload: dict) -> 
         "ON CONFLICT (job_id) DO NOTHING",
         (f"msg_{uuid.uuid4().hex}", job_id, owner, url, event, now,
          json.dumps(payload, separators=(",", ":")), now))
+
+
+def queue_ended(tx, job_ids: list[str], public_base_url: str | None) -> bool:
+    """Queue the delivery of each just-ended job of ``job_ids`` that has a callback_url,
+    inside the transaction that ended it; whether any was queued."""
+    if not job_ids:
+        return False
+    rows = tx.execute(
+        f"SELECT {JOB_COLUMNS}, owner FROM jobs WHERE id IN ({','.join('?' * len(job_ids))}) "
+        "AND callback_url IS NOT NULL", tuple(job_ids)).fetchall()
+    for row in rows:
+        job = JobRecord.from_row(row)
+        event = webhook_event(job, public_base_url)
+        insert(tx, job.id, row["owner"], job.callback_url, event["type"], event)
+    return bool(rows)
 
 
 def delivery_of(conn, job_id: str) -> dict | None:
@@ -109,3 +128,11 @@ def record(db, delivery_id: str, attempt: int, status: str, next_at: float | Non
             "last_status_code = ?, last_error = ?, delivered_at = ? "
             "WHERE id = ? AND attempts = ? AND status = 'pending'",
             (status, next_at, code, error, delivered_at, delivery_id, attempt)).rowcount == 1
+
+
+def with_webhook(conn, job: JobRecord) -> JobRecord:
+    """``job`` with its ``webhook`` member (``conn`` ``None``: it has no delivery yet)."""
+    if job.callback_url is None:
+        return job
+    delivery = None if conn is None else delivery_of(conn, job.id)
+    return replace(job, webhook=webhook_view(job.callback_url, delivery))

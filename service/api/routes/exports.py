@@ -21,7 +21,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, Response
 
 from ...core.problems import ProblemError
-from ...jobs import JobRecord, JobStatus
+from ...job_types import JobRecord, JobStatus
 from ...store.artefacts import ARTEFACTS, artefact_path
 from ..deps import Services, ServicesDep, owner_of
 from ..errors import problem_responses

@@ -6,7 +6,7 @@ from fastapi import APIRouter
 from fastapi.responses import JSONResponse, PlainTextResponse
 
 from ...core.problems import PROBLEM_TYPES, ProblemError, problem_body, problem_uri
-from ...jobs import JobStatus
+from ...job_types import JobStatus
 from ...models import Health, ProblemType, Readiness
 from ..deps import ServicesDep
 from ..errors import PROBLEM_JSON, problem_responses

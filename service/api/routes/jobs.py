@@ -9,7 +9,7 @@ from fastapi import APIRouter, Header, Query, Request
 from fastapi.responses import FileResponse, JSONResponse, Response
 
 from ...core.problems import ProblemError, field_error, validation_problem
-from ...jobs import JobRecord, JobStatus
+from ...job_types import JobRecord, JobStatus
 from ...models import Job, JobCreate, JobList, JobSettings
 from ...validation import request_hash, resolve_job
 from ..deps import QueueDep, Services, ServicesDep, owner_of

@@ -11,7 +11,7 @@ from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 
 from ...job_events import FALLBACK_S
-from ...jobs import JobRecord
+from ...job_types import JobRecord
 from ...models import Job, Units
 from ...validation import parse_settings_json
 from ..deps import ServicesDep, owner_of
