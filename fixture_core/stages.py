@@ -37,7 +37,7 @@ from .regions import Regions
 from .result import ICR, Contact, Fixture, FixtureResult, Frame
 from .search import InitialFixture, initial_fixture
 from .upper import quality_ceiling, upper_quality_bound
-from .wrench import default_torque_scale, twist_of_singular_vector
+from .wrench import face_torque_scale, twist_of_singular_vector
 
 __all__ = [
     "assemble", "body_stats", "choose", "feasibility", "fixture_of", "grow", "icr_of", "initial", "kick",
@@ -91,7 +91,7 @@ def prepare(source, settings: Settings, fixed=(), forbidden=None, max_triangles=
     if not L and cache is not None and cache.get("torque_scale"):
         L = float(cache["torque_scale"])
     if not L:
-        L = default_torque_scale(cs.vertices[mine.ravel()], center)
+        L = face_torque_scale(cs.vertices, mine, center)
         if cache is not None and settings.torque_scale is None:
             cache["torque_scale"] = L
     problem = Problem.build(part, cs, center, L, fixed, forbidden, settings, report, clock,

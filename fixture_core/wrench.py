@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["TriangleWrenches", "wrenches", "default_torque_scale", "twist_of_singular_vector"]
+__all__ = ["TriangleWrenches", "wrenches", "default_torque_scale", "face_torque_scale",
+           "twist_of_singular_vector"]
 
 
 def wrenches(points: np.ndarray, normals: np.ndarray, center: np.ndarray, torque_scale: float) -> np.ndarray:
@@ -80,6 +81,17 @@ class TriangleWrenches:
 def default_torque_scale(points: np.ndarray, center: np.ndarray) -> float:
     """Largest distance from ``center`` to any of ``points`` ((N, 3))."""
     return float(np.sqrt(np.max(np.sum((np.asarray(points) - center) ** 2, axis=1))))
+
+
+def face_torque_scale(vertices: np.ndarray, faces: np.ndarray, center: np.ndarray) -> float:
+    """:func:`default_torque_scale` of the corners of ``faces`` ((F, 3) into (V, 3) vertices).
+
+    Each vertex is measured once instead of once per face that uses it (a closed mesh has
+    about 6 corners per vertex): the same rows, so the same maximum to the bit.
+    """
+    used = np.zeros(len(vertices), bool)
+    used[np.asarray(faces).ravel()] = True
+    return default_torque_scale(np.asarray(vertices)[used], center)
 
 
 def twist_of_singular_vector(t: np.ndarray, center: np.ndarray, torque_scale: float) -> dict:
