@@ -44,7 +44,8 @@ MAX_LISTED_BODIES = 100
 
 
 def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
-                 open_faces: np.ndarray | None = None):
+                 open_faces: np.ndarray | None = None, triangles: np.ndarray | None = None,
+                 area: np.ndarray | None = None):
     """Connected components of a mesh, numbered largest first.
 
     Parameters
@@ -57,6 +58,10 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
     open_faces : (F,) float64, optional
         1 where a face has an edge not shared by exactly one opposite face, if the caller
         has it already (see ``_open_faces``).
+    triangles : (F, 3, 3) float64, optional
+        ``vertices[faces]``, if the caller has it already.
+    area : (F,) float64, optional
+        ``0.5 |(b - a) x (c - a)|`` of each face, if the caller has it already.
 
     Returns
     -------
@@ -68,16 +73,15 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
         ``volume`` (None when open), ``area``, ``bounding_box`` and ``center_of_mass``
         (of the solid when watertight, else the area-weighted surface centroid).
     """
-    F, V = len(faces), len(vertices)
-    rows = np.repeat(np.arange(F), 3)
-    # Faces and vertices as one bipartite graph: faces sharing a vertex are connected.
-    graph = coo_matrix((np.ones(3 * F, np.int8), (rows, F + faces.ravel())), shape=(F + V,) * 2)
-    _, comp = connected_components(graph, directed=False)
-    _, raw = np.unique(comp[:F], return_inverse=True)
+    V = len(vertices)
+    faces = np.asarray(faces)
+    raw = _components(faces, V)
     n = int(raw.max()) + 1
 
-    tri = vertices[faces]  # (F, 3, 3)
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    tri = vertices[faces] if triangles is None else triangles  # (F, 3, 3)
+    if area is None:
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
+                                    axis=1)
     # Signed volume of the tetrahedron (origin, face): sums to a closed body's volume.
     six_vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2]))
     if open_faces is None:
@@ -98,7 +102,14 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
         r = order[b]
         sel = raw == r if n > 1 else slice(None)  # one body: views, not copies
         fm = face_map[sel]
-        pts = tri[sel].reshape(-1, 3)
+        if n > 1:
+            pts = tri[sel].reshape(-1, 3)
+        else:
+            # The corners of every face are the vertices they use (minima and maxima are
+            # exact, so the box is the same without the 3F-row strided scans).
+            used = np.zeros(V, bool)
+            used[faces.ravel()] = True
+            pts = vertices if used.all() else vertices[used]
         if watertight[r] and body_vol[r] != 0:
             # Centroid of the signed tetrahedra (origin, face): the solid's centre of mass.
             com = (six_vol[sel, None] * tri[sel].sum(1)).sum(0) / (4.0 * six_vol[sel].sum())
@@ -117,6 +128,27 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
             "center_of_mass": [float(x) for x in com],
         })
     return labels.astype(np.int64), table
+
+
+def _components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(F,) int64: each face's connected component (0 .. components - 1).
+
+    Faces sharing a vertex are connected, so the components are those of the vertex graph
+    whose edges are each face's two edges (a, b) and (b, c): V nodes and 2F edges, a
+    smaller graph than faces and vertices as one bipartite graph (F + V nodes, 3F edges).
+    The numbering only groups faces: bodies are ordered afterwards by size and first face.
+    """
+    F = len(faces)
+    if F == 0:
+        return np.zeros(0, np.int64)
+    tail = np.concatenate([faces[:, 0], faces[:, 1]])
+    head = np.concatenate([faces[:, 1], faces[:, 2]])
+    graph = coo_matrix((np.ones(2 * F, np.int8), (tail, head)), shape=(n_vertices,) * 2)
+    count, comp = connected_components(graph, directed=True, connection="weak")
+    if count == 1:
+        return np.zeros(F, np.int64)
+    _, raw = np.unique(comp[faces[:, 0]], return_inverse=True)
+    return raw.astype(np.int64)
 
 
 def bodies_warning(count: int) -> str:

@@ -301,8 +301,11 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         ))
     # A global flip keeps every edge's count of forward copies (1 of 2 stays 1 of 2).
     open_faces = edges.open_faces() if winding_ok else None
+    # Unflipped faces have the corners, hence the areas, computed above (to the bit).
+    same = np.array_equal(before, mesh.faces)
     body_of, body_table = label_bodies(mesh.faces, mesh.vertices, face_map_of(keep),
-                                       open_faces=open_faces)
+                                       open_faces=open_faces, triangles=mesh.triangles,
+                                       area=area[keep] if same else None)
     inward = np.zeros(len(mesh.faces), bool)
     for b in body_table if len(body_table) > 1 else ():
         # (One body: the whole-mesh sign above already made it point outward.)
@@ -370,14 +373,24 @@ def _mass(mesh: trimesh.Trimesh):
     # trimesh's offset: the centre of the box of every tenth triangle, against cancellation.
     sample = triangles[:: len(triangles) // 10 + 1].reshape((-1, 3))
     offset = (sample.min(axis=0) + sample.max(axis=0)) / 2.0
-    triangles = triangles - offset
-    f1 = triangles[:, 0, :] + triangles[:, 1, :] + triangles[:, 2, :]
-    squares = triangles[:, 0, :] ** 2 + triangles[:, 1, :] ** 2
-    f2 = squares + triangles[:, 0, :] * triangles[:, 1, :] + triangles[:, 2, :] * f1
-    integral = np.zeros((4, len(f1)))
-    integral[0] = crosses[:, 0] * f1[:, 0]
-    integral[1:4] = (crosses * f2).T
-    integrated = integral.sum(axis=1) / np.array([6, 24, 24, 24], dtype=np.float64)
+    # The same elementwise operations in the same order as trimesh's, on (F, 3) corner
+    # columns instead of (F, 3, 3) temporaries; each sum is the pairwise sum of one
+    # contiguous row, as ``integral.sum(axis=1)`` on trimesh's (4, F) array.
+    t0 = triangles[:, 0, :] - offset
+    t1 = triangles[:, 1, :] - offset
+    t2 = triangles[:, 2, :] - offset
+    f1 = t0 + t1
+    f1 += t2
+    f2 = np.square(t0)
+    f2 += np.square(t1)
+    t0 *= t1
+    f2 += t0
+    t2 *= f1
+    f2 += t2
+    f2 *= crosses
+    sums = [float(np.sum(crosses[:, 0] * f1[:, 0]))]
+    sums += [float(np.sum(np.ascontiguousarray(f2[:, k]))) for k in range(3)]
+    integrated = np.array(sums) / np.array([6, 24, 24, 24], dtype=np.float64)
     volume = integrated[0]
     return volume, integrated[1:4] / volume + offset
 

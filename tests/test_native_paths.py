@@ -16,3 +16,64 @@ def test_face_torque_scale_is_the_corner_maximum_to_the_bit():
         # The old gather: every corner of every face, shared vertices many times over.
         assert face_torque_scale(cs.vertices, faces, center) == \
             default_torque_scale(cs.vertices[faces.ravel()], center)
+
+
+def _meshes(bracket_mesh):
+    rng = np.random.default_rng(5)
+    sphere = trimesh.creation.icosphere(3)
+    moved = trimesh.Trimesh(sphere.vertices * [3.0, 1.0, 0.5] + [1e3, -2e3, 5e2], sphere.faces,
+                            process=False)  # far from the origin: the offset matters
+    shaken = trimesh.Trimesh(sphere.vertices + rng.normal(size=sphere.vertices.shape) * 0.01,
+                             sphere.faces, process=False)
+    return [trimesh.creation.box((3.0, 2.0, 1.0)), sphere, moved, shaken, bracket_mesh]
+
+
+def test_mass_is_trimesh_mass_properties_to_the_bit(bracket_mesh):
+    from fixture_core.part import _mass
+
+    for mesh in _meshes(bracket_mesh):
+        mesh = trimesh.Trimesh(np.array(mesh.vertices), np.array(mesh.faces), process=False)
+        ref = trimesh.triangles.mass_properties(mesh.triangles, crosses=mesh.triangles_cross)
+        volume, com = _mass(mesh)
+        assert volume == ref.volume
+        np.testing.assert_array_equal(com, ref.center_mass)
+
+
+def _components_by_union_find(faces, n_vertices):
+    parent = list(range(n_vertices))
+
+    def root(v):
+        while parent[v] != v:
+            parent[v] = parent[parent[v]]
+            v = parent[v]
+        return v
+
+    for a, b, c in faces:
+        for u, v in ((a, b), (b, c)):
+            parent[root(int(u))] = root(int(v))
+    return np.array([root(int(f[0])) for f in faces])
+
+
+def test_bodies_fast_paths_give_the_same_labels_and_table(bracket_mesh):
+    from fixture_core.bodies import label_bodies
+
+    box = trimesh.creation.box().triangles
+    soups = [np.concatenate([box, trimesh.creation.icosphere(2).triangles + 3.0,
+                             box[:, ::-1] * 0.5 - 3.0]),  # three bodies, one inward
+             np.concatenate([box, box + 5.0, box[:6] - 4.0]),  # closed and open bodies
+             bracket_mesh.triangles, trimesh.creation.icosphere(3).triangles]
+    for tri in soups:
+        part = fc.load_part(tri)
+        faces, vertices = np.asarray(part.mesh.faces), np.asarray(part.mesh.vertices)
+        # Components: faces with the same union-find root are one body, and no others.
+        roots = _components_by_union_find(faces, len(vertices))
+        same_root = roots[:, None] == roots[None]
+        assert np.array_equal(same_root, part.body_of[:, None] == part.body_of[None])
+        # The table without the caller's corners and areas (computed inside, the old way).
+        plain_labels, plain = label_bodies(faces, vertices, part.face_map)
+        np.testing.assert_array_equal(plain_labels, part.body_of)
+        assert plain == list(part.body_table)
+        for b in part.body_table:  # the boxes, against the corners of the body's faces
+            corners = vertices[faces[part.body_of == b["index"]]].reshape(-1, 3)
+            assert b["bounding_box"] == {"min": corners.min(0).tolist(),
+                                         "max": corners.max(0).tolist()}
