@@ -152,9 +152,14 @@ def _long_edges(V: np.ndarray, F: np.ndarray, h: float) -> np.ndarray:
 
     The same for both faces of an edge: same endpoints, same length, to the bit.
     """
-    tri = V[F]
-    d = tri - tri[:, _NEXT]
-    return np.einsum("ijk,ijk->ij", d, d) > h * h
+    # Edge by edge on (F, 3) rows instead of (F, 3, 3) gathers: each squared length is
+    # the same einsum contraction of the same differences, so the same bits.
+    out = np.empty(F.shape, bool)
+    corners = [V[F[:, k]] for k in range(3)]
+    for k in range(3):
+        d = corners[k] - corners[(k + 1) % 3]
+        np.greater(np.einsum("ij,ij->i", d, d), h * h, out=out[:, k])
+    return out
 
 
 def refine_around(cs: ContactSet, faces: np.ndarray, rounds: int = 1):

@@ -152,5 +152,11 @@ def _batched(triangles: np.ndarray, points: np.ndarray, rows: dict) -> dict:
 
 def circumradii(triangles: np.ndarray, centroids: np.ndarray) -> np.ndarray:
     """Distance from each centroid ((N, 3)) to the farthest corner of its triangle ((N, 3, 3)): (N,)."""
-    d = triangles - centroids[:, None]
-    return np.sqrt(np.einsum("ijk,ijk->ij", d, d).max(axis=1))
+    # Corner by corner, without an (N, 3, 3) temporary: the same contraction per corner
+    # (the same bits as one einsum over the (N, 3, 3) differences), and max is exact.
+    far = None
+    for k in range(3):
+        d = triangles[:, k] - centroids
+        sq = np.einsum("ij,ij->i", d, d)
+        far = sq if far is None else np.maximum(far, sq, out=far)
+    return np.sqrt(far, out=far)

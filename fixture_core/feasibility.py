@@ -83,7 +83,7 @@ def weakest_twist(W: np.ndarray):
 
 
 def infeasibility_certificate(
-    W: np.ndarray, tolerances: Tolerances = DEFAULT_TOLERANCES
+    W: np.ndarray, tolerances: Tolerances = DEFAULT_TOLERANCES, twist=None
 ) -> Certificate | None:
     """Prove, when it is so, that the origin is not strictly inside ``conv(W)``.
 
@@ -91,6 +91,8 @@ def infeasibility_certificate(
     ----------
     W : (N, 6) float64
         Every wrench a contact may produce (allowed candidates and fixed contacts).
+    twist : tuple, optional
+        ``weakest_twist(W)`` if the caller has it already (one QR of ``W`` less).
 
     Returns
     -------
@@ -101,7 +103,7 @@ def infeasibility_certificate(
     if len(W) < 7:
         t, _, _ = weakest_twist(W) if len(W) else (np.eye(6)[0], 0, 0)
         return Certificate("free_twist", t, float(np.min(W @ t)) if len(W) else 0.0)
-    t, _, relative = weakest_twist(W)
+    t, _, relative = weakest_twist(W) if twist is None else twist
     if relative < RANK_TOL:
         return Certificate("free_twist", t, float(np.min(W @ t)))
     # Constraint generation: the LP on a sample of the rows, then on the rows its answer

@@ -133,8 +133,9 @@ def feasibility(problem: Problem) -> dict:
             f"{n - k} free contacts", kind="too_few_candidates", allowed=int(len(pool)),
         )
     Wu = problem.W[problem.usable]
-    cert = infeasibility_certificate(Wu, problem.settings.tolerances)
     t_vec, strength, relative = weakest_twist(Wu)
+    cert = infeasibility_certificate(Wu, problem.settings.tolerances,
+                                     twist=(t_vec, strength, relative))
     twist = twist_of_singular_vector(t_vec, problem.center, problem.L)
     twist.update(strength=strength, relative_strength=relative)
     if cert is not None:

@@ -77,3 +77,37 @@ def test_bodies_fast_paths_give_the_same_labels_and_table(bracket_mesh):
             corners = vertices[faces[part.body_of == b["index"]]].reshape(-1, 3)
             assert b["bounding_box"] == {"min": corners.min(0).tolist(),
                                          "max": corners.max(0).tolist()}
+
+
+def _einsum_long_edges(V, F, h):
+    """The edge test as it was: one (F, 3, 3) gather and one contraction."""
+    tri = V[F]
+    d = tri - tri[:, [1, 2, 0]]
+    return np.einsum("ijk,ijk->ij", d, d) > h * h
+
+
+def test_edge_and_corner_lengths_are_the_old_ones_to_the_bit():
+    from fixture_core.contacts import _long_edges
+    from fixture_core.extent import circumradii
+
+    rng = np.random.default_rng(11)
+    for scale in (1e-3, 1.0, 1e4):
+        V = rng.normal(size=(500, 3)) * scale
+        F = rng.integers(0, len(V), size=(3000, 3))
+        tri = V[F]
+        lengths = np.linalg.norm(tri - tri[:, [1, 2, 0]], axis=2)
+        for h in np.quantile(lengths, [0.1, 0.5, 0.9]):
+            np.testing.assert_array_equal(_long_edges(V, F, h), _einsum_long_edges(V, F, h))
+        # Exactly at an edge's length, where one rounding would tell.
+        d = tri[:, 0] - tri[:, 1]
+        h = float(np.sqrt(np.einsum("ij,ij->i", d, d)[7]))
+        np.testing.assert_array_equal(_long_edges(V, F, h), _einsum_long_edges(V, F, h))
+        centroids = tri.mean(1)
+        dd = tri - centroids[:, None]
+        np.testing.assert_array_equal(circumradii(tri, centroids),
+                                      np.sqrt(np.einsum("ijk,ijk->ij", dd, dd).max(axis=1)))
+        # And the radius bounds every point of the triangle (barycentric samples).
+        w = rng.dirichlet(np.ones(3), size=len(tri))
+        inside = np.einsum("ij,ijk->ik", w, tri)
+        assert np.all(np.linalg.norm(inside - centroids, axis=1)
+                      <= circumradii(tri, centroids) * (1 + 1e-12))
