@@ -410,12 +410,25 @@ def build_contact_set(
         V, F = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
         parent = np.arange(len(F), dtype=np.int64)
     # Slivers: judged on the input triangle, since refinement keeps a sliver a sliver.
-    in_tri = mesh.triangles
-    in_edges = np.linalg.norm(in_tri[:, [1, 2, 0]] - in_tri, axis=2)
+    longest = longest_edges(mesh.triangles)
     in_area = mesh.area_faces
-    height = 2 * in_area / np.maximum(in_edges.max(1), np.finfo(float).tiny)
+    height = 2 * in_area / np.maximum(longest, np.finfo(float).tiny)
     good_input = part.offerable & (height > tolerances.sliver_rel * part.size)
     return _assemble(V, F, part.face_map[parent], good_input[parent], h)
+
+
+def longest_edges(tri: np.ndarray) -> np.ndarray:
+    """(F,) float64: the longest edge of each triangle ((F, 3, 3)).
+
+    Edge by edge on (F, 3) differences: each length is the same norm of the same
+    difference as ``np.linalg.norm(tri[:, [1, 2, 0]] - tri, axis=2)`` gives, without its
+    two (F, 3, 3) temporaries; the maximum is exact.
+    """
+    longest = None
+    for k in range(3):
+        e = np.linalg.norm(tri[:, (k + 1) % 3] - tri[:, k], axis=1)
+        longest = e if longest is None else np.maximum(longest, e, out=longest)
+    return longest
 
 
 def _assemble(V, F, source_face, offerable, max_edge) -> ContactSet:

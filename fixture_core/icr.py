@@ -100,13 +100,17 @@ class RegionBasis:
            seeds: np.ndarray) -> RegionBasis:
         """The basis of contacts ``points``/``normals`` on a :class:`~fixture_core.problem.Problem`."""
         cs, s = problem.cs, problem.settings
-        return cls(cs.vertices, cs.faces, cs.points, cs.normals, cs.areas, cs.source_face,
-                   cs.adjacency, problem.allowed, np.asarray(problem.center, np.float64),
-                   float(problem.L), np.asarray(points, np.float64).reshape(-1, 3),
-                   np.asarray(normals, np.float64).reshape(-1, 3), np.asarray(movable, bool),
-                   np.asarray(seeds, np.int64), int(problem.part.file_triangles),
-                   float(problem.part.size), float(s.min_distance), s.zones, s.tolerances,
-                   problem.part.brep_face)
+        basis = cls(cs.vertices, cs.faces, cs.points, cs.normals, cs.areas, cs.source_face,
+                    cs.adjacency, problem.allowed, np.asarray(problem.center, np.float64),
+                    float(problem.L), np.asarray(points, np.float64).reshape(-1, 3),
+                    np.asarray(normals, np.float64).reshape(-1, 3), np.asarray(movable, bool),
+                    np.asarray(seeds, np.int64), int(problem.part.file_triangles),
+                    float(problem.part.size), float(s.min_distance), s.zones, s.tolerances,
+                    problem.part.brep_face)
+        # The candidates' wrenches are the problem's (the same points, normals, centre and
+        # scale, so the same array): seeded into the cached property, not computed again.
+        basis.__dict__["wrenches"] = problem.Wc
+        return basis
 
     @classmethod
     def of_rows(cls, problem, rows: np.ndarray) -> RegionBasis:

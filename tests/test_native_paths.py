@@ -111,3 +111,16 @@ def test_edge_and_corner_lengths_are_the_old_ones_to_the_bit():
         inside = np.einsum("ij,ijk->ik", w, tri)
         assert np.all(np.linalg.norm(inside - centroids, axis=1)
                       <= circumradii(tri, centroids) * (1 + 1e-12))
+
+
+def test_longest_edges_are_the_old_norms_to_the_bit():
+    from fixture_core.contacts import longest_edges
+
+    rng = np.random.default_rng(13)
+    for scale in (1e-4, 1.0, 1e5):
+        tri = rng.normal(size=(20000, 3, 3)) * scale
+        old = np.linalg.norm(tri[:, [1, 2, 0]] - tri, axis=2).max(1)
+        np.testing.assert_array_equal(longest_edges(tri), old)
+        # Independent: the three lengths written out.
+        edges = [np.sqrt(((tri[:, (k + 1) % 3] - tri[:, k]) ** 2).sum(1)) for k in range(3)]
+        np.testing.assert_allclose(longest_edges(tri), np.max(edges, axis=0), rtol=1e-15)
