@@ -268,11 +268,17 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     # is watertight only with them) or may be strays that open the surface: keep them only
     # when that is what makes the mesh watertight.
     lean = keep & ~zero_area
-    edges = _Edges(faces[lean])
-    if not edges.watertight and (lean != keep).any():
+    if not (lean != keep).any():
+        edges = _Edges(faces[lean])
+    else:
+        # The surface with them first: when it is watertight, every edge has two faces, so
+        # the surface without them is watertight exactly when no edge loses one of its two
+        # (then it is preferred); one edge grouping instead of two in the usual case.
         with_zero = _Edges(faces[keep])
-        if with_zero.watertight:
+        if with_zero.watertight and with_zero.splits(zero_area[keep]):
             lean, edges = keep, with_zero
+        else:
+            edges = _Edges(faces[lean])
     keep = lean
     offerable = ~zero_area[keep]
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces[keep], process=False)
@@ -429,6 +435,12 @@ class _Edges:
         at = (np.cumsum(self.counts) - self.counts)[pair]
         a, b = order[at], order[at + 1]
         self.consistent = bool(np.all(head[a] == tail[b]))
+        self._pairs = (a, b)  # the two edges of each edge of two faces
+
+    def splits(self, marked: np.ndarray) -> bool:
+        """Whether some edge of two faces has one ``marked`` ((F,) bool) and one not."""
+        a, b = self._pairs
+        return bool(np.any(marked[a // 3] != marked[b // 3]))
 
     def open_faces(self) -> np.ndarray:
         """(F,) float: 1 where a face has an edge not shared by exactly one opposite face."""

@@ -124,3 +124,45 @@ def test_longest_edges_are_the_old_norms_to_the_bit():
         # Independent: the three lengths written out.
         edges = [np.sqrt(((tri[:, (k + 1) % 3] - tri[:, k]) ** 2).sum(1)) for k in range(3)]
         np.testing.assert_allclose(longest_edges(tri), np.max(edges, axis=0), rtol=1e-15)
+
+
+def _t_junction_box():
+    """A box whose first triangle is split at the midpoint m of its edge ab, with the
+    zero-area triangle (a, b, m) that closes the T-junction."""
+    tri = trimesh.creation.box().triangles
+    a, b, c = tri[0]
+    m = (a + b) / 2
+    return np.concatenate([[[a, m, c], [m, b, c]], tri[1:], [[a, b, m]]])
+
+
+def _expected_faces(tri):
+    """The rule, with trimesh: without the zero-area faces if that is watertight, else with
+    them if that is, else without them."""
+    part = fc.load_part(tri)  # only for the merged vertices' grid, see below
+    flat = tri.reshape(-1, 3)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    zero = area <= fc.DEFAULT_TOLERANCES.area(part.size)
+    merged = trimesh.Trimesh(flat, np.arange(len(flat)).reshape(-1, 3))  # merges vertices
+    lean = trimesh.Trimesh(merged.vertices, merged.faces[~zero], process=False)
+    full = trimesh.Trimesh(merged.vertices, merged.faces, process=False)
+    if lean.is_watertight:
+        return np.flatnonzero(~zero)
+    return np.arange(len(tri)) if full.is_watertight else np.flatnonzero(~zero)
+
+
+def test_zero_area_faces_kept_exactly_when_they_close_the_surface():
+    box = trimesh.creation.box().triangles
+    line = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]], float) + 5.0
+    pillow = line[[[0, 1, 2], [0, 3, 1], [1, 3, 2], [2, 3, 0]]]  # closed, all zero area
+    a, b = box[0][0], box[0][1]
+    stray = np.array([[a, b, (a + b) / 2]])  # a third face on the edge ab
+    cases = {"t_junction": _t_junction_box(), "closed_pillow": np.concatenate([box, pillow]),
+             "stray": np.concatenate([box, stray]), "open_t": _t_junction_box()[1:]}
+    chosen = {}
+    for name, tri in cases.items():
+        part = fc.load_part(tri)
+        np.testing.assert_array_equal(part.face_map, _expected_faces(tri), err_msg=name)
+        chosen[name] = len(part.face_map) == len(tri)
+    # Both outcomes are exercised.
+    assert chosen == {"t_junction": True, "closed_pillow": False, "stray": False,
+                      "open_t": False}
