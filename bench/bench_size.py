@@ -1,7 +1,11 @@
 """Size targets of issue 13: large contact sets and a fast load (results go to BENCHMARKS.md).
 
-Three cases, each in a fresh process (OPENBLAS_NUM_THREADS=1), timed end to end with its
-peak RSS (``ru_maxrss`` of that process, interpreter and libraries included):
+Four cases, each in a fresh process (OPENBLAS_NUM_THREADS=1), timed end to end (wall, and
+the process's CPU time, which a busy machine inflates less) with its peak RSS
+(``ru_maxrss`` of that process, interpreter and libraries included). The refined and native
+cases first solve a 12-triangle box outside the clock, so that the swap kernel is compiled
+(numba caches it beside the source: a fresh checkout, such as the --compare worktree,
+would otherwise pay its compilation inside the clock):
 
   refined   ``trimesh.creation.box()`` (12 triangles) refined to ``target_candidates =
             1_048_576``; load_part + solve(restarts=1, kicks=0, upper_bound=False).
@@ -52,9 +56,13 @@ def _child(case: str, repeat: int) -> dict:
     import fixture_core as fc
 
     out = {"case": case, "fixture_core": str(Path(fc.__file__).parent)}
+    if case in ("refined", "native"):
+        # A worker's steady state: the swap kernel compiled (numba caches it next to the
+        # source, so a fresh checkout would otherwise pay the compilation inside the clock).
+        fc.solve(fc.load_part(trimesh.creation.box()), target_candidates=200, **SOLVE)
     if case == "refined":
         mesh = trimesh.creation.box()
-        t = time.perf_counter()
+        t, cpu = time.perf_counter(), time.process_time()
         part = fc.load_part(mesh)
         r = fc.solve(part, target_candidates=1_048_576, **SOLVE)
         out.update(seconds=time.perf_counter() - t, candidates=len(r.contact_set),
@@ -63,11 +71,12 @@ def _child(case: str, repeat: int) -> dict:
         from fixture_core.shapes import paper_box
 
         tri = paper_box(1_000_000)
-        t = time.perf_counter()
+        t, cpu = time.perf_counter(), time.process_time()
         part = fc.load_part(tri)
-        loaded = time.perf_counter()
+        loaded, loaded_cpu = time.perf_counter(), time.process_time()
         r = fc.solve(part, **SOLVE)
         out.update(seconds=time.perf_counter() - t, load_part=loaded - t,
+                   load_part_cpu=loaded_cpu - cpu,
                    candidates=len(r.contact_set), phases=r.stats["seconds"], quality=r.quality)
     elif case == "inspect":
         from fixture_core.shapes import paper_box
@@ -79,19 +88,21 @@ def _child(case: str, repeat: int) -> dict:
         path.write_bytes(b"\0" * 80 + np.uint32(len(tri)).tobytes() + records.tobytes())
         del tri, records
         base = _vm_peak()
-        t = time.perf_counter()
+        t, cpu = time.perf_counter(), time.process_time()
         part = fc.load_part(path)
         out.update(seconds=time.perf_counter() - t, triangles=part.file_triangles,
                    bytes_per_triangle=(_vm_peak() - base) / part.file_triangles)
         path.unlink()
     else:
-        times = []
+        times, cpus = [], []
         for _ in range(repeat):
-            t = time.perf_counter()
+            t, cpu = time.perf_counter(), time.process_time()
             part = fc.load_part(NIST)
             times.append(time.perf_counter() - t)
-        out.update(seconds=min(times), first=times[0], times=times,
-                   triangles=part.file_triangles)
+            cpus.append(time.process_time() - cpu)
+        out.update(seconds=min(times), first=times[0], times=times, cpu_seconds=min(cpus),
+                   first_cpu=cpus[0], triangles=part.file_triangles)
+    out.setdefault("cpu_seconds", time.process_time() - cpu)
     out["max_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return out
 
@@ -116,18 +127,18 @@ def _run(case: str, tree: Path, repeat: int) -> dict:
 def _cell(d: dict) -> str:
     if "error" in d:
         return f"failed: {d['error']}"
-    s = f"{d['seconds']:.3f} s, {d['max_rss_mib']:.0f} MiB"
+    s = f"{d['seconds']:.3f} s (CPU {d['cpu_seconds']:.3f} s), {d['max_rss_mib']:.0f} MiB"
     if d["case"] == "inspect":
         s += f", {d['bytes_per_triangle']:.0f} B per triangle (VmPeak)"
     elif d["case"] == "load":
-        s += f" (first call {d['first']:.3f} s)"
+        s += f" (first call {d['first']:.3f} s, CPU {d.get('first_cpu', 0):.3f} s)"
     else:
         p = d["phases"]
         s += (f"; {d['candidates']} candidates; contact set {p['contact_set']:.2f}, "
               f"feasibility {p['feasibility']:.2f}, search {p['search']:.2f}, optimize "
               f"{p['optimize']:.2f}, regions {p['regions']:.2f}")
         if "load_part" in d:
-            s += f", load_part {d['load_part']:.2f}"
+            s += f", load_part {d['load_part']:.2f} (CPU {d.get('load_part_cpu', 0):.2f})"
     return s
 
 
