@@ -404,17 +404,23 @@ def build_contact_set(
     """
     mesh = part.mesh
     h = float(max_edge) if max_edge is not None else _choose_h(part, int(target_candidates))
+    adjacency = None
     if np.isfinite(h):
         V, F, parent = refine(mesh.vertices, mesh.faces, h)
     else:
         V, F = np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
         parent = np.arange(len(F), dtype=np.int64)
+        pairs = getattr(part, "edge_pairs", None)
+        if pairs is not None:
+            # The edges load_part grouped are these faces' edges: the same matrix as
+            # edge_adjacency(F) (canonical CSR of the same pairs) without a second sort.
+            adjacency = _symmetric_csr(pairs[:, 0], pairs[:, 1], len(F))
     # Slivers: judged on the input triangle, since refinement keeps a sliver a sliver.
     longest = longest_edges(mesh.triangles)
     in_area = mesh.area_faces
     height = 2 * in_area / np.maximum(longest, np.finfo(float).tiny)
     good_input = part.offerable & (height > tolerances.sliver_rel * part.size)
-    return _assemble(V, F, part.face_map[parent], good_input[parent], h)
+    return _assemble(V, F, part.face_map[parent], good_input[parent], h, adjacency)
 
 
 def longest_edges(tri: np.ndarray) -> np.ndarray:
@@ -431,7 +437,7 @@ def longest_edges(tri: np.ndarray) -> np.ndarray:
     return longest
 
 
-def _assemble(V, F, source_face, offerable, max_edge) -> ContactSet:
+def _assemble(V, F, source_face, offerable, max_edge, adjacency=None) -> ContactSet:
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     cross = _cross(b - a, c - a)
     norm = np.linalg.norm(cross, axis=1)
@@ -447,7 +453,7 @@ def _assemble(V, F, source_face, offerable, max_edge) -> ContactSet:
         areas=0.5 * norm,
         source_face=source_face,
         offerable=offerable & (norm > 0),
-        adjacency=edge_adjacency(F),
+        adjacency=edge_adjacency(F) if adjacency is None else adjacency,
         max_edge=max_edge,
     )
 

@@ -72,6 +72,9 @@ class Part:
         STEP: ``index``, ``type``, ``parameters``, ``area``, ``triangles`` of each B-rep face.
     source_info : dict
         What the reader reports beyond that (the STEP tessellation's tolerances).
+    edge_pairs : (E, 2) int64 or None
+        The two mesh faces of each edge shared by exactly two faces, found while loading;
+        the contact set's adjacency when the mesh is taken unrefined.
     """
 
     mesh: trimesh.Trimesh
@@ -94,6 +97,7 @@ class Part:
     brep_face: np.ndarray | None = None
     brep_faces: tuple = ()
     source_info: dict = field(default_factory=dict)
+    edge_pairs: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def dropped(self) -> int:
@@ -360,6 +364,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         warnings=tuple(warnings),
         body_of=body_of,
         body_table=tuple(body_table),
+        edge_pairs=edges.face_pairs(),
     )
 
 
@@ -436,6 +441,14 @@ class _Edges:
         a, b = order[at], order[at + 1]
         self.consistent = bool(np.all(head[a] == tail[b]))
         self._pairs = (a, b)  # the two edges of each edge of two faces
+
+    def face_pairs(self) -> np.ndarray:
+        """(E, 2) int64: the faces of each edge of two faces, lower edge index first.
+
+        Flips keep the undirected edges, so these hold after any winding repair.
+        """
+        a, b = self._pairs
+        return np.stack([a // 3, b // 3], axis=1)
 
     def splits(self, marked: np.ndarray) -> bool:
         """Whether some edge of two faces has one ``marked`` ((F,) bool) and one not."""

@@ -166,3 +166,35 @@ def test_zero_area_faces_kept_exactly_when_they_close_the_surface():
     # Both outcomes are exercised.
     assert chosen == {"t_junction": True, "closed_pillow": False, "stray": False,
                       "open_t": False}
+
+
+def _adjacency_by_dictionary(faces):
+    """Faces sharing an edge that exactly two faces have, from a dictionary of edges."""
+    owners = {}
+    for f, row in enumerate(np.asarray(faces)):
+        for k in range(3):
+            owners.setdefault(frozenset((int(row[k]), int(row[(k + 1) % 3]))), []).append(f)
+    pairs = {tuple(sorted(v)) for v in owners.values() if len(v) == 2}
+    return {(i, j) for i, j in pairs} | {(j, i) for i, j in pairs}
+
+
+def test_unrefined_adjacency_from_the_load_is_edge_adjacency(bracket_mesh):
+    from fixture_core.contacts import edge_adjacency
+
+    box = trimesh.creation.box().triangles
+    flipped = box.copy()
+    flipped[::4] = flipped[::4, ::-1]  # winding repaired during the load
+    sources = [box, flipped, box[:-2], _t_junction_box(), np.concatenate([box, box + 3.0]),
+               np.concatenate([box, [[box[0][0], box[0][1], box[0][0] + [0, 0, 0.3]]]]),
+               bracket_mesh.triangles]  # the sixth: an edge of three faces
+    for tri in sources:
+        part = fc.load_part(tri)
+        assert part.edge_pairs is not None
+        cs = fc.build_contact_set(part, max_edge=np.inf)
+        ref = edge_adjacency(part.mesh.faces)
+        assert cs.adjacency.shape == ref.shape
+        np.testing.assert_array_equal(cs.adjacency.indptr, ref.indptr)
+        np.testing.assert_array_equal(cs.adjacency.indices, ref.indices)
+        rows, cols = cs.adjacency.nonzero()
+        assert set(zip(rows.tolist(), cols.tolist(), strict=True)) == \
+            _adjacency_by_dictionary(part.mesh.faces)
