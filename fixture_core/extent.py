@@ -108,14 +108,17 @@ def max_moves(triangles: np.ndarray, members: list, seed_whole: list, points: np
     """
     out = [0.0] * len(members)
     lowers, firsts = {}, {}
+    d = None  # one (N, 3) buffer for every region: fresh large arrays cost page faults
     for i, (m, whole) in enumerate(zip(members, seed_whole, strict=True)):
         if not whole:
             continue
         p = np.asarray(points[i], np.float64)
-        d = centroids - p
+        d = np.subtract(centroids, p, out=d)
         # A triangle lies in the ball of its circumradius about the centroid, so this bounds
         # its distance from below; exact distances are needed only where the bound is small.
-        lower = np.sqrt(np.einsum("ij,ij->i", d, d)) - radii
+        lower = np.einsum("ij,ij->i", d, d)
+        np.sqrt(lower, out=lower)
+        lower -= radii
         lower[np.asarray(m, np.int64)] = np.inf  # members are inside: not candidates
         count = len(lower) - len(np.unique(m))
         if count <= 0:
