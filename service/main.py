@@ -35,10 +35,14 @@ from .core.config import Settings
 __all__ = ["create_app"]
 
 DESCRIPTION = """\
-Form-closure fixtures and independent contact regions (Roa & Suarez 2007) for STL parts.
+Form-closure fixtures and independent contact regions (Roa & Suarez 2007) for parts given as
+STL, STEP (with B-rep faces), OBJ, PLY, 3MF or GLB.
 
-Upload an STL (`POST /v1/meshes`), submit a job (`POST /v1/jobs`), poll it
-(`GET /v1/jobs/{id}`) and read `result.fixture` and `result.icr`. Errors are RFC 9457
+Upload a part (`POST /v1/meshes`), submit a job (`POST /v1/jobs`, optionally with a
+`callback_url` for a signed webhook at its end), poll it (`GET /v1/jobs/{id}`) and read
+`result.fixture` and `result.icr`; ask for the regions at another alpha
+(`POST /v1/jobs/{id}/regions`) or evaluate a fixture you have (`POST /v1/evaluations`).
+Errors are RFC 9457
 `application/problem+json`; each `type` is documented at `GET /problems/{code}`.
 """
 

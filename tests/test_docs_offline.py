@@ -94,7 +94,8 @@ def test_redoc_lists_the_operations_offline(offline_page, service):
     # ReDoc lists each operation in its menu and as a section heading.
     page.locator("h2", has_text="Queue a solver job on an uploaded mesh").wait_for(
         timeout=RENDER_TIMEOUT_MS)
-    for summary in ("Upload an STL (multipart field 'file' or raw body)",
+    for summary in ("Upload a part: STL, STEP, OBJ, PLY, 3MF or GLB (multipart field 'file' "
+                    "or raw body)",
                     "Cancel a queued job, or stop a running one"):
         assert page.locator("h2", has_text=summary).count() == 1, summary
     assert blocked == [], f"the page tried to reach the network: {blocked}"

@@ -183,7 +183,8 @@ def test_jobs_survive_a_killed_and_a_stopped_server(server, tmp_path):
         finished = wait_job(c, interrupted["id"])
         assert finished["status"] == "succeeded" and finished["attempts"] == 2
         assert wait_job(c, waiting["id"])["status"] == "succeeded"
-        assert get_job(c, done["id"]) == done  # finished results are served as before
+        # Finished results are served as before (each answer signs a fresh view link).
+        assert _no_link(get_job(c, done["id"])) == _no_link(done)
         assert c.get(f"/v1/meshes/{mesh_id}").status_code == 200
         assert c.get(f"/v1/meshes/{mesh_id}/stl").content == paper_box_stl()
         # A graceful stop re-queues the running job too.
@@ -232,3 +233,7 @@ def test_cors_exposes_location_and_retry_after(server):
         assert {"location", "retry-after"} <= exposed
         other = c.get("/healthz", headers={"Origin": "http://evil.example"})
         assert "access-control-allow-origin" not in other.headers
+
+
+def _no_link(job: dict) -> dict:
+    return {k: v for k, v in job.items() if k != "view_url"}
