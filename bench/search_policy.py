@@ -39,6 +39,28 @@ VARIANTS = {
     "restarts1": {"restarts": 1},
     "restarts2": {"restarts": 2},
     "restarts5": {"restarts": 5},
+    "restarts8": {"restarts": 8},
+    "patience25": {"PATIENCE": 25},
+    "kick1": {"KICK": 1},
+    "kick23": {"KICK_SIZES": (2, 3)},
+    "kick123": {"KICK_SIZES": (1, 2, 3)},
+    "bias50": {"KICK_BIAS": 0.5},
+    "bias100": {"KICK_BIAS": 1.0},
+    "sample8000": {"SAMPLE": 8000},
+    "kick1-s8000": {"KICK": 1, "SAMPLE": 8000},
+    "kick1-walk3": {"KICK": 1, "WALK": 0.03},
+    "kick1-p6": {"KICK": 1, "PATIENCE": 6},
+    "kick1-p25": {"KICK": 1, "PATIENCE": 25},
+    "kick1-p50": {"KICK": 1, "PATIENCE": 50},
+    "kick12": {"KICK_SIZES": (1, 2)},
+    "kick1-bias": {"KICK": 1, "KICK_BIAS": 1.0},
+    "pick-best": {"KICK_PICK": "best"},
+    "batch1": {"KICK_BATCH": 1},
+    "kick1-best": {"KICK": 1, "KICK_PICK": "best"},
+    "kick3-best": {"KICK": 3, "KICK_PICK": "best"},
+    "walk0": {"WALK": 1e-12},
+    "walk1": {"WALK": 0.01},
+    "walk3": {"WALK": 0.03},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")
@@ -55,7 +77,8 @@ def main(argv=None) -> int:
     parts = {k: v for k, v in all_parts().items() if k in args.parts.split(",")}
     names = args.variants.split(",")
     base = {k: getattr(anytime, k) for k in ("PATIENCE", "SAMPLE", "KICK", "NEAR",
-                                             "SEEDING", "SUBSETS")}
+                                             "SEEDING", "SUBSETS", "KICK_SIZES", "KICK_BIAS", "WALK",
+                                             "KICK_PICK", "KICK_BATCH")}
     ratios = {v: [] for v in names}
     print(f"load average {os.getloadavg()}, budget {args.budget} s")
     for name, src in parts.items():

@@ -36,7 +36,7 @@ from dataclasses import replace
 import numpy as np
 
 from .errors import NoFormClosureError, SolveCancelled
-from .optimize import Optimized, iterated_local_search
+from .optimize import Optimized, optimize_exact
 from .problem import Problem, Run
 from .quality import simplex, simplex_quality
 from .search import InitialFixture
@@ -57,10 +57,24 @@ SAMPLE = 4000
 SEEDING = "mixed"
 #: Contacts a kick replaces.
 KICK = 2
+#: Kick sizes drawn from, uniformly, each kick (None: always :data:`KICK`).
+KICK_SIZES = None
+#: Share of kicks whose first new contact is drawn among the candidates beyond the closest
+#: facet (the only ones that can raise the quality), replacing a vertex of that facet.
+KICK_BIAS = 0.0
+#: Kick draws made and scored at once; of those that keep form closure the kick climbs
+#: from the first ("first": a uniform random kick, as one draw at a time gives) or from the
+#: best ("best": a greedy kick).
+KICK_BATCH = 64
+KICK_PICK = "first"
 #: A kick's optimum on the sample within this fraction of its run's quality is climbed on
 #: every candidate (which may lift it above); 0: only one that beats the run (equal quality
 #: per second at 1 s in bench/search_policy.py, and cheaper kicks).
 NEAR = 0.0
+#: A kick's optimum within this fraction below the fixture it was kicked from becomes the
+#: run's next kick start (a walk on the plateau of near-optima; the run keeps its best);
+#: 0: kicks always start from the run's best.
+WALK = 0.0
 #: Swaps of Algorithm 2 between two looks at the deadline.
 CHUNK = 4
 #: The estimate of what follows the search, measured on the 2-core reference machine: one
@@ -232,6 +246,7 @@ def search(problem: Problem):
     budget = problem.clock.budget
     optimizer = timed(stages.OPTIMIZERS[s.method], budget)
     runs, fails, failed, errors, steps = [], [], [], [], []
+    current = []  # per run, the fixture its kicks start from (its optimum unless WALK)
 
     def expired():
         return budget is not None and budget.expired()
@@ -256,6 +271,7 @@ def search(problem: Problem):
             errors.append(exc)
             return False
         runs.append(Run(r, init, opt))
+        current.append(opt)
         fails.append(0)
         steps.append(opt.iterations)
         return True
@@ -271,6 +287,7 @@ def search(problem: Problem):
 
     rng = np.random.default_rng([s.seed, s.restarts, 1])
     levels = stages.levels(problem.pool, rng, SAMPLE)
+    Wsample = problem.W[levels[0]]
     kicks = improved = 0
     while (not expired()) if budget is not None else kicks < s.kicks:
         # The best run that is not stagnant; a run that was never kicked (a later start, or
@@ -287,16 +304,17 @@ def search(problem: Problem):
         # The kick and its climb on the small sample (several times cheaper), then, when
         # that comes near the run's quality, the climb on every candidate decides.
         q = run.opt.quality
+        here = current[pick]
+        qc = here.quality
         # The bar the kick's optimum on the sample must pass to be climbed on the rest.
-        bar = Optimized(run.opt.contacts, q * (1 - NEAR) if len(levels) > 1 else q)
+        bar = Optimized(here.contacts, qc * (1 - max(NEAR, WALK)) if len(levels) > 1
+                        else qc * (1 - WALK))
         # The method's own optimiser (the kick's climb may then go by first improvement,
         # iterated_local_search's choice), stopped at the deadline through its progress
         # callback: a kick cut short only loses itself, its run keeps its optimum.
         try:
-            kicked, up = iterated_local_search(
-                stages.OPTIMIZERS[s.method], problem.W, bar, movable, levels[0], problem.P,
-                rng, 1, s.min_distance, tolerances=s.tolerances, progress=kick_progress,
-                kick=KICK)
+            kicked, up = _kick(problem, stages.OPTIMIZERS[s.method], bar, movable, levels[0],
+                               Wsample, rng, kick_progress)
         except _Deadline:
             break
         kicks += 1
@@ -311,8 +329,12 @@ def search(problem: Problem):
             runs[pick] = replace(run, opt=Optimized(kicked.contacts, kicked.quality,
                                                     run.opt.history + (kicked.quality,),
                                                     run.opt.evaluated + kicked.evaluated))
+            current[pick] = runs[pick].opt
         else:
             fails[pick] += 1
+            if WALK and up and kicked.quality >= qc * (1 - WALK):
+                # A walk among near-optimal fixtures: the next kick starts from here.
+                current[pick] = Optimized(kicked.contacts, kicked.quality)
     problem.clock.lap("optimize")
     info = {"starts": r, "kicks": kicks, "kicks_improved": improved,
             "optimize_iterations": steps, "reached": bool(budget is not None and budget.reached)}
@@ -333,6 +355,73 @@ def _seed(problem: Problem, r: int):
     if init is None:
         return stages.initial(problem, r, SAMPLE)
     return init, levels
+
+
+def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rng, progress):
+    """One kick of ``best``, then its climb on ``pool``: (best or the better climb, 1 or 0).
+
+    :func:`~fixture_core.optimize.iterated_local_search`'s round (``KICK`` random movable
+    contacts replaced by random candidates of ``pool``; the first draw that is a form-closure
+    fixture with distinct contacts ``min_distance`` apart is climbed), with the policy of
+    :data:`KICK_SIZES`, :data:`KICK_BIAS` and :data:`KICK_PICK`. The draws are made and
+    scored :data:`KICK_BATCH` at a time in closed form: from an optimum most random draws
+    lose form closure (about 1 in 20 keeps it), and one at a time cost a fifth of a kick.
+    """
+    s = problem.settings
+    W, P = problem.W, problem.P
+    free = np.flatnonzero(np.asarray(movable, bool))
+    if not len(free):
+        return best, 0
+    sizes = KICK_SIZES or (KICK,)
+    k = min(int(sizes[rng.integers(len(sizes))]) if len(sizes) > 1 else sizes[0], len(free))
+    beyond = on_facet = None
+    if KICK_BIAS:
+        # Only a candidate beyond the closest facet can raise the quality: one of the new
+        # contacts is drawn among them, in place of a vertex of that facet.
+        sx = simplex(W[best.contacts], s.tolerances)
+        e_q = -sx.a[sx.closest] / np.linalg.norm(sx.a[sx.closest])
+        beyond = pool[Wpool @ e_q > sx.quality]
+        on_facet = np.flatnonzero(free != sx.closest)  # positions in free
+        if not len(beyond) or not len(on_facet):
+            beyond = None
+    trial = None
+    B = KICK_BATCH
+    for _attempt in range(max(1, 256 // B)):
+        keys = rng.random((B, len(free)))
+        new = rng.choice(pool, (B, k))
+        if beyond is not None:
+            biased = rng.random(B) < KICK_BIAS
+            first = rng.choice(on_facet, B)
+            keys[np.flatnonzero(biased), first[biased]] = -1.0  # sorts first: replaced
+            new[biased, 0] = rng.choice(beyond, int(biased.sum()))
+        out = free[np.argsort(keys, axis=1)[:, :k]]  # (B, k) distinct positions per draw
+        trials = np.broadcast_to(best.contacts, (B, len(best.contacts))).copy()
+        np.put_along_axis(trials, out, new, axis=1)
+        srt = np.sort(trials, axis=1)
+        ok = (np.diff(srt, axis=1) > 0).all(axis=1)
+        if s.min_distance > 0:
+            p = P[trials]  # (B, 7, 3)
+            d2 = ((p[:, :, None] - p[:, None]) ** 2).sum(-1)
+            d2[:, np.arange(7), np.arange(7)] = np.inf
+            ok &= d2.min(axis=(1, 2)) >= s.min_distance**2
+        if not ok.any():
+            continue
+        idx = np.flatnonzero(ok)
+        q, fc = simplex_quality(W[trials[idx]], s.tolerances)
+        if fc.any():
+            j = idx[np.argmax(q)] if KICK_PICK == "best" else idx[np.argmax(fc)]
+            trial = trials[j]
+            break
+    if trial is None:
+        return best, 0
+    first = {"rng": rng} if optimizer is optimize_exact else {}
+    o = optimizer(W, trial, movable, pool, P, s.min_distance, tolerances=s.tolerances,
+                  progress=progress, **first)
+    if o.quality > best.quality * (1 + s.tolerances.improve):
+        return Optimized(o.contacts, o.quality, best.history + (o.quality,),
+                         best.evaluated + o.evaluated), 1
+    return Optimized(best.contacts, best.quality, best.history,
+                     best.evaluated + o.evaluated), 0
 
 
 class _Deadline(Exception):

@@ -98,6 +98,40 @@ def test_random_seed_respects_fixed_forbidden_and_min_distance(box_part):
         assert ind.hull_quality(W) > 0  # form closure, by Qhull
 
 
+@pytest.mark.parametrize("policy", [{}, {"KICK": 1}, {"KICK_SIZES": (1, 2, 3)},
+                                    {"KICK_BIAS": 1.0}, {"KICK_PICK": "best"}])
+def test_kick_respects_fixed_forbidden_and_min_distance(box_part, monkeypatch, policy):
+    """The batched kick draw (every policy) keeps the fixed contacts, the pool and the
+    distance, and its result's quality is the Qhull quality of its contacts."""
+    for k, v in policy.items():
+        monkeypatch.setattr(anytime, k, v)
+    forbidden_faces = list(range(0, 400))
+    settings = Settings(target_candidates=2000, min_distance=0.3)
+    problem = stages.prepare(box_part, settings, [1500, 3000], {"faces": forbidden_faces}, None,
+                             Reporter(), Clock())
+    rng = np.random.default_rng(1)
+    init = anytime.random_seed(problem, problem.pool, rng)
+    movable = init.contacts < problem.N
+    best = stages.OPTIMIZERS["exact"](problem.W, init.contacts, movable, problem.pool, problem.P,
+                                      0.3)
+    for _ in range(8):
+        kicked, up = anytime._kick(problem, stages.OPTIMIZERS["exact"], best, movable,
+                                   problem.pool, problem.W[problem.pool], rng, None)
+        rows = kicked.contacts
+        assert list(rows[:2]) == [problem.N, problem.N + 1]  # fixed contacts never move
+        free = rows[2:]
+        assert np.isin(free, problem.pool).all() and len(set(free.tolist())) == 5
+        assert not np.isin(problem.cs.source_face[free], forbidden_faces).any()
+        p = problem.P[rows]
+        d = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(7) * 1e9
+        assert d.min() >= 0.3
+        assert ind.hull_quality(problem.W[rows]) == pytest.approx(kicked.quality,
+                                                                   abs=ind.QUALITY_TOL)
+        assert kicked.quality >= best.quality  # a kick never loses quality
+        assert up == (kicked.quality > best.quality)
+        best = kicked
+
+
 def test_cli_time_budget(tmp_path, wedge_mesh):
     part = tmp_path / "wedge.stl"
     wedge_mesh.export(part)
