@@ -27,6 +27,8 @@ from fixture_core import anytime  # noqa: E402
 
 VARIANTS = {
     "default": {},
+    "round1": {"KICK": 2, "PATIENCE": 12, "KICK_BATCH": 1},  # the defaults before round 2
+    "round1-batched": {"KICK": 2, "PATIENCE": 12},
     "no-restart": {"PATIENCE": 10**9},
     "patience4": {"PATIENCE": 4},
     "no-sample": {"SAMPLE": 10**9},
@@ -80,6 +82,7 @@ def main(argv=None) -> int:
                                              "SEEDING", "SUBSETS", "KICK_SIZES", "KICK_BIAS", "WALK",
                                              "KICK_PICK", "KICK_BATCH")}
     ratios = {v: [] for v in names}
+    per_part = {}  # (part, variant) -> ratios
     print(f"load average {os.getloadavg()}, budget {args.budget} s")
     for name, src in parts.items():
         part = fc.load_part(load(src))
@@ -92,8 +95,14 @@ def main(argv=None) -> int:
                         setattr(anytime, k, val)
                 r = fc.solve(part, time_budget_s=args.budget, seed=seed, **kw)
                 ratios[v].append(r.quality / best)
+                per_part.setdefault((name, v), []).append(r.quality / best)
         for k, val in base.items():
             setattr(anytime, k, val)
+    print("per part, median (worst): " + " | ".join(names))
+    for name in parts:
+        print(f"{name:14s} " + " | ".join(
+            f"{statistics.median(per_part[name, v]):.3f} ({min(per_part[name, v]):.3f})"
+            for v in names if (name, v) in per_part))
     print(f"{'variant':12s} {'median':>7s} {'mean':>7s} {'worst':>7s}")
     for v in names:
         x = ratios[v]

@@ -7,7 +7,7 @@ One schedule serves both stop rules:
    candidates scored in closed form (fixed contacts always in, ``min_distance`` respected;
    Q about 0.03 for 10 ms), odd starts with Algorithm 1 (the paper's; Q about 0.002). A
    random draw without a form-closure subset falls back to Algorithm 1.
-2. Kicks (iterated local search, :func:`fixture_core.optimize.iterated_local_search`, one
+2. Kicks (iterated local search, :func:`_kick`: :data:`KICK` random contacts replaced, one
    round at a time): always on the best run that has not yet failed :data:`PATIENCE` kicks
    in a row; a kick that raises a run's quality resets its count. When every run is
    stagnant, a new start joins them (and gets the kicks while it is the best live one).
@@ -46,8 +46,9 @@ __all__ = ["Budget", "search", "random_seed", "timed"]
 
 #: Random 7-subsets drawn per seeded start (about 10 ms for 2,000 on this machine).
 SUBSETS = 2000
-#: Failed kicks in a row after which a run is left alone.
-PATIENCE = 12
+#: Failed kicks in a row after which a run is left alone (25 with kicks of 1 contact: best
+#: in bench/search_policy.py against 12, BENCHMARKS.md "Search policy experiments, round 2").
+PATIENCE = 25
 #: Candidates of the first (smallest) sample the starts and kicks climb on before the whole
 #: set: a step costs in proportion to the candidates, and on 20,000 the optimum of a
 #: 4,000-sample is a few steps from the full one.
@@ -55,8 +56,10 @@ SAMPLE = 4000
 #: Seeds of the starts: "mixed" (random subsets on even starts, Algorithm 1 on odd ones) or
 #: "paper" (Algorithm 1 on every start).
 SEEDING = "mixed"
-#: Contacts a kick replaces.
-KICK = 2
+#: Contacts a kick replaces: 1, a random single swap that keeps form closure, then the
+#: climb (cheaper climbs back, so more kicks per second; better than 2 or 3 at equal time,
+#: BENCHMARKS.md "Search policy experiments, round 2").
+KICK = 1
 #: Kick sizes drawn from, uniformly, each kick (None: always :data:`KICK`).
 KICK_SIZES = None
 #: Share of kicks whose first new contact is drawn among the candidates beyond the closest
