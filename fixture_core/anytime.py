@@ -35,7 +35,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .errors import NoFormClosureError, SolveCancelled
+from .errors import NoFormClosureError
 from .optimize import Optimized, optimize_exact
 from .problem import Problem, Run
 from .quality import simplex, simplex_quality
@@ -261,19 +261,16 @@ def search(problem: Problem):
         if expired():
             raise _Deadline
 
+    def seeded(r: int) -> Run:
+        init, levels = _seed(problem, r)
+        return Run(r, init, stages.optimise(problem, init, levels, optimizer))
+
     def start(r: int) -> bool:
-        try:
-            init, levels = _seed(problem, r)
-            opt = stages.optimise(problem, init, levels, optimizer)
-        except (SolveCancelled, MemoryError):
-            raise
-        except Exception as exc:  # noqa: BLE001 - one unlucky start must not end the solve
-            problem.clock.lap("search")
-            failed.append({"restart": r, "stage": "search",
-                           "error": f"{type(exc).__name__}: {exc}"})
-            errors.append(exc)
+        run = stages.guarded_start(problem, r, lambda: seeded(r), failed, errors)
+        if run is None:
             return False
-        runs.append(Run(r, init, opt))
+        opt = run.opt
+        runs.append(run)
         current.append(opt)
         fails.append(0)
         steps.append(opt.iterations)

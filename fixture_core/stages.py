@@ -40,7 +40,8 @@ from .upper import quality_ceiling, upper_quality_bound
 from .wrench import face_torque_scale, twist_of_singular_vector
 
 __all__ = [
-    "assemble", "body_stats", "choose", "feasibility", "fixture_of", "grow", "icr_of", "initial", "kick",
+    "assemble", "body_stats", "choose", "feasibility", "fixture_of", "grow", "guarded_start",
+    "icr_of", "initial", "kick",
     "optimise", "prepare", "regions", "starts", "upper_limit",
 ]
 
@@ -221,19 +222,33 @@ def starts(problem: Problem):
     """
     runs, failed, errors = [], [], []
     for r in range(problem.settings.restarts):
-        try:
-            init, levels = initial(problem, r)
-            runs.append(Run(r, init, optimise(problem, init, levels)))
-        except (SolveCancelled, MemoryError):
-            raise
-        except Exception as exc:  # noqa: BLE001 - one unlucky restart must not end the solve
-            problem.clock.lap("search")
-            failed.append({"restart": r, "stage": "search",
-                           "error": f"{type(exc).__name__}: {exc}"})
-            errors.append(exc)
+        run = guarded_start(problem, r, lambda r=r: _start(problem, r), failed, errors)
+        if run is not None:
+            runs.append(run)
     if not runs:
         raise next((e for e in errors if isinstance(e, NoFormClosureError)), errors[0])
     return runs, failed
+
+
+def _start(problem: Problem, r: int) -> Run:
+    init, levels = initial(problem, r)
+    return Run(r, init, optimise(problem, init, levels))
+
+
+def guarded_start(problem: Problem, r: int, run, failed: list, errors: list):
+    """``run()`` (one start), or ``None`` with the failure recorded in ``failed`` (and the
+    exception in ``errors``): one unlucky start must not end the solve. A cancel or a
+    MemoryError still ends it at once."""
+    try:
+        return run()
+    except (SolveCancelled, MemoryError):
+        raise
+    except Exception as exc:  # noqa: BLE001 - see above
+        problem.clock.lap("search")
+        failed.append({"restart": r, "stage": "search",
+                       "error": f"{type(exc).__name__}: {exc}"})
+        errors.append(exc)
+        return None
 
 
 def kick(problem: Problem, runs: list):

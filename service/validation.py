@@ -35,8 +35,26 @@ from .models import (
 )
 from .storage import MeshRecord, mesh_geometry
 
-__all__ = ["brep_params", "check_callback", "check_size", "check_units", "parse_settings_json",
-           "request_hash", "resolve_job"]
+__all__ = ["brep_params", "check_callback", "check_size", "check_units", "face_items",
+           "out_of_range", "parse_settings_json", "request_hash", "resolve_job"]
+
+
+def face_items(items, field: str):
+    """``(i, face, path)`` of the items of ``fixed``/``contacts`` given by triangle index
+    (a bare index or ``{"face": f}``); points and B-rep faces are checked elsewhere."""
+    for i, item in enumerate(items):
+        if isinstance(item, (FixedPoint, FixedBrepFace, FixedBrepFaces)):
+            continue
+        if isinstance(item, FixedFace):
+            yield i, item.face, [field, i, "face"]
+        else:
+            yield i, item, [field, i]
+
+
+def out_of_range(path: list, face: int, n: int) -> dict:
+    """The field error of a triangle index past the mesh's ``n`` triangles."""
+    return field_error(path, f"face {face} is out of range: the mesh has {n} triangles "
+                             f"(0..{n - 1})")
 
 
 def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
@@ -71,14 +89,9 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
     params["fixed"], params["forbidden"] = _brep_params(settings_in, mesh, errors)
 
     fixed_faces: dict[int, int] = {}
-    for i, item in enumerate(settings_in.fixed):
-        if isinstance(item, (FixedPoint, FixedBrepFace, FixedBrepFaces)):
-            continue
-        face, path = (item.face, ["fixed", i, "face"]) if isinstance(item, FixedFace) else (
-            item, ["fixed", i])
+    for i, face, path in face_items(settings_in.fixed, "fixed"):
         if face >= n:
-            errors.append(field_error(path, f"face {face} is out of range: the mesh has {n} "
-                                            f"triangles (0..{n - 1})"))
+            errors.append(out_of_range(path, face, n))
         elif face in fixed_faces:
             errors.append(field_error(path, f"face {face} is fixed twice (also fixed[{fixed_faces[face]}])"))
         else:
@@ -94,9 +107,7 @@ def resolve_job(settings_in: JobSettings, mesh: MeshRecord, settings: Settings,
         seen = set()
         for k, face in enumerate(forbidden.faces):
             if face >= n:
-                errors.append(field_error(["forbidden", "faces", k],
-                                          f"face {face} is out of range: the mesh has {n} "
-                                          f"triangles (0..{n - 1})"))
+                errors.append(out_of_range(["forbidden", "faces", k], face, n))
             seen.add(face)
         for face, i in fixed_faces.items():
             if face in seen:

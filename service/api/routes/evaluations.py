@@ -20,12 +20,8 @@ from ...core.problems import field_error, validation_problem
 from ...models import (
     Evaluation,
     EvaluationCreate,
-    FixedBrepFace,
-    FixedBrepFaces,
-    FixedFace,
-    FixedPoint,
 )
-from ...validation import brep_params, check_size
+from ...validation import brep_params, check_size, face_items, out_of_range
 from ..deps import Services, ServicesDep, owner_of
 from ..errors import problem_responses
 from ..views import JSONBytes
@@ -41,18 +37,11 @@ def _check(services: Services, body: EvaluationCreate, owner: str) -> tuple[dict
     n = mesh.triangles
     errors = []
     contacts, forbidden = brep_params(body, mesh, errors, field="contacts")
-    for i, item in enumerate(body.contacts):
-        if isinstance(item, (FixedPoint, FixedBrepFace, FixedBrepFaces)):
-            continue
-        face, path = (item.face, ["contacts", i, "face"]) if isinstance(item, FixedFace) else (
-            item, ["contacts", i])
-        if face >= n:
-            errors.append(field_error(path, f"face {face} is out of range: the mesh has {n} "
-                                            f"triangles (0..{n - 1})"))
-    for k, face in enumerate((body.forbidden.faces if body.forbidden else None) or []):
-        if face >= n:
-            errors.append(field_error(["forbidden", "faces", k], f"face {face} is out of "
-                                      f"range: the mesh has {n} triangles (0..{n - 1})"))
+    errors += [out_of_range(path, face, n)
+               for _, face, path in face_items(body.contacts, "contacts") if face >= n]
+    errors += [out_of_range(["forbidden", "faces", k], face, n)
+               for k, face in enumerate((body.forbidden.faces if body.forbidden else None) or [])
+               if face >= n]
     if errors:
         raise validation_problem(errors)
     params = body.model_dump(mode="json", exclude={"mesh_id", "contacts", "optimise"})
