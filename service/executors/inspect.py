@@ -122,25 +122,11 @@ class Inspector:
 
         A non-STL file's tessellation is left at ``<path>.tess.npz``.
         """
-        with self._lock:
-            pool = self._pool
-        try:
-            outcome = await asyncio.wrap_future(
-                pool.submit(_inspect, os.fspath(path), max_triangles, filename, media_type,
-                            tolerance))
-        except BrokenProcessPool:
-            # The child died (killed, or past its memory limit in native code): a fresh pool
-            # for the next upload, and a clear answer for this one.
-            with self._lock:
-                if self._pool is pool:
-                    self._pool = self._new_pool()
-            raise ProblemError("payload-too-large",
-                               "the mesh could not be inspected within the memory an upload "
-                               "may use (the upload_memory_bytes setting), or its reader "
-                               "crashed on it") from None
-        if outcome[0] == "problem":
-            raise _problem(outcome[1])
-        return outcome[1], outcome[2]
+        # The child died (killed, or past its memory limit in native code): a clear answer.
+        return await self._run(ProblemError(
+            "payload-too-large", "the mesh could not be inspected within the memory an upload "
+            "may use (the upload_memory_bytes setting), or its reader crashed on it"),
+            _inspect, os.fspath(path), max_triangles, filename, media_type, tolerance)
 
     async def evaluate(self, path, kwargs: dict, max_triangles: int) -> tuple[str, float]:
         """``fixture_core.evaluate`` of the STL at ``path`` in a one-shot process.
@@ -148,19 +134,23 @@ class Inspector:
         Returns the evaluation's JSON text and the milliseconds it took in the child; a
         problem for an evaluation the core refuses.
         """
+        return await self._run(ProblemError(
+            "limit-exceeded", "the evaluation could not finish within the memory an upload "
+            "may use (the upload_memory_bytes setting); submit a job instead"),
+            _evaluate, os.fspath(path), kwargs, max_triangles)
+
+    async def _run(self, broken: ProblemError, fn, *args):
+        """``fn(*args)`` in a one-shot child: its result, or its problem raised; ``broken``
+        raised when the child died, and a fresh pool made for the next call."""
         with self._lock:
             pool = self._pool
         try:
-            outcome = await asyncio.wrap_future(
-                pool.submit(_evaluate, os.fspath(path), kwargs, max_triangles))
+            outcome = await asyncio.wrap_future(pool.submit(fn, *args))
         except BrokenProcessPool:
             with self._lock:
                 if self._pool is pool:
                     self._pool = self._new_pool()
-            raise ProblemError("limit-exceeded",
-                               "the evaluation could not finish within the memory an upload "
-                               "may use (the upload_memory_bytes setting); submit a job "
-                               "instead") from None
+            raise broken from None
         if outcome[0] == "problem":
             raise _problem(outcome[1])
         return outcome[1], outcome[2]
