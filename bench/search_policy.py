@@ -13,6 +13,7 @@ Usage: OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/search_policy.py [--budget 
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import statistics
 import sys
@@ -63,9 +64,21 @@ VARIANTS = {
     "walk0": {"WALK": 1e-12},
     "walk1": {"WALK": 0.01},
     "walk3": {"WALK": 0.03},
+    # Round 3 (h13-search): the climbs and kick draws in compiled code, or in Python as before.
+    "round2": {"optimize.COMPILED_CLIMB": False, "COMPILED_KICK": False},
+    "climb-only": {"COMPILED_KICK": False},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")
+
+
+def _target(key: str):
+    """``(module, name)`` of a variant's key: ``NAME`` in fixture_core.anytime, or
+    ``module.NAME`` in that module of fixture_core (``optimize.COMPILED_CLIMB``)."""
+    if "." in key:
+        mod, name = key.split(".", 1)
+        return importlib.import_module(f"fixture_core.{mod}"), name
+    return anytime, key
 
 
 def main(argv=None) -> int:
@@ -78,9 +91,11 @@ def main(argv=None) -> int:
     known = best_known.read()["parts"]
     parts = {k: v for k, v in all_parts().items() if k in args.parts.split(",")}
     names = args.variants.split(",")
-    base = {k: getattr(anytime, k) for k in ("PATIENCE", "SAMPLE", "KICK", "NEAR",
-                                             "SEEDING", "SUBSETS", "KICK_SIZES", "KICK_BIAS", "WALK",
-                                             "KICK_PICK", "KICK_BATCH")}
+    keys = {k for v in names for k in VARIANTS[v] if k not in SOLVE_ARGS}
+    base = {k: getattr(*_target(k)) for k in keys | {"PATIENCE", "SAMPLE", "KICK", "NEAR",
+                                                     "SEEDING", "SUBSETS", "KICK_SIZES",
+                                                     "KICK_BIAS", "WALK", "KICK_PICK",
+                                                     "KICK_BATCH"}}
     ratios = {v: [] for v in names}
     per_part = {}  # (part, variant) -> ratios
     print(f"load average {os.getloadavg()}, budget {args.budget} s")
@@ -92,12 +107,12 @@ def main(argv=None) -> int:
                 kw = {k: val for k, val in VARIANTS[v].items() if k in SOLVE_ARGS}
                 for k, val in {**base, **VARIANTS[v]}.items():
                     if k not in SOLVE_ARGS:
-                        setattr(anytime, k, val)
+                        setattr(*_target(k), val)
                 r = fc.solve(part, time_budget_s=args.budget, seed=seed, **kw)
                 ratios[v].append(r.quality / best)
                 per_part.setdefault((name, v), []).append(r.quality / best)
         for k, val in base.items():
-            setattr(anytime, k, val)
+            setattr(*_target(k), val)
     print("per part, median (worst): " + " | ".join(names))
     for name in parts:
         print(f"{name:14s} " + " | ".join(

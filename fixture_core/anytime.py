@@ -36,7 +36,7 @@ from dataclasses import replace
 import numpy as np
 
 from .errors import NoFormClosureError
-from .optimize import Optimized, optimize_exact
+from .optimize import Optimized, kick_draw, optimize_exact
 from .problem import Problem, Run
 from .quality import simplex, simplex_quality
 from .search import InitialFixture
@@ -78,6 +78,11 @@ NEAR = 0.0
 #: run's next kick start (a walk on the plateau of near-optima; the run keeps its best);
 #: 0: kicks always start from the run's best.
 WALK = 0.0
+#: Kick draws in compiled code (:func:`fixture_core.optimize.kick_draw`: one draw at a time
+#: until one keeps form closure, each a 7x7 solve of about a microsecond) instead of
+#: :data:`KICK_BATCH` draws scored by ``simplex_quality`` (about 0.8 ms a kick); the same
+#: uniform random kick. Only with ``KICK_BIAS == 0`` and ``KICK_PICK == "first"``.
+COMPILED_KICK = True
 #: Swaps of Algorithm 2 between two looks at the deadline.
 CHUNK = 4
 #: The estimate of what follows the search, measured on the 2-core reference machine: one
@@ -386,7 +391,10 @@ def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rn
             beyond = None
     trial = None
     B = KICK_BATCH
-    for _attempt in range(max(1, 256 // B)):
+    if COMPILED_KICK and beyond is None and KICK_PICK == "first":
+        trial = kick_draw(W, best.contacts, free, pool, P, k, s.min_distance, s.tolerances, rng)
+        B = 0  # no batched draws
+    for _attempt in range(max(1, 256 // B) if B else 0):
         keys = rng.random((B, len(free)))
         new = rng.choice(pool, (B, k))
         if beyond is not None:

@@ -202,6 +202,9 @@ def optimize_exact(
     """
     contacts = np.array(contacts, np.int64)
     movable = np.asarray(movable, bool)
+    if rng is not None and COMPILED_CLIMB:
+        return _climb_first(W, contacts, movable, pool, points, min_distance, max_iterations,
+                            tolerances, progress, rng)
     s = simplex(W[contacts], tolerances)
     history = [s.quality]
     evaluated = 0
@@ -242,6 +245,77 @@ def optimize_exact(
         contacts, s = trial, t
         history.append(s.quality)
     return Optimized(contacts, s.quality, tuple(history), evaluated)
+
+
+#: First improvement (``optimize_exact(..., rng=...)``) runs whole climbs in compiled code
+#: (:func:`fixture_core.swapkernel.climb_first`): a step there costs tens of microseconds
+#: against about 300 us for the step in Python around the kernel (its ``simplex``, the
+#: candidate filter, the permutations), BENCHMARKS.md "Search policy, round 3". False: the
+#: Python loop around :func:`_first_swap`.
+COMPILED_CLIMB = True
+#: Steps of a compiled climb between two calls of ``progress`` (cancel, deadline).
+CLIMB_CHUNK = 16
+
+
+def _climb_first(W, contacts, movable, pool, points, min_distance, max_iterations, tolerances,
+                 progress, rng) -> Optimized:
+    """:func:`optimize_exact` by first improvement, :data:`CLIMB_CHUNK` compiled steps at a
+    time. Each step's choice is the same rule as the Python loop's; the random order comes
+    from numba's generator seeded from ``rng``. The qualities the climb compares are from its
+    own 7x7 inverse; the one returned is :func:`~fixture_core.quality.simplex`'s, and a climb
+    that it does not confirm (form closure, strictly higher) returns its start."""
+    c = np.ascontiguousarray
+    kernel = _kernels().climb_first
+    pool = c(pool, np.int64)
+    Wp, points = c(W[pool], np.float64), c(points, np.float64)
+    history, evaluated, cur, done, q0 = [], 0, contacts, 0, None
+    while done < max_iterations:
+        if progress is not None and progress("optimize", done + 1,
+                                             history[-1] if history else 0.0):
+            raise SolveCancelled("stopped during the optimisation")
+        chunk = min(CLIMB_CHUNK, max_iterations - done)
+        cur, hist, steps, ev = kernel(Wp, pool, points, c(W[cur], np.float64), c(cur, np.int64),
+                                      c(movable, bool), float(tolerances.barycentric),
+                                      float(tolerances.improve), float(min_distance), chunk,
+                                      int(rng.integers(2**62)))
+        if q0 is None:
+            q0 = float(hist[0])
+            history.append(q0)
+        evaluated += int(ev)
+        history.extend(float(h) for h in hist[1:])
+        done += int(steps)
+        if steps < chunk:
+            break
+    s = simplex(W[cur], tolerances)
+    if done == 0 or not (s.form_closure and s.quality > q0 * (1 + tolerances.improve)):
+        # No step, or one the closed form does not confirm: the start, as simplex scores it.
+        s = s if done == 0 else simplex(W[contacts], tolerances)
+        return Optimized(contacts, s.quality, (s.quality,), evaluated)
+    history[-1] = s.quality
+    for i in range(len(history) - 2, -1, -1):  # the kernel's own rounding, kept increasing
+        history[i] = min(history[i], np.nextafter(history[i + 1], -np.inf))
+    return Optimized(np.asarray(cur, np.int64).copy(), s.quality, tuple(history), evaluated)
+
+
+def kick_draw(W, contacts, free, pool, points, k, min_distance, tolerances, rng,
+              tries=256):
+    """A random kick of ``contacts`` that keeps form closure, or None after ``tries`` draws.
+
+    ``k`` distinct positions of ``free`` get random candidates of ``pool``; the seven must be
+    distinct, ``min_distance`` apart, and hold the origin strictly inside (compiled,
+    :func:`fixture_core.swapkernel.kick_draw`; seeded from ``rng``).
+
+    Returns
+    -------
+    (7,) int64 or None
+    """
+    c = np.ascontiguousarray
+    pool = c(pool, np.int64)
+    trial, found = _kernels().kick_draw(
+        c(W[pool], np.float64), pool, c(points, np.float64), c(W[contacts], np.float64),
+        c(contacts, np.int64), c(free, np.int64), int(k), float(tolerances.barycentric),
+        float(min_distance), int(tries), int(rng.integers(2**62)))
+    return trial if found else None
 
 
 def optimize_paper(
