@@ -65,8 +65,18 @@ VARIANTS = {
     "walk1": {"WALK": 0.01},
     "walk3": {"WALK": 0.03},
     # Round 3 (h13-search): the climbs and kick draws in compiled code, or in Python as before.
-    "round2": {"optimize.COMPILED_CLIMB": False, "COMPILED_KICK": False},
+    "round2": {"optimize.COMPILED_CLIMB": False, "COMPILED_KICK": False,
+               "COMPILED_SEED": False},
+    "numpy-seed": {"COMPILED_SEED": False},
+    "seed-once": {"SEEDING": "once"},
     "climb-only": {"COMPILED_KICK": False},
+    "late25": {"LATE": 0.25},
+    "late50": {"LATE": 0.5},
+    "p50": {"PATIENCE": 50},
+    "p100": {"PATIENCE": 100},
+    "late25-p50": {"LATE": 0.25, "PATIENCE": 50},
+    "s2000": {"SAMPLE": 2000},
+    "s8000": {"SAMPLE": 8000},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")
@@ -95,7 +105,7 @@ def main(argv=None) -> int:
     base = {k: getattr(*_target(k)) for k in keys | {"PATIENCE", "SAMPLE", "KICK", "NEAR",
                                                      "SEEDING", "SUBSETS", "KICK_SIZES",
                                                      "KICK_BIAS", "WALK", "KICK_PICK",
-                                                     "KICK_BATCH"}}
+                                                     "KICK_BATCH", "LATE"}}
     ratios = {v: [] for v in names}
     per_part = {}  # (part, variant) -> ratios
     print(f"load average {os.getloadavg()}, budget {args.budget} s")

@@ -36,7 +36,7 @@ from dataclasses import replace
 import numpy as np
 
 from .errors import NoFormClosureError
-from .optimize import Optimized, kick_draw, optimize_exact
+from .optimize import Optimized, best_subset, kick_draw, optimize_exact
 from .problem import Problem, Run
 from .quality import simplex, simplex_quality
 from .search import InitialFixture
@@ -53,8 +53,9 @@ PATIENCE = 25
 #: set: a step costs in proportion to the candidates, and on 20,000 the optimum of a
 #: 4,000-sample is a few steps from the full one.
 SAMPLE = 4000
-#: Seeds of the starts: "mixed" (random subsets on even starts, Algorithm 1 on odd ones) or
-#: "paper" (Algorithm 1 on every start).
+#: Seeds of the starts: "mixed" (random subsets on even starts, Algorithm 1 on odd ones),
+#: "once" (Algorithm 1 on start 1 only, random subsets on the others) or "paper"
+#: (Algorithm 1 on every start).
 SEEDING = "mixed"
 #: Contacts a kick replaces: 1, a random single swap that keeps form closure, then the
 #: climb (cheaper climbs back, so more kicks per second; better than 2 or 3 at equal time,
@@ -83,6 +84,14 @@ WALK = 0.0
 #: :data:`KICK_BATCH` draws scored by ``simplex_quality`` (about 0.8 ms a kick); the same
 #: uniform random kick. Only with ``KICK_BIAS == 0`` and ``KICK_PICK == "first"``.
 COMPILED_KICK = True
+#: Share of the search left under which no new start is made when every run is stagnant:
+#: the best run gets more kicks instead (a new start, at a fraction of the best run's quality,
+#: cannot catch up in the time left). 0: always a new start.
+LATE = 0.0
+#: The random-subset seeds drawn and scored in compiled code
+#: (:func:`fixture_core.optimize.best_subset`: about 2 ms for 2,000 against 13 ms batched in
+#: numpy), the same rule.
+COMPILED_SEED = True
 #: Swaps of Algorithm 2 between two looks at the deadline.
 CHUNK = 4
 #: The estimate of what follows the search, measured on the 2-core reference machine: one
@@ -210,6 +219,10 @@ def random_seed(problem: Problem, pool: np.ndarray, rng: np.random.Generator,
     free = 7 - k
     if len(pool) < free:
         return None
+    if COMPILED_SEED:
+        rows, count = best_subset(problem.W, pool, problem.P, problem.fixed_rows, subsets,
+                                  s.min_distance, s.tolerances, rng)
+        return None if rows is None else InitialFixture(rows, 0, count, 0)
     idx = rng.choice(pool, size=(subsets, free))
     srt = np.sort(idx, axis=1)
     ok = (np.diff(srt, axis=1) > 0).all(axis=1)
@@ -292,13 +305,17 @@ def search(problem: Problem):
 
     rng = np.random.default_rng([s.seed, s.restarts, 1])
     levels = stages.levels(problem.pool, rng, SAMPLE)
-    Wsample = problem.W[levels[0]]
+    Wsample = np.ascontiguousarray(problem.W[levels[0]], np.float64)
     kicks = improved = 0
     while (not expired()) if budget is not None else kicks < s.kicks:
         # The best run that is not stagnant; a run that was never kicked (a later start, or
         # a weaker early one) is not.
         live = [i for i in range(len(runs)) if fails[i] < PATIENCE]
         pick = max(live, key=lambda i: runs[i].opt.quality) if live and s.kicks else None
+        if pick is None and runs and _late(budget, kicks, s.kicks):
+            # Too late for a new start to catch up: the best run is kicked on instead.
+            pick = max(range(len(runs)), key=lambda i: runs[i].opt.quality)
+            fails[pick] = 0
         if pick is None:
             if not start(r):  # a new start when every run is stagnant
                 break
@@ -346,11 +363,22 @@ def search(problem: Problem):
     return runs, failed, info
 
 
+def _late(budget: Budget | None, kicks: int, planned: int) -> bool:
+    """True once less than :data:`LATE` of the search is left: of the budget's search time,
+    or without a budget of the ``planned`` kicks."""
+    if not LATE:
+        return False
+    if budget is None:
+        return planned - kicks < LATE * planned
+    total = budget.search_end - budget.t0
+    return budget.search_end - time.perf_counter() < LATE * total
+
+
 def _seed(problem: Problem, r: int):
     """Start ``r``'s fixture and the nested samples Algorithm 2 climbs through."""
     from . import stages
 
-    if r % 2 or SEEDING == "paper":
+    if SEEDING == "paper" or (r == 1 if SEEDING == "once" else r % 2):
         return stages.initial(problem, r, SAMPLE)
     problem.report("search", 0)
     rng = np.random.default_rng([problem.settings.seed, r])
@@ -392,7 +420,8 @@ def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rn
     trial = None
     B = KICK_BATCH
     if COMPILED_KICK and beyond is None and KICK_PICK == "first":
-        trial = kick_draw(W, best.contacts, free, pool, P, k, s.min_distance, s.tolerances, rng)
+        trial = kick_draw(W, best.contacts, free, pool, P, k, s.min_distance, s.tolerances, rng,
+                          Wpool=Wpool)
         B = 0  # no batched draws
     for _attempt in range(max(1, 256 // B) if B else 0):
         keys = rng.random((B, len(free)))
@@ -422,7 +451,7 @@ def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rn
             break
     if trial is None:
         return best, 0
-    first = {"rng": rng} if optimizer is optimize_exact else {}
+    first = {"rng": rng, "Wpool": Wpool} if optimizer is optimize_exact else {}
     o = optimizer(W, trial, movable, pool, P, s.min_distance, tolerances=s.tolerances,
                   progress=progress, **first)
     if o.quality > best.quality * (1 + s.tolerances.improve):

@@ -176,6 +176,7 @@ def optimize_exact(
     tolerances: Tolerances = DEFAULT_TOLERANCES,
     progress=None,
     rng: np.random.Generator | None = None,
+    Wpool: np.ndarray | None = None,
 ) -> Optimized:
     """Steepest ascent (or first improvement) over single-contact swaps, scored exactly.
 
@@ -195,6 +196,9 @@ def optimize_exact(
         It ends at a local optimum just the same (a step that finds nothing has tried every
         swap), and reached more quality per second of climbs and kicks on the shared meshes
         (BENCHMARKS.md, "First vs best improvement").
+    Wpool : (P, 6) float64, optional
+        ``W[pool]``, C-ordered, when the caller has it (a search climbs many times on one
+        sample): the compiled first-improvement climb then does not gather it again.
 
     Returns
     -------
@@ -204,7 +208,7 @@ def optimize_exact(
     movable = np.asarray(movable, bool)
     if rng is not None and COMPILED_CLIMB:
         return _climb_first(W, contacts, movable, pool, points, min_distance, max_iterations,
-                            tolerances, progress, rng)
+                            tolerances, progress, rng, Wpool)
     s = simplex(W[contacts], tolerances)
     history = [s.quality]
     evaluated = 0
@@ -254,11 +258,11 @@ def optimize_exact(
 #: Python loop around :func:`_first_swap`.
 COMPILED_CLIMB = True
 #: Steps of a compiled climb between two calls of ``progress`` (cancel, deadline).
-CLIMB_CHUNK = 16
+CLIMB_CHUNK = 64
 
 
 def _climb_first(W, contacts, movable, pool, points, min_distance, max_iterations, tolerances,
-                 progress, rng) -> Optimized:
+                 progress, rng, Wpool=None) -> Optimized:
     """:func:`optimize_exact` by first improvement, :data:`CLIMB_CHUNK` compiled steps at a
     time. Each step's choice is the same rule as the Python loop's; the random order comes
     from numba's generator seeded from ``rng``. The qualities the climb compares are from its
@@ -267,7 +271,8 @@ def _climb_first(W, contacts, movable, pool, points, min_distance, max_iteration
     c = np.ascontiguousarray
     kernel = _kernels().climb_first
     pool = c(pool, np.int64)
-    Wp, points = c(W[pool], np.float64), c(points, np.float64)
+    Wp = c(W[pool], np.float64) if Wpool is None else Wpool
+    points = c(points, np.float64)
     history, evaluated, cur, done, q0 = [], 0, contacts, 0, None
     while done < max_iterations:
         if progress is not None and progress("optimize", done + 1,
@@ -298,12 +303,13 @@ def _climb_first(W, contacts, movable, pool, points, min_distance, max_iteration
 
 
 def kick_draw(W, contacts, free, pool, points, k, min_distance, tolerances, rng,
-              tries=256):
+              tries=256, Wpool=None):
     """A random kick of ``contacts`` that keeps form closure, or None after ``tries`` draws.
 
     ``k`` distinct positions of ``free`` get random candidates of ``pool``; the seven must be
     distinct, ``min_distance`` apart, and hold the origin strictly inside (compiled,
-    :func:`fixture_core.swapkernel.kick_draw`; seeded from ``rng``).
+    :func:`fixture_core.swapkernel.kick_draw`; seeded from ``rng``). ``Wpool`` as in
+    :func:`optimize_exact`.
 
     Returns
     -------
@@ -312,10 +318,34 @@ def kick_draw(W, contacts, free, pool, points, k, min_distance, tolerances, rng,
     c = np.ascontiguousarray
     pool = c(pool, np.int64)
     trial, found = _kernels().kick_draw(
-        c(W[pool], np.float64), pool, c(points, np.float64), c(W[contacts], np.float64),
+        c(W[pool], np.float64) if Wpool is None else Wpool, pool, c(points, np.float64),
+        c(W[contacts], np.float64),
         c(contacts, np.int64), c(free, np.int64), int(k), float(tolerances.barycentric),
         float(min_distance), int(tries), int(rng.integers(2**62)))
     return trial if found else None
+
+
+def best_subset(W, pool, points, fixed, subsets, min_distance, tolerances, rng,
+                Wpool=None):
+    """The best of ``subsets`` random fixtures (the ``fixed`` rows and random candidates of
+    ``pool``, distinct and ``min_distance`` apart), scored in closed form in compiled code
+    (:func:`fixture_core.swapkernel.best_subset`; seeded from ``rng``).
+
+    Returns
+    -------
+    contacts : (7,) int64 or None
+        None when no draw has form closure.
+    count : int
+        Form-closure draws.
+    """
+    c = np.ascontiguousarray
+    pool = c(pool, np.int64)
+    fixed = c(fixed, np.int64)
+    rows, count = _kernels().best_subset(
+        c(W[pool], np.float64) if Wpool is None else Wpool, pool, c(points, np.float64),
+        c(W[fixed].reshape(len(fixed), 6), np.float64), fixed, int(subsets),
+        float(tolerances.barycentric), float(min_distance), int(rng.integers(2**62)))
+    return (rows if count else None), int(count)
 
 
 def optimize_paper(

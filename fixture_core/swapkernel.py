@@ -25,8 +25,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit as _njit
 
-__all__ = ["BEST_SWAP_SIGNATURE", "CLIMB_FIRST_SIGNATURE", "FIRST_SWAP_SIGNATURE",
-           "KICK_DRAW_SIGNATURE", "best_swap", "climb_first", "first_swap", "kick_draw",
+__all__ = ["BEST_SUBSET_SIGNATURE", "BEST_SWAP_SIGNATURE", "CLIMB_FIRST_SIGNATURE", "FIRST_SWAP_SIGNATURE",
+           "KICK_DRAW_SIGNATURE", "best_subset", "best_swap", "climb_first", "first_swap", "kick_draw",
            "swap_scores"]
 
 
@@ -620,3 +620,85 @@ def kick_draw(Wp, pool, points, Wc, contacts, free, k, eps, min_distance, tries,
         if good:
             return trial, True
     return contacts.copy(), False
+
+
+#: The one signature of :func:`best_subset` (see :data:`BEST_SWAP_SIGNATURE`).
+BEST_SUBSET_SIGNATURE = (
+    "Tuple((int64[::1], int64))(float64[:, ::1], int64[::1], float64[:, ::1], float64[:, ::1], "
+    "int64[::1], int64, float64, float64, int64)"
+)
+
+
+@_cached_njit(BEST_SUBSET_SIGNATURE, **_JIT)
+def best_subset(Wp, pool, points, Wfixed, fixed, subsets, eps, min_distance,
+                seed):  # pragma: no cover - compiled
+    """The best of ``subsets`` random fixtures: the ``k`` fixed contacts and ``7 - k`` random
+    candidates of ``pool`` (distinct, ``min_distance`` apart), scored in closed form.
+
+    Parameters
+    ----------
+    Wp : (P, 6) float64
+    pool : (P,) int64
+    points : (M, 3) float64
+    Wfixed : (k, 6) float64
+    fixed : (k,) int64
+        Rows of the fixed contacts (first in the fixture, as Algorithm 1 orders them).
+    subsets, seed : int
+    eps, min_distance : float
+
+    Returns
+    -------
+    contacts : (7,) int64
+        The best form-closure draw (undefined when there is none).
+    count : int
+        Form-closure draws.
+    """
+    np.random.seed(seed)  # noqa: NPY002 - numba's generator
+    P, k = Wp.shape[0], fixed.shape[0]
+    trial = np.empty(7, np.int64)
+    wt = np.empty((7, 6))
+    best = np.full(7, -1, np.int64)
+    a = np.empty((7, 6))
+    b = np.empty(7)
+    md2 = min_distance * min_distance
+    best_q, count = -1.0, 0
+    for i in range(k):
+        trial[i] = fixed[i]
+        for c in range(6):
+            wt[i, c] = Wfixed[i, c]
+    for _ in range(subsets):
+        for i in range(k, 7):
+            j = np.random.randint(0, P)  # noqa: NPY002 - numba's generator
+            trial[i] = pool[j]
+            for c in range(6):
+                wt[i, c] = Wp[j, c]
+        good = True
+        for i in range(k, 7):
+            for j in range(7):
+                if j == i or (j > i and j >= k):
+                    continue  # each pair once, free-free pairs with j < i
+                if trial[i] == trial[j]:
+                    good = False
+                elif md2 > 0:
+                    d2 = 0.0
+                    for c in range(3):
+                        d2 += (points[trial[i], c] - points[trial[j], c]) ** 2
+                    if d2 < md2:
+                        good = False
+        if not good or not _inverse_rows(wt, a, b):
+            continue
+        q = np.inf
+        for i in range(7):
+            if not b[i] > eps:
+                good = False
+                break
+            n = 0.0
+            for c in range(6):
+                n += a[i, c] * a[i, c]
+            q = min(q, b[i] / np.sqrt(n))
+        if good:
+            count += 1
+            if q > best_q:
+                best_q = q
+                best[:] = trial
+    return best, count
