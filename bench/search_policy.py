@@ -69,6 +69,11 @@ VARIANTS = {
                "COMPILED_SEED": False},
     "numpy-seed": {"COMPILED_SEED": False},
     "seed-once": {"SEEDING": "once"},
+    "round3a": {"START_FIRST": False, "FINE_FIRST": False},  # before the first-improvement starts
+    "start-first": {"START_FIRST": True},
+    "fine-first": {"FINE_FIRST": True},
+    "all-first": {"START_FIRST": True, "FINE_FIRST": True},
+    "all-first-once": {"START_FIRST": True, "FINE_FIRST": True, "SEEDING": "once"},
     "climb-only": {"COMPILED_KICK": False},
     "late25": {"LATE": 0.25},
     "late50": {"LATE": 0.5},
@@ -77,6 +82,9 @@ VARIANTS = {
     "late25-p50": {"LATE": 0.25, "PATIENCE": 50},
     "s2000": {"SAMPLE": 2000},
     "s8000": {"SAMPLE": 8000},
+    "s16000": {"SAMPLE": 16000},
+    "s8000-p50": {"SAMPLE": 8000, "PATIENCE": 50},
+    "s6000-p50": {"SAMPLE": 6000, "PATIENCE": 50},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")
@@ -105,7 +113,8 @@ def main(argv=None) -> int:
     base = {k: getattr(*_target(k)) for k in keys | {"PATIENCE", "SAMPLE", "KICK", "NEAR",
                                                      "SEEDING", "SUBSETS", "KICK_SIZES",
                                                      "KICK_BIAS", "WALK", "KICK_PICK",
-                                                     "KICK_BATCH", "LATE"}}
+                                                     "KICK_BATCH", "LATE",
+                                                     "START_FIRST", "FINE_FIRST"}}
     ratios = {v: [] for v in names}
     per_part = {}  # (part, variant) -> ratios
     print(f"load average {os.getloadavg()}, budget {args.budget} s")

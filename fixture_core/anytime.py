@@ -92,6 +92,14 @@ LATE = 0.0
 #: (:func:`fixture_core.optimize.best_subset`: about 2 ms for 2,000 against 13 ms batched in
 #: numpy), the same rule.
 COMPILED_SEED = True
+#: The starts' climbs (START_FIRST) and the climbs of a kick's optimum on the larger samples
+#: and every candidate (FINE_FIRST) by first improvement in compiled code instead of the
+#: best swap per step (False: best improvement, in pieces of CHUNK swaps). Better at equal
+#: time in bench/search_policy.py (BENCHMARKS.md "Search policy, round 3").
+START_FIRST = True
+FINE_FIRST = True
+#: Swaps of a first-improvement climb between two looks at the deadline.
+FIRST_CHUNK = 64
 #: Swaps of Algorithm 2 between two looks at the deadline.
 CHUNK = 4
 #: The estimate of what follows the search, measured on the 2-core reference machine: one
@@ -201,6 +209,31 @@ def timed(optimizer, budget: Budget | None):
     return run
 
 
+def climber(problem: Problem, budget: Budget | None, rng: np.random.Generator, gathered: dict):
+    """Algorithm 2 by first improvement (compiled, :func:`~fixture_core.optimize.optimize_exact`
+    with ``rng``) in the optimisers' signature, stopped at the budget's deadline between
+    pieces of :data:`FIRST_CHUNK` swaps. ``gathered`` maps ``id(pool)`` to ``(pool, W[pool])``
+    for the pools climbed on again and again."""
+
+    def run(W, contacts, movable, pool, points, min_distance=0.0, tolerances=DEFAULT_TOLERANCES,
+            progress=None):
+        # A pool of the search's own (kept alive in ``gathered``, so its id is its own) is
+        # gathered once per search; any other once per call.
+        kept = gathered.get(id(pool))
+        Wpool = kept[1] if kept is not None and kept[0] is pool else np.ascontiguousarray(
+            W[pool], np.float64)
+        opt = None
+        while True:
+            step = optimize_exact(W, contacts if opt is None else opt.contacts, movable, pool,
+                                  points, min_distance, max_iterations=FIRST_CHUNK,
+                                  tolerances=tolerances, progress=progress, rng=rng,
+                                  Wpool=Wpool)
+            opt = step if opt is None else _chain(opt, step)
+            if step.iterations < FIRST_CHUNK or (budget is not None and budget.expired()):
+                return opt
+    return run
+
+
 def random_seed(problem: Problem, pool: np.ndarray, rng: np.random.Generator,
                 subsets: int | None = None) -> InitialFixture | None:
     """The best of ``subsets`` random fixtures on ``pool``, or None if none has form closure.
@@ -279,9 +312,15 @@ def search(problem: Problem):
         if expired():
             raise _Deadline
 
+    gathered = {}  # W of each pool a first-improvement climb runs on, gathered once
+    first = s.method == "exact" and optimize_exact is stages.OPTIMIZERS["exact"]
+
     def seeded(r: int) -> Run:
         init, levels = _seed(problem, r)
-        return Run(r, init, stages.optimise(problem, init, levels, optimizer))
+        climb = optimizer
+        if first and START_FIRST:
+            climb = climber(problem, budget, np.random.default_rng([s.seed, r, 2]), gathered)
+        return Run(r, init, stages.optimise(problem, init, levels, climb))
 
     def start(r: int) -> bool:
         run = stages.guarded_start(problem, r, lambda: seeded(r), failed, errors)
@@ -306,6 +345,10 @@ def search(problem: Problem):
     rng = np.random.default_rng([s.seed, s.restarts, 1])
     levels = stages.levels(problem.pool, rng, SAMPLE)
     Wsample = np.ascontiguousarray(problem.W[levels[0]], np.float64)
+    if first and FINE_FIRST:
+        gathered.update({id(lv): (lv, np.ascontiguousarray(problem.W[lv], np.float64))
+                         for lv in levels[1:]})
+    fine = climber(problem, budget, rng, gathered) if first and FINE_FIRST else optimizer
     kicks = improved = 0
     while (not expired()) if budget is not None else kicks < s.kicks:
         # The best run that is not stagnant; a run that was never kicked (a later start, or
@@ -342,7 +385,7 @@ def search(problem: Problem):
         kicks += 1
         if up and len(levels) > 1:
             for level in levels[1:]:
-                kicked = _chain(kicked, optimizer(
+                kicked = _chain(kicked, fine(
                     problem.W, kicked.contacts, movable, level, problem.P, s.min_distance,
                     tolerances=s.tolerances, progress=problem.progress()))
         if kicked.quality > q * (1 + s.tolerances.improve):

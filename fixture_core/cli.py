@@ -117,7 +117,7 @@ def _parser() -> argparse.ArgumentParser:
         "the smallest count from 7 to 12 reaching --min-quality")
     add("--alpha", type=float, help="ICR quality ratio in (0, 1) (default 0.75)")
     add("--restarts", type=int, help="seeded starts before the kicks (default 4)")
-    add("--kicks", type=int, help="iterated-local-search rounds on the best starts (default 120)")
+    add("--kicks", type=int, help="iterated-local-search rounds on the best starts (default 400)")
     add("--time-budget", dest="time_budget_s", type=float, metavar="SECONDS",
         help="wall-clock seconds for the whole solve: the search then runs starts and kicks "
              "until its deadline instead of --restarts/--kicks (not reproducible)")

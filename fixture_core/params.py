@@ -54,7 +54,7 @@ KICKS = (0, 10_000)
 #: Default effort of a plain solve: about 1 s on a 20,000-candidate part on the 2-core
 #: reference machine (BENCHMARKS.md, "Default effort").
 DEFAULT_RESTARTS = 4
-DEFAULT_KICKS = 120
+DEFAULT_KICKS = 400
 ALTERNATIVES = (0, 100)
 SEED = (0, 2**63 - 1)
 #: Index of the body to solve in a file of several (``bodies="one"``).

@@ -36,7 +36,7 @@ class Settings:
     contacts: int = 7
     alpha: float = 0.75
     restarts: int = 4
-    kicks: int = 120
+    kicks: int = 400
     alternatives: int = 0
     seed: int = 0
     method: str = "exact"

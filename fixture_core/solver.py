@@ -127,7 +127,7 @@ def solve(
 
     Notes
     -----
-    Without a budget the defaults (4 starts, 120 kicks) take about 1 s on a 20,000-candidate
+    Without a budget the defaults (4 starts, 400 kicks) take about 1 s on a 20,000-candidate
     part on the 2-core reference machine (BENCHMARKS.md), and the result is deterministic
     for a given ``seed``.
 

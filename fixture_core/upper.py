@@ -150,12 +150,15 @@ def upper_quality_bound(
     initial = []
     if start is not None:
         initial.append(np.asarray(start, np.float64))
-    pool = _random_configurations(rng, torque_low, torque_high, START_POOL)
-    q, _ = simplex_quality(pool, tolerances)
-    order = np.argsort(-q, kind="stable")
-    for i in order[: max(starts - len(initial), 0)]:
-        if q[i] > 0:
-            initial.append(pool[i])
+    if starts > len(initial):
+        # Scoring the pool costs about 20 ms: not done when the given start is the only one
+        # (the time budget's single start), which leaves the result as it was.
+        pool = _random_configurations(rng, torque_low, torque_high, START_POOL)
+        q, _ = simplex_quality(pool, tolerances)
+        order = np.argsort(-q, kind="stable")
+        for i in order[: max(starts - len(initial), 0)]:
+            if q[i] > 0:
+                initial.append(pool[i])
     while len(initial) < starts:
         initial.append(_random_configurations(rng, torque_low, torque_high, 1)[0])
     best_v, best_W = -np.inf, initial[0]
