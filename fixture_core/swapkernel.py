@@ -429,10 +429,10 @@ def climb_first(Wp, pool, points, Wc, contacts, movable, eps, improve, min_dista
         for c in range(6):
             e[c] = -a[qi, c] / n
         count = 0
+        e0, e1, e2, e3, e4, e5 = e[0], e[1], e[2], e[3], e[4], e[5]
         for j in range(P):
-            s = 0.0
-            for c in range(6):
-                s += Wp[j, c] * e[c]
+            s = (Wp[j, 0] * e0 + Wp[j, 1] * e1 + Wp[j, 2] * e2 + Wp[j, 3] * e3
+                 + Wp[j, 4] * e4 + Wp[j, 5] * e5)
             if s > floor:
                 r = pool[j]
                 taken = False
