@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from parts import shared_parts  # noqa: E402
 
 import fixture_core as fc  # noqa: E402
-from fixture_core import optimize  # noqa: E402
+from fixture_core import climb, optimize  # noqa: E402
 from fixture_core.tolerances import DEFAULT_TOLERANCES  # noqa: E402
 from fixture_core.wrench import wrenches  # noqa: E402
 
@@ -40,8 +40,8 @@ def kicks(W, P, start, pool, n, compiled, seed=0):
         rng = np.random.default_rng([seed, i])
         t0 = time.perf_counter()
         if compiled:
-            trial = optimize.kick_draw(W, start, free, pool, P, 1, 0.0, DEFAULT_TOLERANCES, rng,
-                                       Wpool=Wp)
+            trial = climb.kick_draw(W, start, free, pool, P, 1, 0.0, DEFAULT_TOLERANCES, rng,
+                                    Wpool=Wp)
         else:
             for _ in range(256):  # one draw at a time, as iterated_local_search draws
                 trial = start.copy()

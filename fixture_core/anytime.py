@@ -25,6 +25,8 @@ estimate of what comes after it (ICRs, growth to more contacts), so that the who
 (:class:`Budget`). The upper limit, whose cost varies most, is solved under a budget right
 after the first start (from its optimum), so that its real cost is known; its SLSQP starts are
 cut to 10 % of the budget.
+The climbs, kick draws and random-subset seeds run compiled (:mod:`fixture_core.climb`; the
+``COMPILED_*``, ``START_FIRST`` and ``FINE_FIRST`` constants switch back to the Python paths).
 """
 
 from __future__ import annotations
@@ -35,8 +37,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from .climb import best_subset, first_climber, kick_draw
 from .errors import NoFormClosureError
-from .optimize import Optimized, best_subset, kick_draw, optimize_exact
+from .optimize import Optimized, optimize_exact
 from .problem import Problem, Run
 from .quality import simplex, simplex_quality
 from .search import InitialFixture
@@ -79,7 +82,7 @@ NEAR = 0.0
 #: run's next kick start (a walk on the plateau of near-optima; the run keeps its best);
 #: 0: kicks always start from the run's best.
 WALK = 0.0
-#: Kick draws in compiled code (:func:`fixture_core.optimize.kick_draw`: one draw at a time
+#: Kick draws in compiled code (:func:`fixture_core.climb.kick_draw`: one draw at a time
 #: until one keeps form closure, each a 7x7 solve of about a microsecond) instead of
 #: :data:`KICK_BATCH` draws scored by ``simplex_quality`` (about 0.8 ms a kick); the same
 #: uniform random kick. Only with ``KICK_BIAS == 0`` and ``KICK_PICK == "first"``.
@@ -89,7 +92,7 @@ COMPILED_KICK = True
 #: cannot catch up in the time left). 0: always a new start.
 LATE = 0.0
 #: The random-subset seeds drawn and scored in compiled code
-#: (:func:`fixture_core.optimize.best_subset`: about 2 ms for 2,000 against 13 ms batched in
+#: (:func:`fixture_core.climb.best_subset`: about 2 ms for 2,000 against 13 ms batched in
 #: numpy), the same rule.
 COMPILED_SEED = True
 #: The starts' climbs (START_FIRST) and the climbs of a kick's optimum on the larger samples
@@ -209,31 +212,6 @@ def timed(optimizer, budget: Budget | None):
     return run
 
 
-def climber(problem: Problem, budget: Budget | None, rng: np.random.Generator, gathered: dict):
-    """Algorithm 2 by first improvement (compiled, :func:`~fixture_core.optimize.optimize_exact`
-    with ``rng``) in the optimisers' signature, stopped at the budget's deadline between
-    pieces of :data:`FIRST_CHUNK` swaps. ``gathered`` maps ``id(pool)`` to ``(pool, W[pool])``
-    for the pools climbed on again and again."""
-
-    def run(W, contacts, movable, pool, points, min_distance=0.0, tolerances=DEFAULT_TOLERANCES,
-            progress=None):
-        # A pool of the search's own (kept alive in ``gathered``, so its id is its own) is
-        # gathered once per search; any other once per call.
-        kept = gathered.get(id(pool))
-        Wpool = kept[1] if kept is not None and kept[0] is pool else np.ascontiguousarray(
-            W[pool], np.float64)
-        opt = None
-        while True:
-            step = optimize_exact(W, contacts if opt is None else opt.contacts, movable, pool,
-                                  points, min_distance, max_iterations=FIRST_CHUNK,
-                                  tolerances=tolerances, progress=progress, rng=rng,
-                                  Wpool=Wpool)
-            opt = step if opt is None else _chain(opt, step)
-            if step.iterations < FIRST_CHUNK or (budget is not None and budget.expired()):
-                return opt
-    return run
-
-
 def random_seed(problem: Problem, pool: np.ndarray, rng: np.random.Generator,
                 subsets: int | None = None) -> InitialFixture | None:
     """The best of ``subsets`` random fixtures on ``pool``, or None if none has form closure.
@@ -319,7 +297,8 @@ def search(problem: Problem):
         init, levels = _seed(problem, r)
         climb = optimizer
         if first and START_FIRST:
-            climb = climber(problem, budget, np.random.default_rng([s.seed, r, 2]), gathered)
+            climb = first_climber(budget, np.random.default_rng([s.seed, r, 2]), gathered,
+                                  FIRST_CHUNK)
         return Run(r, init, stages.optimise(problem, init, levels, climb))
 
     def start(r: int) -> bool:
@@ -348,7 +327,8 @@ def search(problem: Problem):
     if first and FINE_FIRST:
         gathered.update({id(lv): (lv, np.ascontiguousarray(problem.W[lv], np.float64))
                          for lv in levels[1:]})
-    fine = climber(problem, budget, rng, gathered) if first and FINE_FIRST else optimizer
+    fine = (first_climber(budget, rng, gathered, FIRST_CHUNK) if first and FINE_FIRST
+            else optimizer)
     kicks = improved = 0
     while (not expired()) if budget is not None else kicks < s.kicks:
         # The best run that is not stagnant; a run that was never kicked (a later start, or

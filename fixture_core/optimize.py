@@ -197,8 +197,7 @@ def optimize_exact(
         swap), and reached more quality per second of climbs and kicks on the shared meshes
         (BENCHMARKS.md, "First vs best improvement").
     Wpool : (P, 6) float64, optional
-        ``W[pool]``, C-ordered, when the caller has it (a search climbs many times on one
-        sample): the compiled first-improvement climb then does not gather it again.
+        ``W[pool]``, C-ordered (a search climbs many times on one sample): not gathered again.
 
     Returns
     -------
@@ -207,8 +206,9 @@ def optimize_exact(
     contacts = np.array(contacts, np.int64)
     movable = np.asarray(movable, bool)
     if rng is not None and COMPILED_CLIMB:
-        return _climb_first(W, contacts, movable, pool, points, min_distance, max_iterations,
-                            tolerances, progress, rng, Wpool)
+        from .climb import climb_first_improvement
+        return climb_first_improvement(W, contacts, movable, pool, points, min_distance,
+                                       max_iterations, tolerances, progress, rng, Wpool)
     s = simplex(W[contacts], tolerances)
     history = [s.quality]
     evaluated = 0
@@ -251,101 +251,9 @@ def optimize_exact(
     return Optimized(contacts, s.quality, tuple(history), evaluated)
 
 
-#: First improvement (``optimize_exact(..., rng=...)``) runs whole climbs in compiled code
-#: (:func:`fixture_core.swapkernel.climb_first`): a step there costs tens of microseconds
-#: against about 300 us for the step in Python around the kernel (its ``simplex``, the
-#: candidate filter, the permutations), BENCHMARKS.md "Search policy, round 3". False: the
-#: Python loop around :func:`_first_swap`.
+#: First improvement by whole compiled climbs (:func:`fixture_core.climb.climb_first_improvement`);
+#: False: the Python loop around :func:`_first_swap` (BENCHMARKS.md "Search policy, round 3").
 COMPILED_CLIMB = True
-#: Steps of a compiled climb between two calls of ``progress`` (cancel, deadline).
-CLIMB_CHUNK = 64
-
-
-def _climb_first(W, contacts, movable, pool, points, min_distance, max_iterations, tolerances,
-                 progress, rng, Wpool=None) -> Optimized:
-    """:func:`optimize_exact` by first improvement, :data:`CLIMB_CHUNK` compiled steps at a
-    time. Each step's choice is the same rule as the Python loop's; the random order comes
-    from numba's generator seeded from ``rng``. The qualities the climb compares are from its
-    own 7x7 inverse; the one returned is :func:`~fixture_core.quality.simplex`'s, and a climb
-    that it does not confirm (form closure, strictly higher) returns its start."""
-    c = np.ascontiguousarray
-    kernel = _kernels().climb_first
-    pool = c(pool, np.int64)
-    Wp = c(W[pool], np.float64) if Wpool is None else Wpool
-    points = c(points, np.float64)
-    history, evaluated, cur, done, q0 = [], 0, contacts, 0, None
-    while done < max_iterations:
-        if progress is not None and progress("optimize", done + 1,
-                                             history[-1] if history else 0.0):
-            raise SolveCancelled("stopped during the optimisation")
-        chunk = min(CLIMB_CHUNK, max_iterations - done)
-        cur, hist, steps, ev = kernel(Wp, pool, points, c(W[cur], np.float64), c(cur, np.int64),
-                                      c(movable, bool), float(tolerances.barycentric),
-                                      float(tolerances.improve), float(min_distance), chunk,
-                                      int(rng.integers(2**62)))
-        if q0 is None:
-            q0 = float(hist[0])
-            history.append(q0)
-        evaluated += int(ev)
-        history.extend(float(h) for h in hist[1:])
-        done += int(steps)
-        if steps < chunk:
-            break
-    s = simplex(W[cur], tolerances)
-    if done == 0 or not (s.form_closure and s.quality > q0 * (1 + tolerances.improve)):
-        # No step, or one the closed form does not confirm: the start, as simplex scores it.
-        s = s if done == 0 else simplex(W[contacts], tolerances)
-        return Optimized(contacts, s.quality, (s.quality,), evaluated)
-    history[-1] = s.quality
-    for i in range(len(history) - 2, -1, -1):  # the kernel's own rounding, kept increasing
-        history[i] = min(history[i], np.nextafter(history[i + 1], -np.inf))
-    return Optimized(np.asarray(cur, np.int64).copy(), s.quality, tuple(history), evaluated)
-
-
-def kick_draw(W, contacts, free, pool, points, k, min_distance, tolerances, rng,
-              tries=256, Wpool=None):
-    """A random kick of ``contacts`` that keeps form closure, or None after ``tries`` draws.
-
-    ``k`` distinct positions of ``free`` get random candidates of ``pool``; the seven must be
-    distinct, ``min_distance`` apart, and hold the origin strictly inside (compiled,
-    :func:`fixture_core.swapkernel.kick_draw`; seeded from ``rng``). ``Wpool`` as in
-    :func:`optimize_exact`.
-
-    Returns
-    -------
-    (7,) int64 or None
-    """
-    c = np.ascontiguousarray
-    pool = c(pool, np.int64)
-    trial, found = _kernels().kick_draw(
-        c(W[pool], np.float64) if Wpool is None else Wpool, pool, c(points, np.float64),
-        c(W[contacts], np.float64),
-        c(contacts, np.int64), c(free, np.int64), int(k), float(tolerances.barycentric),
-        float(min_distance), int(tries), int(rng.integers(2**62)))
-    return trial if found else None
-
-
-def best_subset(W, pool, points, fixed, subsets, min_distance, tolerances, rng,
-                Wpool=None):
-    """The best of ``subsets`` random fixtures (the ``fixed`` rows and random candidates of
-    ``pool``, distinct and ``min_distance`` apart), scored in closed form in compiled code
-    (:func:`fixture_core.swapkernel.best_subset`; seeded from ``rng``).
-
-    Returns
-    -------
-    contacts : (7,) int64 or None
-        None when no draw has form closure.
-    count : int
-        Form-closure draws.
-    """
-    c = np.ascontiguousarray
-    pool = c(pool, np.int64)
-    fixed = c(fixed, np.int64)
-    rows, count = _kernels().best_subset(
-        c(W[pool], np.float64) if Wpool is None else Wpool, pool, c(points, np.float64),
-        c(W[fixed].reshape(len(fixed), 6), np.float64), fixed, int(subsets),
-        float(tolerances.barycentric), float(min_distance), int(rng.integers(2**62)))
-    return (rows if count else None), int(count)
 
 
 def optimize_paper(
@@ -515,8 +423,6 @@ def optimize_hull(
             break
         history.append(q)
     return Optimized(np.asarray(contacts, np.int64), q, tuple(history), evaluated)
-
-
 
 
 def iterated_local_search(

@@ -1,4 +1,4 @@
-"""The compiled pieces of the search (fixture_core.swapkernel via fixture_core.optimize):
+"""The compiled pieces of the search (fixture_core.searchkernel via fixture_core.climb):
 the first-improvement climb, the kick draw and the random-subset seed, against the tests'
 own closed form and Qhull (tests/independent.py) on small random cases."""
 
@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from fixture_core import optimize
-from fixture_core.optimize import best_subset, kick_draw, optimize_exact
+from fixture_core.climb import best_subset, kick_draw
+from fixture_core.optimize import optimize_exact
 from fixture_core.tolerances import DEFAULT_TOLERANCES
 
 from . import independent as ind

@@ -1,0 +1,143 @@
+"""First-improvement climbs, kick draws and random-subset seeds in compiled code.
+
+The Python side of :mod:`fixture_core.searchkernel` (imported on first use, so that
+importing :mod:`fixture_core` loads no numba): :func:`climb_first_improvement` is
+:func:`fixture_core.optimize.optimize_exact` with an ``rng`` (its rule, whole climbs
+compiled); :func:`kick_draw` and :func:`best_subset` serve the kicks and seeds of
+:mod:`fixture_core.anytime`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import SolveCancelled
+from .optimize import Optimized, optimize_exact
+from .quality import simplex
+from .tolerances import DEFAULT_TOLERANCES
+
+__all__ = ["CLIMB_CHUNK", "best_subset", "climb_first_improvement", "first_climber", "kick_draw"]
+
+
+def _kernels():
+    """:mod:`fixture_core.searchkernel`, imported on first use (see the module docstring)."""
+    from . import searchkernel
+
+    return searchkernel
+
+
+#: Steps of a compiled climb between two calls of ``progress`` (cancel, deadline).
+CLIMB_CHUNK = 64
+
+
+def climb_first_improvement(W, contacts, movable, pool, points, min_distance, max_iterations,
+                            tolerances, progress, rng, Wpool=None) -> Optimized:
+    """:func:`optimize_exact` by first improvement, :data:`CLIMB_CHUNK` compiled steps at a
+    time. Each step's choice is the same rule as the Python loop's; the random order comes
+    from numba's generator seeded from ``rng``. The qualities the climb compares are from its
+    own 7x7 inverse; the one returned is :func:`~fixture_core.quality.simplex`'s, and a climb
+    that it does not confirm (form closure, strictly higher) returns its start."""
+    c = np.ascontiguousarray
+    kernel = _kernels().climb_first
+    pool = c(pool, np.int64)
+    Wp = c(W[pool], np.float64) if Wpool is None else Wpool
+    points = c(points, np.float64)
+    history, evaluated, cur, done, q0 = [], 0, contacts, 0, None
+    while done < max_iterations:
+        if progress is not None and progress("optimize", done + 1,
+                                             history[-1] if history else 0.0):
+            raise SolveCancelled("stopped during the optimisation")
+        chunk = min(CLIMB_CHUNK, max_iterations - done)
+        cur, hist, steps, ev = kernel(Wp, pool, points, c(W[cur], np.float64), c(cur, np.int64),
+                                      c(movable, bool), float(tolerances.barycentric),
+                                      float(tolerances.improve), float(min_distance), chunk,
+                                      int(rng.integers(2**62)))
+        if q0 is None:
+            q0 = float(hist[0])
+            history.append(q0)
+        evaluated += int(ev)
+        history.extend(float(h) for h in hist[1:])
+        done += int(steps)
+        if steps < chunk:
+            break
+    s = simplex(W[cur], tolerances)
+    if done == 0 or not (s.form_closure and s.quality > q0 * (1 + tolerances.improve)):
+        # No step, or one the closed form does not confirm: the start, as simplex scores it.
+        s = s if done == 0 else simplex(W[contacts], tolerances)
+        return Optimized(contacts, s.quality, (s.quality,), evaluated)
+    history[-1] = s.quality
+    for i in range(len(history) - 2, -1, -1):  # the kernel's own rounding, kept increasing
+        history[i] = min(history[i], np.nextafter(history[i + 1], -np.inf))
+    return Optimized(np.asarray(cur, np.int64).copy(), s.quality, tuple(history), evaluated)
+
+
+def kick_draw(W, contacts, free, pool, points, k, min_distance, tolerances, rng,
+              tries=256, Wpool=None):
+    """A random kick of ``contacts`` that keeps form closure, or None after ``tries`` draws.
+
+    ``k`` distinct positions of ``free`` get random candidates of ``pool``; the seven must be
+    distinct, ``min_distance`` apart, and hold the origin strictly inside (compiled,
+    :func:`fixture_core.searchkernel.kick_draw`; seeded from ``rng``). ``Wpool`` as in
+    :func:`optimize_exact`.
+
+    Returns
+    -------
+    (7,) int64 or None
+    """
+    c = np.ascontiguousarray
+    pool = c(pool, np.int64)
+    trial, found = _kernels().kick_draw(
+        c(W[pool], np.float64) if Wpool is None else Wpool, pool, c(points, np.float64),
+        c(W[contacts], np.float64),
+        c(contacts, np.int64), c(free, np.int64), int(k), float(tolerances.barycentric),
+        float(min_distance), int(tries), int(rng.integers(2**62)))
+    return trial if found else None
+
+
+def best_subset(W, pool, points, fixed, subsets, min_distance, tolerances, rng,
+                Wpool=None):
+    """The best of ``subsets`` random fixtures (the ``fixed`` rows and random candidates of
+    ``pool``, distinct and ``min_distance`` apart), scored in closed form in compiled code
+    (:func:`fixture_core.searchkernel.best_subset`; seeded from ``rng``).
+
+    Returns
+    -------
+    contacts : (7,) int64 or None
+        None when no draw has form closure.
+    count : int
+        Form-closure draws.
+    """
+    c = np.ascontiguousarray
+    pool = c(pool, np.int64)
+    fixed = c(fixed, np.int64)
+    rows, count = _kernels().best_subset(
+        c(W[pool], np.float64) if Wpool is None else Wpool, pool, c(points, np.float64),
+        c(W[fixed].reshape(len(fixed), 6), np.float64), fixed, int(subsets),
+        float(tolerances.barycentric), float(min_distance), int(rng.integers(2**62)))
+    return (rows if count else None), int(count)
+
+
+def first_climber(budget, rng: np.random.Generator, gathered: dict, chunk: int = 64):
+    """Algorithm 2 by first improvement (compiled, :func:`~fixture_core.optimize.optimize_exact`
+    with ``rng``) in the optimisers' signature, stopped at ``budget``'s deadline (an
+    :class:`fixture_core.anytime.Budget` or None) between pieces of ``chunk`` swaps.
+    ``gathered`` maps ``id(pool)`` to ``(pool, W[pool])`` for the pools climbed on again and
+    again (kept alive there, so an id is its own)."""
+
+    def run(W, contacts, movable, pool, points, min_distance=0.0, tolerances=DEFAULT_TOLERANCES,
+            progress=None):
+        kept = gathered.get(id(pool))
+        Wpool = kept[1] if kept is not None and kept[0] is pool else np.ascontiguousarray(
+            W[pool], np.float64)
+        opt = None
+        while True:
+            step = optimize_exact(W, contacts if opt is None else opt.contacts, movable, pool,
+                                  points, min_distance, max_iterations=chunk,
+                                  tolerances=tolerances, progress=progress, rng=rng,
+                                  Wpool=Wpool)
+            opt = step if opt is None else Optimized(
+                step.contacts, step.quality, opt.history + step.history[1:],
+                opt.evaluated + step.evaluated)
+            if step.iterations < chunk or (budget is not None and budget.expired()):
+                return opt
+    return run
