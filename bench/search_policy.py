@@ -78,6 +78,7 @@ VARIANTS = {
     "late25": {"LATE": 0.25},
     "late50": {"LATE": 0.5},
     "p50": {"PATIENCE": 50},
+    "p25": {"PATIENCE": 25},  # round 3's default before patience 50
     "p100": {"PATIENCE": 100},
     "late25-p50": {"LATE": 0.25, "PATIENCE": 50},
     "s2000": {"SAMPLE": 2000},

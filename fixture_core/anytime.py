@@ -49,9 +49,10 @@ __all__ = ["Budget", "search", "random_seed", "timed"]
 
 #: Random 7-subsets drawn per seeded start (about 10 ms for 2,000 on this machine).
 SUBSETS = 2000
-#: Failed kicks in a row after which a run is left alone (25 with kicks of 1 contact: best
-#: in bench/search_policy.py against 12, BENCHMARKS.md "Search policy experiments, round 2").
-PATIENCE = 25
+#: Failed kicks in a row after which a run is left alone (50 with the compiled kicks, about
+#: three times as many per second: at least as good as 25 in each of four equal-time rounds,
+#: BENCHMARKS.md "Search policy, round 3"; 25 was best against 12 in round 2).
+PATIENCE = 50
 #: Candidates of the first (smallest) sample the starts and kicks climb on before the whole
 #: set: a step costs in proportion to the candidates, and on 20,000 the optimum of a
 #: 4,000-sample is a few steps from the full one.
