@@ -74,7 +74,7 @@ def solve(
         Algorithm 1 on every other start), then Algorithm 2. A start that raises is recorded
         in ``stats["failed_restarts"]`` (and a ``restart_failed`` warning); the others go on.
     kicks : int
-        Rounds of iterated local search: two contacts of the best run that is not stagnant
+        Rounds of iterated local search: one contact of the best run that is not stagnant
         replaced at random, Algorithm 2 again, kept if better; a new start when every run
         is stagnant (:mod:`fixture_core.anytime`). 0: the paper's plain multi-start.
     alternatives : int
