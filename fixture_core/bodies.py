@@ -26,6 +26,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .corners import Corners
 from .errors import InvalidParameterError, MultipleBodiesError
 from .keys import unique_rows
 
@@ -44,7 +45,7 @@ MAX_LISTED_BODIES = 100
 
 
 def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
-                 open_faces: np.ndarray | None = None, triangles: np.ndarray | None = None,
+                 open_faces: np.ndarray | None = None, corners: Corners | None = None,
                  area: np.ndarray | None = None):
     """Connected components of a mesh, numbered largest first.
 
@@ -58,8 +59,9 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
     open_faces : (F,) float64, optional
         1 where a face has an edge not shared by exactly one opposite face, if the caller
         has it already (see ``_open_faces``).
-    triangles : (F, 3, 3) float64, optional
-        ``vertices[faces]``, if the caller has it already.
+    corners : Corners, optional
+        The corners of ``faces`` (:class:`fixture_core.corners.Corners`), if the caller has
+        them already.
     area : (F,) float64, optional
         ``0.5 |(b - a) x (c - a)|`` of each face, if the caller has it already.
 
@@ -78,19 +80,24 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
     raw = _components(faces, V)
     n = int(raw.max()) + 1
 
-    tri = vertices[faces] if triangles is None else triangles  # (F, 3, 3)
+    if corners is None:
+        corners = Corners(vertices, faces)
     if area is None:
-        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]),
-                                    axis=1)
+        area = corners.area(corners.part_cross())
     # Signed volume of the tetrahedron (origin, face): sums to a closed body's volume.
-    six_vol = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2]))
+    six_vol = corners.six_volumes()
     if open_faces is None:
         open_faces = _open_faces(faces)
     watertight = np.bincount(raw, open_faces, n) == 0
     body_area = np.bincount(raw, area, n)
     body_vol = np.bincount(raw, six_vol, n) / 6.0
-    first = np.full(n, np.iinfo(np.int64).max)
-    np.minimum.at(first, raw, face_map)
+    if n == 1:
+        first = np.array([face_map.min()])
+    else:
+        first = np.full(n, np.iinfo(np.int64).max)
+        np.minimum.at(first, raw, face_map)
+    # (F, 3, 3) triangles only for several bodies (their boxes and centres, body by body).
+    tri = vertices[faces] if n > 1 else None
     size = np.abs(body_vol) if watertight.all() else body_area
     order = np.lexsort((first, -size))  # largest first, then file order
     rank = np.empty(n, np.int64)
@@ -112,7 +119,13 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
             pts = vertices if used.all() else vertices[used]
         if watertight[r] and body_vol[r] != 0:
             # Centroid of the signed tetrahedra (origin, face): the solid's centre of mass.
-            com = (six_vol[sel, None] * tri[sel].sum(1)).sum(0) / (4.0 * six_vol[sel].sum())
+            if n == 1:
+                com = corners.solid_centroid(six_vol)  # the expression below, to the bit
+            else:
+                com = ((six_vol[sel, None] * tri[sel].sum(1)).sum(0)
+                       / (4.0 * six_vol[sel].sum()))
+        elif n == 1:
+            com = (area[:, None] * vertices[faces].mean(1)).sum(0) / max(body_area[r], 1e-300)
         else:
             com = (area[sel, None] * tri[sel].mean(1)).sum(0) / max(body_area[r], 1e-300)
         table.append({

@@ -416,8 +416,13 @@ def build_contact_set(
             # edge_adjacency(F) (canonical CSR of the same pairs) without a second sort.
             adjacency = _symmetric_csr(pairs[:, 0], pairs[:, 1], len(F))
     # Slivers: judged on the input triangle, since refinement keeps a sliver a sliver.
-    longest = longest_edges(mesh.triangles)
-    in_area = mesh.area_faces
+    corners = getattr(part, "corners", None)
+    if corners is not None and corners.n == len(mesh.faces):
+        # The corners load_part gathered: longest_edges(mesh.triangles) and
+        # mesh.area_faces to the bit, without the (F, 3, 3) triangles.
+        longest, in_area = corners.longest_edges(), corners.trimesh_area()
+    else:
+        longest, in_area = longest_edges(mesh.triangles), mesh.area_faces
     height = 2 * in_area / np.maximum(longest, np.finfo(float).tiny)
     good_input = part.offerable & (height > tolerances.sliver_rel * part.size)
     return _assemble(V, F, part.face_map[parent], good_input[parent], h, adjacency)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["dense_rank", "has_repeated_rows", "unique_rows"]
+__all__ = ["dense_rank", "has_repeated_rows", "unique_columns", "unique_rows"]
 
 _WORD = 63  # bits of a non-negative int64
 
@@ -100,18 +100,106 @@ def unique_rows(rows: np.ndarray):
     counts : (g,) int64
     """
     rows = np.asarray(rows, np.int64)
-    cols = [rows[:, j] for j in range(rows.shape[1])]
+    return unique_columns([rows[:, j] for j in range(rows.shape[1])])
+
+
+def unique_columns(cols):
+    """:func:`unique_rows` of the rows whose columns are ``cols`` (k arrays of (n,) int64).
+
+    Columns arrive separately so that callers that build them one at a time (the vertex
+    merge's quantised coordinates) need not interleave them into an (n, k) array first.
+    """
+    cols = [np.asarray(c, np.int64) for c in cols]
+    n = len(cols[0])
     # Column by column: numpy reduces an (n, 3) array along axis 0 three values at a time.
-    cols = [c - c.min() for c in cols]
+    cols = [c - m if (m := c.min()) else c for c in cols]
     spans = [int(c.max()) + 1 for c in cols]
     # Keys are kept within the bits that leave room for the row index, so that the sorts
     # below are the fast ones.
-    budget = _WORD - _bits(len(rows))
+    if sum(_bits(s) for s in spans) > _WORD - _bits(n) and n >= _HASH_MIN_ROWS:
+        # Too wide for one packed sort: group equal rows by a hash first (one sort of n),
+        # then order only the g distinct rows exactly (sorts of g, often n / 6 for a mesh).
+        hashed = _hashed_groups(cols, n)
+        if hashed is not None:
+            order, gid, first, counts = hashed
+            lex, rank, _ = _exact_unique([c[first] for c in cols],
+                                         [int(s) for s in spans])
+            # rank: the lexicographic place of each hash group (all g rows are distinct).
+            inverse = np.empty(n, np.int64)
+            inverse[order] = rank[gid]
+            return first[lex], inverse, counts[lex]
+    return _exact_unique(cols, spans)
+
+
+#: Below this many rows the exact sorts are cheap enough; the hash pays above.
+_HASH_MIN_ROWS = 50_000
+#: Odd 64-bit multipliers of the row hash (splitmix64's constants); a test may replace
+#: them to force collisions.
+_MULTIPLIERS = (0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB,
+                0xD6E8FEB86659FD93)
+
+
+def _hashed_groups(cols, n: int):
+    """Equal rows grouped by one sort of (hash, index) words, or None on a hash collision.
+
+    Returns ``order`` (rows sorted by hash, then index), ``gid`` (each sorted row's
+    group), ``first`` (each group's smallest row index) and ``counts``; groups come in
+    hash order. Two distinct rows with the same hash are detected (every neighbour pair
+    inside a group is compared on every column) and answered with None: the caller then
+    takes the exact sorts. With 41 hash bits that happens for about one mesh in twenty
+    at 500,000 distinct vertices, so a second set of multipliers is tried first.
+    """
+    b = _bits(n)
+    hash_bits = _WORD - b
+    u64 = np.uint64
+    for attempt in range(2):
+        mult = [u64(m) for m in _MULTIPLIERS[attempt:] + _MULTIPLIERS[:attempt]]
+        # Multiply-xor of the columns, then a last multiply that carries every bit up into
+        # the top ones, which are kept.
+        h = np.multiply(cols[0].view(u64), mult[0])
+        t = np.empty_like(h)
+        for col, m in zip(cols[1:], mult[1:], strict=False):
+            np.multiply(col.view(u64), m, out=t)
+            h ^= t
+        del t
+        h *= mult[-1]
+        h >>= u64(64 - hash_bits)
+        packed = h.view(np.int64)
+        packed <<= b
+        packed |= np.arange(n, dtype=np.int64)
+        packed.sort()
+        start = np.empty(n, bool)
+        start[0] = True
+        diff = np.bitwise_xor(packed[1:], packed[:-1])
+        np.greater_equal(diff, 1 << b, out=start[1:])
+        del diff
+        packed &= (1 << b) - 1
+        order = packed
+        same = True
+        for col in cols:
+            c = col[order]
+            # Inside a group (start False) neighbours must be the same row.
+            if not np.all((c[1:] == c[:-1]) | start[1:]):
+                same = False
+                break
+        if same:
+            gid = np.cumsum(start)
+            gid -= 1
+            starts = np.flatnonzero(start)
+            return order, gid, order[starts], np.diff(np.append(starts, n))
+    return None
+
+
+def _exact_unique(cols, spans):
+    """:func:`unique_columns` by sorts of packed keys (columns shifted to start at 0)."""
+    n = len(cols[0])
+    budget = _WORD - _bits(n)
+    cols, spans = list(cols), list(spans)
     if sum(_bits(s) for s in spans) > budget:
         # Columns by their distinct values instead where that is narrower (quantised
         # coordinates span 2^30 grid steps but take far fewer values): same order.
         for j, col in enumerate(cols):
-            if _bits(spans[j]) > _bits(len(rows)):
+            if _bits(spans[j]) > _bits(n):
                 cols[j], spans[j] = _compact(col, spans[j])
     key, span = cols[0], spans[0]
     for col, col_span in zip(cols[1:], spans[1:], strict=True):

@@ -16,9 +16,11 @@ import numpy as np
 import trimesh
 
 from .bodies import bodies_warning, label_bodies
+from .corners import Corners
+from .edges import EdgeGroups as _Edges
 from .errors import InvalidMeshError
 from .formats import Tessellation, read_mesh
-from .keys import dense_rank, has_repeated_rows, unique_rows
+from .keys import has_repeated_rows, unique_columns, unique_rows
 from .notices import FixtureWarning, warning
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
@@ -75,6 +77,9 @@ class Part:
     edge_pairs : (E, 2) int64 or None
         The two mesh faces of each edge shared by exactly two faces, found while loading;
         the contact set's adjacency when the mesh is taken unrefined.
+    corners : Corners or None
+        The mesh faces' corner columns, gathered while loading (None when the winding was
+        repaired after they were taken); the contact set's longest edges and face areas.
     """
 
     mesh: trimesh.Trimesh
@@ -98,6 +103,7 @@ class Part:
     brep_faces: tuple = ()
     source_info: dict = field(default_factory=dict)
     edge_pairs: np.ndarray | None = field(default=None, repr=False, compare=False)
+    corners: Corners | None = field(default=None, repr=False, compare=False)
 
     @property
     def dropped(self) -> int:
@@ -225,17 +231,25 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
 
     # Merge vertices on a grid scaled to the part, so that mm and m files behave alike.
     quantum = tolerances.merge(size)
-    keys = np.round((flat - lo) / quantum).astype(np.int64)
+    # np.round((flat - lo) / quantum) column by column: the same operations on each value,
+    # without the (3F, 3) temporaries.
+    keys = []
+    for j in range(3):
+        col = flat[:, j] - lo[j]
+        col /= quantum
+        keys.append(np.rint(col, out=col).astype(np.int64))
+        del col
     # Grouped as np.unique(keys, axis=0) would (lexicographic vertex order, the first
-    # occurrence's coordinates), by sorting one packed int64 per row.
-    first, inverse, _ = unique_rows(keys)
+    # occurrence's coordinates), by sorting packed int64 words (keys.unique_columns).
+    first, inverse, _ = unique_columns(keys)
+    del keys
     vertices = flat[first]
     faces = inverse.reshape(-1, 3)
 
     # Degenerate: repeated vertex index or zero area; duplicate: same vertex set as an earlier face.
-    cross = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]],
-                     vertices[faces[:, 2]] - vertices[faces[:, 0]])
-    area = 0.5 * np.linalg.norm(cross, axis=1)
+    # Every per-face quantity below comes from one gather of the corners (fixture_core.corners).
+    corners = Corners(vertices, faces)
+    area = corners.area(corners.part_cross())
     repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
     zero_area = area <= tolerances.area(size)
     degenerate = repeated | zero_area
@@ -285,25 +299,40 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
             edges = _Edges(faces[lean])
     keep = lean
     offerable = ~zero_area[keep]
-    mesh = trimesh.Trimesh(vertices=vertices, faces=faces[keep], process=False)
-    mesh.remove_unreferenced_vertices()  # keeps the order: the edge groups stay valid
-    before = mesh.faces.copy()
+    all_kept = bool(keep.all())
+    mesh = trimesh.Trimesh(vertices=vertices, faces=faces if all_kept else faces[keep],
+                           process=False)
+    if not all_kept:
+        # (Every vertex is some file corner's, so with every face kept all are referenced.)
+        mesh.remove_unreferenced_vertices()  # keeps the order: the edge groups stay valid
+        corners = corners.subset(keep)  # the same corners, whatever the vertex numbering
+    # The faces before the first flip, copied only when one happens (flips are rare).
+    before = None
     # Flipping faces keeps the undirected edges, so watertightness is known before the
     # repair; trimesh's traversal runs only when some shared edge is not reversed.
     winding_ok = edges.consistent
     if not winding_ok:
+        before = mesh.faces.copy()
         trimesh.repair.fix_winding(mesh)
+        corners = None  # the corners of flipped faces are in another order
     watertight = edges.watertight
-    mass = _mass(mesh) if watertight else None
-    if watertight and mass[0] < 0:
-        mesh.invert()
-        mass = None
-    if not watertight:
+    mass = None
+    if watertight:
+        if corners is None:
+            corners = Corners(mesh.vertices, mesh.faces)
+        mass = corners.mass()  # mesh.mass_properties' volume and centre, to the bit
+        if mass[0] < 0:
+            before = mesh.faces.copy() if before is None else before
+            mesh.invert()
+            mass = corners = None
+    else:
         # An open surface has no inside: orient it so most of it faces away from its centroid.
         centroid = mesh.triangles_center.mean(0)
         outward = np.einsum("ij,ij->i", mesh.face_normals, mesh.triangles_center - centroid)
         if np.sum(outward * mesh.area_faces) < 0:
+            before = mesh.faces.copy() if before is None else before
             mesh.invert()
+            corners = None
         warnings.append(warning(
             "open_mesh",
             "the mesh is not watertight: the reference point is the area-weighted surface "
@@ -312,9 +341,11 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     # A global flip keeps every edge's count of forward copies (1 of 2 stays 1 of 2).
     open_faces = edges.open_faces() if winding_ok else None
     # Unflipped faces have the corners, hence the areas, computed above (to the bit).
-    same = np.array_equal(before, mesh.faces)
+    same = before is None or np.array_equal(before, mesh.faces)
+    if corners is None and same:
+        corners = Corners(mesh.vertices, mesh.faces)
     body_of, body_table = label_bodies(mesh.faces, mesh.vertices, face_map_of(keep),
-                                       open_faces=open_faces, triangles=mesh.triangles,
+                                       open_faces=open_faces, corners=corners if same else None,
                                        area=area[keep] if same else None)
     inward = np.zeros(len(mesh.faces), bool)
     for b in body_table if len(body_table) > 1 else ():
@@ -324,16 +355,19 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
             # body's normals point out of it (the whole-mesh volume cannot tell).
             inward |= body_of == b["index"]
     if inward.any():
+        before = mesh.faces.copy() if before is None else before
         faces_now = mesh.faces.copy()
         faces_now[inward] = faces_now[inward][:, ::-1]
         mesh.faces = faces_now  # the table does not depend on the winding
-        mass = None
+        mass = corners = None
     face_map = face_map_of(keep)
-    changed_rows = np.unique(np.flatnonzero(before != mesh.faces) // 3)
-    flipped = np.any(np.sort(before[changed_rows], 1) != np.sort(mesh.faces[changed_rows], 1),
-                     axis=1)
-    assert not flipped.any(), "winding repair must not reorder faces"
-    changed = len(changed_rows)
+    changed = 0
+    if before is not None:
+        changed_rows = np.unique(np.flatnonzero(before != mesh.faces) // 3)
+        flipped = np.any(np.sort(before[changed_rows], 1)
+                         != np.sort(mesh.faces[changed_rows], 1), axis=1)
+        assert not flipped.any(), "winding repair must not reorder faces"
+        changed = len(changed_rows)
     winding_repaired = changed > 0
     if winding_repaired:
         what = "inconsistent" if not winding_ok else "inverted (pointing inward)"
@@ -343,7 +377,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     if bodies > 1:
         warnings.append(warning("multiple_bodies", bodies_warning(bodies), bodies=bodies))
     if watertight:
-        volume, com = mass if mass is not None else _mass(mesh)
+        volume, com = mass if mass is not None else Corners(mesh.vertices, mesh.faces).mass()
         volume = float(volume)
     else:
         com = (mesh.triangles_center * mesh.area_faces[:, None]).sum(0) / mesh.area
@@ -365,6 +399,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         body_of=body_of,
         body_table=tuple(body_table),
         edge_pairs=edges.face_pairs(),
+        corners=corners,
     )
 
 
@@ -373,90 +408,6 @@ def face_map_of(keep: np.ndarray) -> np.ndarray:
     return np.flatnonzero(keep).astype(np.int64)
 
 
-def _mass(mesh: trimesh.Trimesh):
-    """Volume and centre of mass of a closed mesh, as ``mesh.mass_properties`` gives them.
-
-    The same operations on the same arrays as :func:`trimesh.triangles.mass_properties`
-    (so the same bits), without the six inertia integrals that cost most of its time.
-    """
-    triangles = mesh.triangles
-    crosses = mesh.triangles_cross
-    # trimesh's offset: the centre of the box of every tenth triangle, against cancellation.
-    sample = triangles[:: len(triangles) // 10 + 1].reshape((-1, 3))
-    offset = (sample.min(axis=0) + sample.max(axis=0)) / 2.0
-    # The same elementwise operations in the same order as trimesh's, on (F, 3) corner
-    # columns instead of (F, 3, 3) temporaries; each sum is the pairwise sum of one
-    # contiguous row, as ``integral.sum(axis=1)`` on trimesh's (4, F) array.
-    t0 = triangles[:, 0, :] - offset
-    t1 = triangles[:, 1, :] - offset
-    t2 = triangles[:, 2, :] - offset
-    f1 = t0 + t1
-    f1 += t2
-    f2 = np.square(t0)
-    f2 += np.square(t1)
-    t0 *= t1
-    f2 += t0
-    t2 *= f1
-    f2 += t2
-    f2 *= crosses
-    sums = [float(np.sum(crosses[:, 0] * f1[:, 0]))]
-    sums += [float(np.sum(np.ascontiguousarray(f2[:, k]))) for k in range(3)]
-    integrated = np.array(sums) / np.array([6, 24, 24, 24], dtype=np.float64)
-    volume = integrated[0]
-    return volume, integrated[1:4] / volume + offset
-
-
 def _signed_volume(mesh: trimesh.Trimesh, sel: np.ndarray) -> float:
     tri = np.asarray(mesh.vertices)[mesh.faces[sel]]
     return float(np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0)
-
-
-class _Edges:
-    """The edges of faces ``(F, 3)``, grouped once: watertight, consistent, open faces.
-
-    Edge ``3 f + k`` runs from corner ``k`` to ``k + 1`` of face ``f``.
-    """
-
-    def __init__(self, faces: np.ndarray):
-        self.n_faces = len(faces)
-        if not len(faces):
-            self.watertight = self.consistent = False
-            return
-        faces = np.ascontiguousarray(faces)
-        # Edge 3 f + k runs from tail[3 f + k] to head[3 f + k].
-        tail, head = faces.ravel(), faces[:, [1, 2, 0]].ravel()
-        nv = int(faces.max()) + 1
-        key = np.minimum(tail, head)
-        key *= nv
-        key += np.maximum(tail, head)
-        self.tail, self.head = tail, head
-        self.group, first, self.counts, order = dense_rank(key, nv * nv, return_order=True)
-        del key
-        # Every edge in exactly two faces (trimesh's is_watertight).
-        self.watertight = bool(np.all(self.counts == 2))
-        # Every edge of two faces runs opposite ways in them (trimesh's
-        # is_winding_consistent); a pair's members are consecutive in the sorted order.
-        pair = self.counts == 2
-        at = (np.cumsum(self.counts) - self.counts)[pair]
-        a, b = order[at], order[at + 1]
-        self.consistent = bool(np.all(head[a] == tail[b]))
-        self._pairs = (a, b)  # the two edges of each edge of two faces
-
-    def face_pairs(self) -> np.ndarray:
-        """(E, 2) int64: the faces of each edge of two faces, lower edge index first.
-
-        Flips keep the undirected edges, so these hold after any winding repair.
-        """
-        a, b = self._pairs
-        return np.stack([a // 3, b // 3], axis=1)
-
-    def splits(self, marked: np.ndarray) -> bool:
-        """Whether some edge of two faces has one ``marked`` ((F,) bool) and one not."""
-        a, b = self._pairs
-        return bool(np.any(marked[a // 3] != marked[b // 3]))
-
-    def open_faces(self) -> np.ndarray:
-        """(F,) float: 1 where a face has an edge not shared by exactly one opposite face."""
-        forward = np.bincount(self.group, self.tail < self.head, len(self.counts))
-        bad = (self.counts != 2) | (forward != 1)
-        return bad[self.group].reshape(-1, 3).any(axis=1).astype(np.float64)

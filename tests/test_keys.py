@@ -54,3 +54,20 @@ def test_has_repeated_rows():
     wide = rows * (1 << 40)  # too wide to pack: the grouping path
     assert not has_repeated_rows(wide) and has_repeated_rows(np.concatenate([wide, wide[:1]]))
     assert not has_repeated_rows(rows[:1])
+
+
+@pytest.mark.parametrize("collide", [False, True])
+def test_hashed_grouping_of_many_wide_rows_is_numpy_unique(monkeypatch, collide):
+    # Above keys._HASH_MIN_ROWS rows too wide to pack: the hash groups them, and a hash
+    # that puts every row in one group (a collision everywhere) falls back to the sorts.
+    from fixture_core import keys
+
+    if collide:
+        monkeypatch.setattr(keys, "_MULTIPLIERS", (0, 0, 0, 0))
+    rng = np.random.default_rng(11)
+    values = rng.integers(0, 2**30, (3, 300))
+    n = 2 * keys._HASH_MIN_ROWS
+    rows = np.stack([rng.choice(values[j], n) for j in range(3)], axis=1)
+    rows[::7, 0] = -rows[::7, 0]  # negative values too (columns are shifted)
+    for got, want in zip(unique_rows(rows), _numpy(rows), strict=True):
+        np.testing.assert_array_equal(got, want)

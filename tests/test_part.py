@@ -77,6 +77,10 @@ def _numpy_unique_rows(rows):
     return first, inverse.ravel(), counts
 
 
+def _numpy_unique_columns(cols):
+    return _numpy_unique_rows(np.stack(cols, axis=1))
+
+
 def _assert_same_part(a, b):
     np.testing.assert_array_equal(a.mesh.vertices, b.mesh.vertices)
     np.testing.assert_array_equal(a.mesh.faces, b.mesh.faces)
@@ -110,7 +114,7 @@ def test_packed_merge_gives_the_part_numpy_unique_gave(monkeypatch, bracket_mesh
     for tri in sources:
         new = fc.load_part(np.asarray(tri))
         with monkeypatch.context() as m:
-            m.setattr(part_module, "unique_rows", _numpy_unique_rows)
+            m.setattr(part_module, "unique_columns", _numpy_unique_columns)
             old = fc.load_part(np.asarray(tri))
         _assert_same_part(new, old)
 
@@ -142,7 +146,7 @@ def test_packed_merge_on_real_meshes(monkeypatch, path):
     data = path.read_bytes()
     new = fc.load_part(data)
     with monkeypatch.context() as m:
-        m.setattr(part_module, "unique_rows", _numpy_unique_rows)
+        m.setattr(part_module, "unique_columns", _numpy_unique_columns)
         old = fc.load_part(data)
     _assert_same_part(new, old)
 
@@ -160,3 +164,25 @@ def test_edge_groups_agree_with_trimesh(bracket_mesh):
                                faces, process=False)
         e = _Edges(np.asarray(faces, np.int64))
         assert (e.watertight, e.consistent) == (mesh.is_watertight, mesh.is_winding_consistent)
+
+
+def test_closed_surface_shortcut_gives_what_the_edge_grouping_gives(bracket_mesh):
+    # A closed surface is recognised from the sorted edge words alone; the pairs, the
+    # winding verdict and the open faces must be those of the full grouping.
+    from fixture_core.part import _Edges
+
+    box = trimesh.creation.box()
+    flipped = box.faces.copy()
+    flipped[[1, 4]] = flipped[[1, 4], ::-1]
+    for faces in (box.faces, flipped, np.asarray(bracket_mesh.faces)):
+        faces = np.asarray(faces, np.int64)
+        fast = _Edges(faces)
+        assert fast._group is None  # the shortcut was taken
+        slow = _Edges.__new__(_Edges)
+        slow.n_faces, slow._group, slow.tail, slow.head = len(faces), None, fast.tail, fast.head
+        nv = int(faces.max()) + 1
+        slow._grouped(np.minimum(fast.tail, fast.head) * nv + np.maximum(fast.tail, fast.head),
+                      nv)
+        assert (fast.watertight, fast.consistent) == (slow.watertight, slow.consistent)
+        np.testing.assert_array_equal(fast.face_pairs(), slow.face_pairs())
+        np.testing.assert_array_equal(fast.open_faces(), slow.open_faces())
