@@ -15,6 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 import trimesh
 
+from .edges import edge_adjacency, edge_pair_csr
 from .keys import dense_rank
 from .part import Part
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
@@ -155,7 +156,7 @@ def _long_edges(V: np.ndarray, F: np.ndarray, h: float) -> np.ndarray:
     # Edge by edge on (F, 3) rows instead of (F, 3, 3) gathers: each squared length is
     # the same einsum contraction of the same differences, so the same bits.
     out = np.empty(F.shape, bool)
-    corners = [V[F[:, k]] for k in range(3)]
+    corners = [np.take(V, F[:, k], axis=0) for k in range(3)]  # V[F[:, k]], faster
     for k in range(3):
         d = corners[k] - corners[(k + 1) % 3]
         np.greater(np.einsum("ij,ij->i", d, d), h * h, out=out[:, k])
@@ -195,64 +196,6 @@ def refine_around(cs: ContactSet, faces: np.ndarray, rounds: int = 1):
         marked = (marked & s.all(1))[step]
         origin = origin[step]
     return _assemble(V, F, cs.source_face[origin], cs.offerable[origin], cs.max_edge), origin
-
-
-def edge_adjacency(faces: np.ndarray) -> sp.csr_array:
-    """(N, N) boolean adjacency of faces that share an edge (manifold edges only)."""
-    n = len(faces)
-    faces = np.asarray(faces, np.int64)
-    nv = int(faces.max()) + 1 if n else 1
-    # Edge 3 f + k joins corners k and k + 1 of face f, as one key lo * nv + hi.
-    a, b = faces.ravel(), faces[:, _NEXT].ravel()
-    keys = np.minimum(a, b)
-    keys *= nv
-    keys += np.maximum(a, b)
-    del a, b
-    e, o = _sorted_with_owner(keys, nv * nv)
-    same = e[1:] == e[:-1]
-    # An edge shared by exactly two faces: a run of length 2 in the sorted list.
-    start = np.flatnonzero(same)
-    ok = np.ones(len(start), bool)
-    ok &= np.r_[True, ~same[:-1]][start]  # the run starts here
-    ok &= ~np.r_[same[1:], False][start]  # and has length 2
-    i, j = o[start[ok]], o[start[ok] + 1]
-    return _symmetric_csr(i, j, n)
-
-
-def _symmetric_csr(i: np.ndarray, j: np.ndarray, n: int) -> sp.csr_array:
-    """The (n, n) boolean matrix with ``(i, j)`` and ``(j, i)`` set, in canonical CSR form
-    (what ``csr_array((data, (rows, cols)))`` gives, built with one sort of packed
-    ``row * n + col`` keys instead of its coordinate conversion)."""
-    key = np.concatenate([i * n + j, j * n + i])
-    key.sort()
-    if len(key) > 1 and np.any(key[1:] == key[:-1]):
-        key = np.unique(key)  # two faces sharing two edges: one entry, as scipy sums them
-    indptr = np.zeros(n + 1, np.int64)
-    np.cumsum(np.bincount(key // n, minlength=n), out=indptr[1:])
-    key %= n
-    m = sp.csr_array((np.ones(len(key), bool), key, indptr), shape=(n, n))
-    m.has_sorted_indices = True
-    return m
-
-
-def _sorted_with_owner(keys: np.ndarray, span: int):
-    """``keys`` sorted stably, and the face (index // 3) each sorted key belongs to.
-
-    Key and index share one int64 when they fit, so one ``np.sort`` replaces a stable
-    ``argsort`` (several times slower); ties stay in index order either way.
-    """
-    n = len(keys)
-    b = max(int(n - 1).bit_length(), 1)
-    if int(span - 1).bit_length() + b <= 63:
-        packed = np.left_shift(keys, b)
-        packed |= np.arange(n, dtype=np.int64)
-        packed.sort()
-        owner = packed & ((1 << b) - 1)
-        owner //= 3
-        packed >>= b
-        return packed, owner
-    order = np.argsort(keys, kind="stable")
-    return keys[order], order // 3
 
 
 def _choose_h(part: Part, target: int, rng_seed: int = 0) -> float:
@@ -414,7 +357,7 @@ def build_contact_set(
         if pairs is not None:
             # The edges load_part grouped are these faces' edges: the same matrix as
             # edge_adjacency(F) (canonical CSR of the same pairs) without a second sort.
-            adjacency = _symmetric_csr(pairs[:, 0], pairs[:, 1], len(F))
+            adjacency = edge_pair_csr(pairs[:, 0], pairs[:, 1], len(F))
     # Slivers: judged on the input triangle, since refinement keeps a sliver a sliver.
     corners = getattr(part, "corners", None)
     if corners is not None and corners.n == len(mesh.faces):
@@ -443,18 +386,25 @@ def longest_edges(tri: np.ndarray) -> np.ndarray:
 
 
 def _assemble(V, F, source_face, offerable, max_edge, adjacency=None) -> ContactSet:
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    cross = _cross(b - a, c - a)
+    a, b, c = (np.take(V, F[:, k], axis=0) for k in range(3))  # V[F[:, k]], faster
+    u, v = b - a, c - a
+    cross = _cross(u, v)
+    del u, v
     norm = np.linalg.norm(cross, axis=1)
     safe = np.where(norm > 0, norm, 1.0)
     points = a + b
     points += c
     points /= 3.0  # tri.mean(1) to the bit, without the (N, 3, 3) gather
+    del a, b, c
+    # Outward winding: the inward normal is the negated cross, -cross / safe (negation is
+    # exact and division symmetric in sign, so negating the quotient in place is the same).
+    normals = np.divide(cross, safe[:, None], out=cross)
+    np.negative(normals, out=normals)
     return ContactSet(
         vertices=V,
         faces=F,
         points=points,
-        normals=-cross / safe[:, None],  # outward winding: inward normal is the negated cross
+        normals=normals,
         areas=0.5 * norm,
         source_face=source_face,
         offerable=offerable & (norm > 0),

@@ -8,15 +8,20 @@ an open or badly wound edge (the bodies' watertightness), and the two faces of e
 edges packed as ``(undirected key, direction, edge index)`` int64 words; for a closed
 surface (the usual part) the sorted words answer everything directly, and the grouping
 into ranks and counts is only done for open or non-manifold surfaces.
+
+The contact set's adjacency (faces sharing an edge) is built here too, from such pairs of
+edges: :func:`edge_adjacency` for a refined mesh, :func:`edge_pair_csr` from the pairs a
+load found.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from .keys import dense_rank
 
-__all__ = ["EdgeGroups"]
+__all__ = ["EdgeGroups", "edge_adjacency", "edge_pair_csr"]
 
 
 class EdgeGroups:
@@ -98,13 +103,14 @@ class EdgeGroups:
         self.consistent = bool(np.all(head[a] == tail[b]))
         self._pairs = (a, b)  # the two edges of each edge of two faces
 
-    def face_pairs(self) -> np.ndarray:
-        """(E, 2) int64: the faces of each edge of two faces, lower edge index first.
+    def edge_pairs(self) -> np.ndarray:
+        """(E, 2) int64: the two edges (``3 f + k``) of each edge of two faces, lower
+        edge index first, in key order.
 
-        Flips keep the undirected edges, so these hold after any winding repair.
+        Flips keep the undirected edges, so the faces (``edge // 3``) of each pair hold
+        after any winding repair (the slot ``edge % 3`` is that of the unflipped face).
         """
-        a, b = self._pairs
-        return np.stack([a // 3, b // 3], axis=1)
+        return np.stack(self._pairs, axis=1)
 
     def splits(self, marked: np.ndarray) -> bool:
         """Whether some edge of two faces has one ``marked`` ((F,) bool) and one not."""
@@ -124,3 +130,91 @@ class EdgeGroups:
         forward = np.bincount(self._group, self.tail < self.head, len(self.counts))
         bad = (self.counts != 2) | (forward != 1)
         return bad[self._group].reshape(-1, 3).any(axis=1).astype(np.float64)
+
+
+def edge_adjacency(faces: np.ndarray) -> sp.csr_array:
+    """(N, N) boolean adjacency of faces that share an edge (manifold edges only)."""
+    n = len(faces)
+    faces = np.asarray(faces, np.int64)
+    nv = int(faces.max()) + 1 if n else 1
+    # Edge 3 f + k joins corners k and k + 1 of face f, as one key lo * nv + hi.
+    a = faces.ravel()
+    b = np.empty_like(faces)
+    b[:, :2] = faces[:, 1:]  # faces[:, _NEXT] without the fancy index
+    b[:, 2] = faces[:, 0]
+    b = b.ravel()
+    keys = np.minimum(a, b)
+    keys *= nv
+    keys += np.maximum(a, b)
+    del a, b
+    e, o = _sorted_with_owner(keys, nv * nv, owner=False)
+    same = e[1:] == e[:-1]
+    # An edge shared by exactly two faces: a run of length 2 in the sorted list.
+    start = np.flatnonzero(same)
+    ok = np.ones(len(start), bool)
+    ok &= np.r_[True, ~same[:-1]][start]  # the run starts here
+    ok &= ~np.r_[same[1:], False][start]  # and has length 2
+    return edge_pair_csr(o[start[ok]], o[start[ok] + 1], n)
+
+
+def edge_pair_csr(ea: np.ndarray, eb: np.ndarray, n: int) -> sp.csr_array:
+    """The (n, n) boolean adjacency of faces joined by the edge pairs ``(ea, eb)``.
+
+    Parameters
+    ----------
+    ea, eb : (E,) int64
+        Edge indices ``3 f + k`` (corner ``k`` to ``k + 1`` of face ``f``); each edge in
+        at most one pair.
+    n : int
+        Faces.
+
+    Returns
+    -------
+    scipy.sparse.csr_array
+        Canonical form (sorted column indices, no duplicates: two faces sharing two edges
+        give one entry), what ``csr_array((data, (rows, cols)))`` of the symmetric pairs
+        gives. A face has at most three neighbours, one per edge slot, so the rows come
+        from an (n, 3) table sorted by a three-element network instead of a sort of all
+        entries.
+    """
+    nbr = np.full(3 * n, -1, np.int64)
+    nbr[ea] = eb // 3
+    nbr[eb] = ea // 3
+    nbr = nbr.reshape(n, 3)
+    lo, hi = np.minimum(nbr[:, 0], nbr[:, 1]), np.maximum(nbr[:, 0], nbr[:, 1])
+    rows = np.empty_like(nbr)
+    np.maximum(hi, nbr[:, 2], out=rows[:, 2])
+    np.minimum(hi, nbr[:, 2], out=hi)
+    np.minimum(lo, hi, out=rows[:, 0])
+    np.maximum(lo, hi, out=rows[:, 1])
+    del nbr, lo, hi
+    valid = rows >= 0  # no neighbour through that edge: -1, sorted first
+    valid[:, 1:] &= rows[:, 1:] != rows[:, :-1]
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(np.count_nonzero(valid, axis=1), out=indptr[1:])
+    indices = rows[valid]
+    m = sp.csr_array((np.ones(len(indices), bool), indices, indptr), shape=(n, n))
+    m.has_sorted_indices = True
+    return m
+
+
+def _sorted_with_owner(keys: np.ndarray, span: int, owner: bool = True):
+    """``keys`` sorted stably, and the face (index // 3) each sorted key belongs to.
+
+    Key and index share one int64 when they fit, so one ``np.sort`` replaces a stable
+    ``argsort`` (several times slower); ties stay in index order either way. With
+    ``owner=False`` the second array is the edge index itself, not its face.
+    """
+    n = len(keys)
+    b = max(int(n - 1).bit_length(), 1)
+    if int(span - 1).bit_length() + b <= 63:
+        packed = np.left_shift(keys, b)
+        packed |= np.arange(n, dtype=np.int64)
+        packed.sort()
+        index = packed & ((1 << b) - 1)
+        if owner:
+            index //= 3
+        packed >>= b
+        return packed, index
+    order = np.argsort(keys, kind="stable")
+    return keys[order], order // 3 if owner else order

@@ -24,8 +24,8 @@ import numpy as np
 
 from .tridist import point_triangle_distance
 
-__all__ = ["MOVE_ROUNDING_REL", "circumradii", "guaranteed", "max_move", "max_moves",
-           "region_area"]
+__all__ = ["MOVE_ROUNDING_REL", "MeshTriangles", "circumradii", "guaranteed", "max_move",
+           "max_moves", "region_area"]
 
 #: ``max_move`` is lowered by this times the part size: point-triangle distances in float64
 #: round at about 1e-15 of the coordinates, so 1e-12 makes the reported value a lower bound.
@@ -67,8 +67,9 @@ def max_move(triangles: np.ndarray, members: np.ndarray, seed_whole: bool, point
 
     Parameters
     ----------
-    triangles : (N, 3, 3) float64
-        The contact mesh's triangles: every triangle of the part's surface.
+    triangles : (N, 3, 3) float64 or MeshTriangles
+        The contact mesh's triangles: every triangle of the part's surface (only the rows
+        the lower bound cannot rule out are read).
     members : (k,) int64
         The region's candidates, its contact's own triangle first.
     seed_whole : bool
@@ -153,13 +154,47 @@ def _batched(triangles: np.ndarray, points: np.ndarray, rows: dict) -> dict:
     return {i: float(v) for i, v in zip(rows, least, strict=True)}
 
 
-def circumradii(triangles: np.ndarray, centroids: np.ndarray) -> np.ndarray:
-    """Distance from each centroid ((N, 3)) to the farthest corner of its triangle ((N, 3, 3)): (N,)."""
+def circumradii(triangles, centroids: np.ndarray) -> np.ndarray:
+    """Distance from each centroid ((N, 3)) to the farthest corner of its triangle: (N,).
+
+    ``triangles`` is an (N, 3, 3) array or a :class:`MeshTriangles` (whose corners are
+    gathered one column of corners at a time, without the (N, 3, 3) array).
+    """
     # Corner by corner, without an (N, 3, 3) temporary: the same contraction per corner
     # (the same bits as one einsum over the (N, 3, 3) differences), and max is exact.
     far = None
     for k in range(3):
-        d = triangles[:, k] - centroids
+        corner = (triangles.corner(k) if isinstance(triangles, MeshTriangles)
+                  else triangles[:, k])
+        d = corner - centroids
         sq = np.einsum("ij,ij->i", d, d)
         far = sq if far is None else np.maximum(far, sq, out=far)
     return np.sqrt(far, out=far)
+
+
+class MeshTriangles:
+    """The (N, 3, 3) triangles ``vertices[faces]`` of a mesh, gathered only where asked.
+
+    The region extents need every triangle's circumradius (one corner column at a time)
+    but exact distances to only a few triangles: indexing gives ``vertices[faces[idx]]``,
+    the same values as ``vertices[faces][idx]``, without the whole (N, 3, 3) array
+    (72 MB at a million candidates).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (N, 3) int64
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        self.vertices, self.faces = vertices, faces
+
+    def __len__(self) -> int:
+        return len(self.faces)
+
+    def __getitem__(self, idx) -> np.ndarray:
+        return self.vertices[self.faces[idx]]
+
+    def corner(self, k: int) -> np.ndarray:
+        """(N, 3) float64: corner ``k`` of every triangle."""
+        return np.take(self.vertices, self.faces[:, k], axis=0)

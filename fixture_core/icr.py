@@ -27,7 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import InvalidParameterError
-from .extent import circumradii, max_moves, region_area
+from .extent import MeshTriangles, circumradii, max_moves, region_area
 from .regions import Regions, contact_regions
 from .result import ICR, Region
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
@@ -170,7 +170,7 @@ class RegionBasis:
     @cached_property
     def radii(self) -> np.ndarray:
         """(N,) float64: each centroid's distance to its triangle's farthest corner."""
-        return circumradii(self.triangles, self.points)
+        return circumradii(MeshTriangles(self.vertices, self.faces), self.points)
 
     @cached_property
     def wrenches(self) -> np.ndarray:
@@ -203,7 +203,7 @@ def icr_from(found: Regions, basis: RegionBasis) -> ICR:
     total_per_face = np.bincount(source_face, minlength=basis.file_triangles)
     regions = [(j, np.asarray(m), bool(found.seed_whole[j]))
                for j, m in enumerate(found.members) if m is not None]
-    moves = max_moves(basis.triangles, [m for _, m, _ in regions], [w for _, _, w in regions],
+    moves = max_moves(MeshTriangles(basis.vertices, basis.faces), [m for _, m, _ in regions], [w for _, _, w in regions],
                       basis.contact_points[[j for j, _, _ in regions]], basis.size,
                       basis.points, basis.radii)
     items = []

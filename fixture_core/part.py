@@ -75,8 +75,10 @@ class Part:
     source_info : dict
         What the reader reports beyond that (the STEP tessellation's tolerances).
     edge_pairs : (E, 2) int64 or None
-        The two mesh faces of each edge shared by exactly two faces, found while loading;
-        the contact set's adjacency when the mesh is taken unrefined.
+        The two edges (``3 f + k``: corner ``k`` to ``k + 1`` of mesh face ``f``) of each
+        edge shared by exactly two faces, found while loading (slots of the faces before
+        any winding repair; the faces are those of the mesh); the contact set's adjacency
+        when the mesh is taken unrefined.
     corners : Corners or None
         The mesh faces' corner columns, gathered while loading (None when the winding was
         repaired after they were taken); the contact set's longest edges and face areas.
@@ -398,7 +400,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         warnings=tuple(warnings),
         body_of=body_of,
         body_table=tuple(body_table),
-        edge_pairs=edges.face_pairs(),
+        edge_pairs=edges.edge_pairs(),
         corners=corners,
     )
 

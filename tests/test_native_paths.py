@@ -29,12 +29,12 @@ def _meshes(bracket_mesh):
 
 
 def test_mass_is_trimesh_mass_properties_to_the_bit(bracket_mesh):
-    from fixture_core.part import _mass
+    from fixture_core.corners import Corners
 
     for mesh in _meshes(bracket_mesh):
         mesh = trimesh.Trimesh(np.array(mesh.vertices), np.array(mesh.faces), process=False)
         ref = trimesh.triangles.mass_properties(mesh.triangles, crosses=mesh.triangles_cross)
-        volume, com = _mass(mesh)
+        volume, com = Corners(mesh.vertices, mesh.faces).mass()
         assert volume == ref.volume
         np.testing.assert_array_equal(com, ref.center_mass)
 

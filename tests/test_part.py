@@ -184,5 +184,5 @@ def test_closed_surface_shortcut_gives_what_the_edge_grouping_gives(bracket_mesh
         slow._grouped(np.minimum(fast.tail, fast.head) * nv + np.maximum(fast.tail, fast.head),
                       nv)
         assert (fast.watertight, fast.consistent) == (slow.watertight, slow.consistent)
-        np.testing.assert_array_equal(fast.face_pairs(), slow.face_pairs())
+        np.testing.assert_array_equal(fast.edge_pairs(), slow.edge_pairs())
         np.testing.assert_array_equal(fast.open_faces(), slow.open_faces())
