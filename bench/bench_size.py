@@ -7,9 +7,11 @@ cases first solve a 12-triangle box outside the clock, so that the swap kernel i
 (numba caches it beside the source: a fresh checkout, such as the --compare worktree,
 would otherwise pay its compilation inside the clock):
 
-  refined   ``trimesh.creation.box()`` (12 triangles) refined to ``target_candidates =
-            1_048_576``; load_part + solve(restarts=1, kicks=0, upper_bound=False).
-            Target: <= 2.5 s, <= 1 GiB.
+  refined   ``trimesh.creation.box((3, 2, 1))`` (12 triangles, the paper's 3 x 2 x 1
+            parallelepiped) refined to ``target_candidates = 1_048_576``; load_part +
+            solve(restarts=1, kicks=0, upper_bound=False). Target: <= 2.5 s, <= 1 GiB.
+            (A cube's 12 equal triangles refine to 12 x 4^k only, 786,432 at this
+            target; the 3 x 2 x 1 box reaches exactly 1,048,576.)
   native    a box meshed with 1,000,000 triangles (``fixture_core.shapes.paper_box``),
             taken as it is: the default ``target_candidates`` (20,000) is below the input's
             count, so ``max_edge`` is inf and the candidates are the input triangles.
@@ -45,6 +47,8 @@ ROOT = Path(__file__).resolve().parents[1]
 NIST = ROOT.parent / "shared" / "meshes" / "nist_ctc05.stl"
 CASES = ("refined", "native", "load", "inspect")
 SOLVE = dict(restarts=1, kicks=0, upper_bound=False)
+#: The refined case's box: 1,048,576 candidates at the 1,048,576 target (a cube gives 786,432).
+REFINED_EXTENTS = (3.0, 2.0, 1.0)
 TARGETS = {"refined": (2.5, 1024), "native": (2.0, None), "load": (0.1, None),
            "inspect": (None, None)}
 
@@ -61,7 +65,7 @@ def _child(case: str, repeat: int) -> dict:
         # source, so a fresh checkout would otherwise pay the compilation inside the clock).
         fc.solve(fc.load_part(trimesh.creation.box()), target_candidates=200, **SOLVE)
     if case == "refined":
-        mesh = trimesh.creation.box()
+        mesh = trimesh.creation.box(REFINED_EXTENTS)
         t, cpu = time.perf_counter(), time.process_time()
         part = fc.load_part(mesh)
         r = fc.solve(part, target_candidates=1_048_576, **SOLVE)

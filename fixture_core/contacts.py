@@ -136,31 +136,59 @@ def refine(vertices: np.ndarray, faces: np.ndarray, h: float):
     V = np.asarray(vertices, np.float64)
     F = np.asarray(faces, np.int64)
     parent = np.arange(len(F), dtype=np.int64)
+    # A face split on all three edges has children whose edges are halves of its edges or
+    # midlines (half of its third edge): none longer than half its longest edge, up to the
+    # rounding of midpoints and differences (a few ulps of the largest coordinate). The
+    # children of a face whose longest edge is below 2 h by far more than that are short
+    # without being measured (the last round of a uniform refinement: all of it).
+    scale = float(np.abs(V).max()) if len(V) else 0.0
+    bound = 2.0 * (h * (1.0 - 1e-9) - 1e-13 * scale)
+    bound_sq = bound * bound if bound > 0 else -1.0
+    known = None  # (F,) bool: faces known to have no long edge, or None (measure all)
     done = 0  # faces [0, done) had no long edge last round; _split keeps them first, as is
     for _ in range(_MAX_ROUNDS):
         s = np.zeros(F.shape, bool)
-        s[done:] = _long_edges(V, F[done:], h)
+        longest = np.full(len(F), np.inf)
+        rows = slice(done, None) if known is None else np.flatnonzero(~known)
+        s[rows], longest[rows] = _long_edges(V, F[rows], h)
         if not s.any():
             break
         done = int(np.count_nonzero(~s.any(1)))
+        split_all = s.all(1)
+        short_children = (longest < bound_sq)[split_all]
         V, F, origin = _split(V, F, s)
         parent = parent[origin]
+        # _split lists the unsplit faces first and the four children of the faces split on
+        # all three edges last, in four blocks.
+        known = np.zeros(len(F), bool)
+        known[:done] = True
+        if len(short_children):
+            known[len(F) - 4 * len(short_children):] = np.tile(short_children, 4)
     return V, F, parent
 
 
-def _long_edges(V: np.ndarray, F: np.ndarray, h: float) -> np.ndarray:
-    """(F, 3) bool: edge ``k`` (corner ``k`` to ``k + 1``) longer than ``h``.
+def _long_edges(V: np.ndarray, F: np.ndarray, h: float):
+    """Which edges of each face are longer than ``h``, and its longest squared edge.
 
-    The same for both faces of an edge: same endpoints, same length, to the bit.
+    Returns
+    -------
+    long : (F, 3) bool
+        Edge ``k`` (corner ``k`` to ``k + 1``) longer than ``h``; the same for both faces
+        of an edge: same endpoints, same length, to the bit.
+    longest : (F,) float64
+        The largest squared edge length of each face.
     """
     # Edge by edge on (F, 3) rows instead of (F, 3, 3) gathers: each squared length is
     # the same einsum contraction of the same differences, so the same bits.
     out = np.empty(F.shape, bool)
     corners = [np.take(V, F[:, k], axis=0) for k in range(3)]  # V[F[:, k]], faster
+    longest = None
     for k in range(3):
         d = corners[k] - corners[(k + 1) % 3]
-        np.greater(np.einsum("ij,ij->i", d, d), h * h, out=out[:, k])
-    return out
+        sq = np.einsum("ij,ij->i", d, d)
+        np.greater(sq, h * h, out=out[:, k])
+        longest = sq if longest is None else np.maximum(longest, sq, out=longest)
+    return out, longest
 
 
 def refine_around(cs: ContactSet, faces: np.ndarray, rounds: int = 1):

@@ -203,3 +203,38 @@ def test_split_numbers_new_vertices_as_numpy_unique_did(monkeypatch, bracket_mes
             old = refine(V0, F0, h)
         for got, want in zip(new, old, strict=True):
             np.testing.assert_array_equal(got, want)
+
+
+def _refine_measuring_every_face(V, F, h):
+    """refine as it was: every face not unsplit last round measured again each round."""
+    parent = np.arange(len(F), dtype=np.int64)
+    done = 0
+    for _ in range(64):
+        s = np.zeros(F.shape, bool)
+        tri = V[F[done:]]
+        d = tri - tri[:, [1, 2, 0]]
+        s[done:] = np.einsum("ijk,ijk->ij", d, d) > h * h
+        if not s.any():
+            break
+        done = int(np.count_nonzero(~s.any(1)))
+        V, F, origin = C._split(V, F, s)
+        parent = parent[origin]
+    return V, F, parent
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e4])
+def test_refine_skips_only_faces_that_cannot_be_long(bracket_mesh, offset):
+    # Children of a face split on all three edges are taken as short without measuring
+    # them when its longest edge is well below 2 h: the mesh must be the measured one.
+    rng = np.random.default_rng(2)
+    meshes = [trimesh.creation.box((3.0, 2.0, 1.0)), trimesh.creation.icosphere(2),
+              bracket_mesh]
+    for mesh in meshes:
+        V = np.asarray(mesh.vertices, np.float64) + offset
+        F = np.asarray(mesh.faces, np.int64)
+        edges = np.linalg.norm(V[F] - V[F][:, [1, 2, 0]], axis=2)
+        for h in list(np.quantile(edges, [0.05, 0.3, 0.8])) + [float(edges.max()) / 3.7]:
+            h *= rng.uniform(0.9, 1.1)
+            got, want = C.refine(V, F, h), _refine_measuring_every_face(V, F, h)
+            for g, w in zip(got, want, strict=True):
+                np.testing.assert_array_equal(g, w)

@@ -97,11 +97,11 @@ def test_edge_and_corner_lengths_are_the_old_ones_to_the_bit():
         tri = V[F]
         lengths = np.linalg.norm(tri - tri[:, [1, 2, 0]], axis=2)
         for h in np.quantile(lengths, [0.1, 0.5, 0.9]):
-            np.testing.assert_array_equal(_long_edges(V, F, h), _einsum_long_edges(V, F, h))
+            np.testing.assert_array_equal(_long_edges(V, F, h)[0], _einsum_long_edges(V, F, h))
         # Exactly at an edge's length, where one rounding would tell.
         d = tri[:, 0] - tri[:, 1]
         h = float(np.sqrt(np.einsum("ij,ij->i", d, d)[7]))
-        np.testing.assert_array_equal(_long_edges(V, F, h), _einsum_long_edges(V, F, h))
+        np.testing.assert_array_equal(_long_edges(V, F, h)[0], _einsum_long_edges(V, F, h))
         centroids = tri.mean(1)
         dd = tri - centroids[:, None]
         np.testing.assert_array_equal(circumradii(tri, centroids),
