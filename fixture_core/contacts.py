@@ -136,59 +136,95 @@ def refine(vertices: np.ndarray, faces: np.ndarray, h: float):
     V = np.asarray(vertices, np.float64)
     F = np.asarray(faces, np.int64)
     parent = np.arange(len(F), dtype=np.int64)
-    # A face split on all three edges has children whose edges are halves of its edges or
-    # midlines (half of its third edge): none longer than half its longest edge, up to the
-    # rounding of midpoints and differences (a few ulps of the largest coordinate). The
-    # children of a face whose longest edge is below 2 h by far more than that are short
-    # without being measured (the last round of a uniform refinement: all of it).
-    scale = float(np.abs(V).max()) if len(V) else 0.0
-    bound = 2.0 * (h * (1.0 - 1e-9) - 1e-13 * scale)
-    bound_sq = bound * bound if bound > 0 else -1.0
+    scale = float(np.abs(V).max()) if len(V) else 0.0  # midpoints stay inside the hull
     known = None  # (F,) bool: faces known to have no long edge, or None (measure all)
     done = 0  # faces [0, done) had no long edge last round; _split keeps them first, as is
     for _ in range(_MAX_ROUNDS):
         s = np.zeros(F.shape, bool)
-        longest = np.full(len(F), np.inf)
+        L = np.zeros(F.shape)
         rows = slice(done, None) if known is None else np.flatnonzero(~known)
-        s[rows], longest[rows] = _long_edges(V, F[rows], h)
+        s[rows], L[rows] = _long_edges(V, F[rows], h)
         if not s.any():
             break
         done = int(np.count_nonzero(~s.any(1)))
-        split_all = s.all(1)
-        short_children = (longest < bound_sq)[split_all]
+        known = _short_children(L, s, h, scale)
         V, F, origin = _split(V, F, s)
         parent = parent[origin]
-        # _split lists the unsplit faces first and the four children of the faces split on
-        # all three edges last, in four blocks.
-        known = np.zeros(len(F), bool)
-        known[:done] = True
-        if len(short_children):
-            known[len(F) - 4 * len(short_children):] = np.tile(short_children, 4)
     return V, F, parent
 
 
+def _short_children(L: np.ndarray, s: np.ndarray, h: float, scale: float) -> np.ndarray:
+    """Which faces :func:`_split` makes of ``s`` ((F, 3) bool) cannot have a long edge.
+
+    A child's edges are an unsplit edge of its parent (the same two vertices, so the same
+    computed length: not long), half of a split edge, a midline (half of the parent's
+    third edge) or a median (Apollonius: ``m_c^2 = (a^2 + b^2) / 2 - c^2 / 4``), so its
+    squared lengths are bounded by the parent's ``L`` ((F, 3) squared edge lengths, as
+    :func:`_long_edges` measured them). A child is taken as short when that bound stays
+    below ``h^2`` by far more than the rounding of midpoints and differences (relative
+    1e-9 of the lengths, and 1e-13 of the largest coordinate ``scale`` in each length,
+    against about 1e-16); the others are measured. In a uniform refinement's last round
+    this is every face.
+
+    Returns
+    -------
+    (F',) bool
+        In :func:`_split`'s output order: unsplit faces first, then the children of faces
+        split on one, two and three edges, each group in blocks of one child per face.
+    """
+    count = s.sum(1)
+    e = 1e-13 * scale
+    limit = h * h * (1.0 - 1e-9) - 2.0 * h * e - e * e
+
+    def fits(bound, lmax):
+        return bound + 1e-9 * lmax < limit
+
+    parts = [np.ones(int(np.count_nonzero(count == 0)), bool)]
+    for n_split in (1, 2):
+        r = np.flatnonzero(count == n_split)
+        if not len(r):
+            continue
+        odd = np.argmax(s[r] if n_split == 1 else ~s[r], axis=1)  # as _split rotates
+        l0, l1, l2 = np.take_along_axis(L[r], _ROT[odd], 1).T
+        lmax = np.maximum(np.maximum(l0, l1), l2)
+        if n_split == 1:
+            # Split edge ab: children [a, mab, c], [mab, b, c]; new edges ab / 2 and the
+            # median from c.
+            bound = np.maximum(0.25 * l0, 0.5 * (l1 + l2) - 0.25 * l0)
+        else:
+            # Unsplit edge ab: children [a, b, mbc], [a, mbc, mca], [mbc, c, mca]; new
+            # edges bc / 2, ca / 2, the midline ab / 2 and the median from a.
+            bound = np.maximum(np.maximum(0.25 * l1, 0.25 * l2),
+                               np.maximum(0.25 * l0, 0.5 * (l0 + l2) - 0.25 * l1))
+        parts.append(np.tile(fits(bound, lmax), n_split + 1))
+    r = count == 3
+    if r.any():
+        lmax = L[r].max(1)
+        parts.append(np.tile(fits(0.25 * lmax, lmax), 4))  # halves and midlines
+    return np.concatenate(parts)
+
+
 def _long_edges(V: np.ndarray, F: np.ndarray, h: float):
-    """Which edges of each face are longer than ``h``, and its longest squared edge.
+    """Which edges of each face are longer than ``h``, and their squared lengths.
 
     Returns
     -------
     long : (F, 3) bool
         Edge ``k`` (corner ``k`` to ``k + 1``) longer than ``h``; the same for both faces
         of an edge: same endpoints, same length, to the bit.
-    longest : (F,) float64
-        The largest squared edge length of each face.
+    squared : (F, 3) float64
+        The squared edge lengths.
     """
     # Edge by edge on (F, 3) rows instead of (F, 3, 3) gathers: each squared length is
     # the same einsum contraction of the same differences, so the same bits.
     out = np.empty(F.shape, bool)
+    sq = np.empty(F.shape)
     corners = [np.take(V, F[:, k], axis=0) for k in range(3)]  # V[F[:, k]], faster
-    longest = None
     for k in range(3):
         d = corners[k] - corners[(k + 1) % 3]
-        sq = np.einsum("ij,ij->i", d, d)
-        np.greater(sq, h * h, out=out[:, k])
-        longest = sq if longest is None else np.maximum(longest, sq, out=longest)
-    return out, longest
+        sq[:, k] = np.einsum("ij,ij->i", d, d)
+        np.greater(sq[:, k], h * h, out=out[:, k])
+    return out, sq
 
 
 def refine_around(cs: ContactSet, faces: np.ndarray, rounds: int = 1):
