@@ -133,7 +133,10 @@ def feasibility(problem: Problem) -> dict:
             f"no form-closure fixture exists: only {len(pool)} candidates are allowed for "
             f"{n - k} free contacts", kind="too_few_candidates", allowed=int(len(pool)),
         )
-    Wu = problem.W[problem.usable]
+    usable = problem.usable
+    # Every row, in order (no forbidden zone, no fixed contact): W itself, not a copy.
+    every = len(usable) == len(problem.W) and bool(np.all(usable == np.arange(len(usable))))
+    Wu = problem.W if every else problem.W[usable]
     t_vec, strength, relative = weakest_twist(Wu)
     cert = infeasibility_certificate(Wu, problem.settings.tolerances,
                                      twist=(t_vec, strength, relative))
