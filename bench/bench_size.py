@@ -28,6 +28,8 @@ Usage:
   .venv/bin/python bench/bench_size.py                 current figures
   .venv/bin/python bench/bench_size.py --compare main  before (REV, checked out in a
                                                        temporary worktree) and after
+  .venv/bin/python bench/bench_size.py --no-thp        the same without numpy's huge-page
+                                                       advice (NUMPY_MADVISE_HUGEPAGE=0)
 The machine is shared: the load average is printed before and after.
 """
 
@@ -119,8 +121,13 @@ def _vm_peak() -> int:
     return 0
 
 
-def _run(case: str, tree: Path, repeat: int) -> dict:
+def _run(case: str, tree: Path, repeat: int, no_thp: bool = False) -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(tree))
+    if no_thp:
+        # numpy asks the kernel for transparent huge pages on every array of 4 MiB or more
+        # (madvise); where THP defrag is "madvise", each such fault may compact memory
+        # synchronously, which on this VM costs about 1 s of system time per 1M case.
+        env["NUMPY_MADVISE_HUGEPAGE"] = "0"
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", case, "--repeat", str(repeat)]
     done = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
     if done.returncode:
@@ -158,6 +165,8 @@ def main() -> None:
     ap.add_argument("--compare", metavar="REV", help="also measure this revision (before)")
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--repeat", type=int, default=5, help="load_part calls in the load case")
+    ap.add_argument("--no-thp", action="store_true",
+                    help="run the cases with NUMPY_MADVISE_HUGEPAGE=0 (no huge-page advice)")
     ap.add_argument("--child", choices=CASES, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -165,14 +174,15 @@ def main() -> None:
         return
     cases = [c for c in args.cases.split(",") if c]
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} "
-          f"({os.cpu_count()} CPUs)")
+          f"({os.cpu_count()} CPUs){'; NUMPY_MADVISE_HUGEPAGE=0' if args.no_thp else ''}")
     trees = [("current", ROOT)]
     old = None
     if args.compare:
         old = _worktree(args.compare)
         trees.insert(0, (f"before ({args.compare})", old))
     try:
-        results = {name: {c: _run(c, tree, args.repeat) for c in cases} for name, tree in trees}
+        results = {name: {c: _run(c, tree, args.repeat, args.no_thp) for c in cases}
+                   for name, tree in trees}
     finally:
         if old is not None:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(old)],
