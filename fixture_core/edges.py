@@ -59,10 +59,10 @@ class EdgeGroups:
         head = head.ravel()
         self.tail, self.head = tail, head
         nv = int(faces.max()) + 1
-        forward = tail < head
-        key = np.where(forward, tail, head)
+        key = np.minimum(tail, head)
+        spare = np.maximum(tail, head)
         key *= nv
-        key += np.where(forward, head, tail)
+        key += spare
         n = len(key)
         b = max(int(n - 1).bit_length(), 1)
         if int(nv * nv - 1).bit_length() + b + 1 <= 63 and n % 2 == 0:
@@ -70,23 +70,24 @@ class EdgeGroups:
             # closed surface shows in the sorted words without grouping them: every key
             # appears exactly twice, i.e. words 2i and 2i + 1 share a key and words 2i + 1
             # and 2i + 2 do not; and it is consistently wound when the two copies of each
-            # edge run opposite ways (their direction bits differ).
-            packed = np.left_shift(key, b + 1)
-            packed |= np.left_shift(forward.view(np.uint8).astype(np.int64), b)
+            # edge run opposite ways (their direction bits differ). In place where it can
+            # be: every fresh array of 3F words costs page faults.
+            packed = np.left_shift(key, b + 1, out=spare)
+            np.bitwise_or(packed, 1 << b, out=packed, where=tail < head)
             packed |= np.arange(n, dtype=np.int64)
             packed.sort()
-            hi = packed >> (b + 1)
-            if (np.array_equal(hi[0::2], hi[1::2])
-                    and not np.any(hi[1:-1:2] == hi[2::2])):
-                del hi
-                ends = packed[0::2], packed[1::2]
+            above = np.int64(1 << (b + 1))  # words at or above differ in their keys
+            pair = np.bitwise_xor(packed[0::2], packed[1::2])
+            if (not np.any(pair >= above)
+                    and bool(np.all(np.bitwise_xor(packed[1:-1:2], packed[2::2]) >= above))):
                 self.watertight = True
-                self.consistent = bool(np.all((ends[0] ^ ends[1]) & (1 << b)))
+                self.consistent = bool(np.all(pair & (1 << b)))
+                del pair
                 # The two edges of each pair, lower index first (as the grouping gives them).
-                a, c = (e & ((1 << b) - 1) for e in ends)
+                a, c = (e & ((1 << b) - 1) for e in (packed[0::2], packed[1::2]))
                 self._pairs = (np.minimum(a, c), np.maximum(a, c))
                 return
-            del packed, hi
+            del packed, pair
         self._grouped(key, nv)
 
     def _grouped(self, key: np.ndarray, nv: int):
