@@ -46,7 +46,7 @@ MAX_LISTED_BODIES = 100
 
 def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
                  open_faces: np.ndarray | None = None, corners: Corners | None = None,
-                 area: np.ndarray | None = None):
+                 area: np.ndarray | None = None, all_used: bool = False):
     """Connected components of a mesh, numbered largest first.
 
     Parameters
@@ -64,6 +64,9 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
         them already.
     area : (F,) float64, optional
         ``0.5 |(b - a) x (c - a)|`` of each face, if the caller has it already.
+    all_used : bool
+        Every vertex is a corner of some face (a loaded part's mesh), so one body's box
+        is that of the vertices.
 
     Returns
     -------
@@ -114,9 +117,12 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
         else:
             # The corners of every face are the vertices they use (minima and maxima are
             # exact, so the box is the same without the 3F-row strided scans).
-            used = np.zeros(V, bool)
-            used[faces.ravel()] = True
-            pts = vertices if used.all() else vertices[used]
+            if all_used:
+                pts = vertices
+            else:
+                used = np.zeros(V, bool)
+                used[faces.ravel()] = True
+                pts = vertices if used.all() else vertices[used]
         if watertight[r] and body_vol[r] != 0:
             # Centroid of the signed tetrahedra (origin, face): the solid's centre of mass.
             if n == 1:

@@ -348,7 +348,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         corners = Corners(mesh.vertices, mesh.faces)
     body_of, body_table = label_bodies(mesh.faces, mesh.vertices, face_map_of(keep),
                                        open_faces=open_faces, corners=corners if same else None,
-                                       area=area[keep] if same else None)
+                                       area=area[keep] if same else None, all_used=True)
     inward = np.zeros(len(mesh.faces), bool)
     for b in body_table if len(body_table) > 1 else ():
         # (One body: the whole-mesh sign above already made it point outward.)
