@@ -76,18 +76,27 @@ def _split(V: np.ndarray, F: np.ndarray, s: np.ndarray):
     of the face it lies in. A face with all three edges split becomes four, the last of them
     the medial triangle, whose centroid is the old face's.
     """
-    a_, b_ = F, F[:, _NEXT]
-    lo, hi = np.minimum(a_[s], b_[s]), np.maximum(a_[s], b_[s])
+    a_, b_ = F[s], F[:, _NEXT][s]
+    lo, hi = np.minimum(a_, b_), np.maximum(a_, b_)
+    del a_, b_
     key = lo * np.int64(len(V)) + hi
     inv, first, _ = dense_rank(key, len(V) * len(V))  # np.unique's inverse, by one sort
     uniq = key[first]
     ulo, uhi = uniq // len(V), uniq % len(V)
     m = np.full(F.shape, -1, np.int64)
     m[s] = len(V) + inv
-    V = np.vstack([V, 0.5 * (V[ulo] + V[uhi])])
+    # np.vstack([V, 0.5 * (V[ulo] + V[uhi])]) written into one array.
+    new_V = np.empty((len(V) + len(uniq), 3))
+    new_V[:len(V)] = V
+    mid = new_V[len(V):]
+    np.add(np.take(V, ulo, axis=0), np.take(V, uhi, axis=0), out=mid)
+    mid *= 0.5
     count = s.sum(1)
-    origin = np.arange(len(F), dtype=np.int64)
-    new_faces, new_origin = [F[count == 0]], [origin[count == 0]]
+    # Blocks of new faces (three columns each) and the faces they come from, in order;
+    # written into one (F', 3) array rather than stacked.
+    blocks = []
+    rows = np.flatnonzero(count == 0)
+    blocks.append(((F[rows, 0], F[rows, 1], F[rows, 2]), rows))
     roll = np.arange(3)
     for n_split in (1, 2):
         rows = np.flatnonzero(count == n_split)
@@ -101,20 +110,26 @@ def _split(V: np.ndarray, F: np.ndarray, s: np.ndarray):
         a, b, c = f.T
         if n_split == 1:
             mab = mm[:, 0]
-            new_faces += [np.c_[a, mab, c], np.c_[mab, b, c]]
-            new_origin += [rows] * 2
+            blocks += [((a, mab, c), rows), ((mab, b, c), rows)]
         else:
             mbc, mca = mm[:, 1], mm[:, 2]
-            new_faces += [np.c_[a, b, mbc], np.c_[a, mbc, mca], np.c_[mbc, c, mca]]
-            new_origin += [rows] * 3
+            blocks += [((a, b, mbc), rows), ((a, mbc, mca), rows), ((mbc, c, mca), rows)]
     rows = np.flatnonzero(count == 3)
     if len(rows):
-        a, b, c = F[rows].T
-        mab, mbc, mca = m[rows].T
-        new_faces += [np.c_[a, mab, mca], np.c_[mab, b, mbc], np.c_[mca, mbc, c],
-                      np.c_[mab, mbc, mca]]
-        new_origin += [rows] * 4
-    return V, np.vstack(new_faces), np.concatenate(new_origin)
+        a, b, c = (F[rows, k] for k in range(3))
+        mab, mbc, mca = (m[rows, k] for k in range(3))
+        blocks += [((a, mab, mca), rows), ((mab, b, mbc), rows), ((mca, mbc, c), rows),
+                   ((mab, mbc, mca), rows)]
+    total = sum(len(r) for _, r in blocks)
+    new_F = np.empty((total, 3), np.int64)
+    origin = np.empty(total, np.int64)
+    at = 0
+    for cols, r in blocks:
+        for k in range(3):
+            new_F[at:at + len(r), k] = cols[k]
+        origin[at:at + len(r)] = r
+        at += len(r)
+    return new_V, new_F, origin
 
 
 def refine(vertices: np.ndarray, faces: np.ndarray, h: float):
