@@ -149,6 +149,10 @@ def edge_adjacency(faces: np.ndarray) -> sp.csr_array:
     keys += np.maximum(a, b)
     del a, b
     e, o = _sorted_with_owner(keys, nv * nv, owner=False)
+    if (len(e) % 2 == 0 and np.array_equal(e[0::2], e[1::2])
+            and not np.any(e[1:-1:2] == e[2::2])):
+        # A closed surface: every edge twice, the pairs are the sorted neighbours.
+        return edge_pair_csr(o[0::2], o[1::2], n)
     same = e[1:] == e[:-1]
     # An edge shared by exactly two faces: a run of length 2 in the sorted list.
     start = np.flatnonzero(same)
@@ -189,6 +193,13 @@ def edge_pair_csr(ea: np.ndarray, eb: np.ndarray, n: int) -> sp.csr_array:
     np.minimum(lo, hi, out=rows[:, 0])
     np.maximum(lo, hi, out=rows[:, 1])
     del nbr, lo, hi
+    if (np.all(rows[:, 0] >= 0) and not np.any(rows[:, 1] == rows[:, 0])
+            and not np.any(rows[:, 2] == rows[:, 1])):
+        # Three distinct neighbours each (a closed surface): the table is the CSR.
+        indices, indptr = rows.reshape(-1), np.arange(0, 3 * n + 1, 3, dtype=np.int64)
+        m = sp.csr_array((np.ones(len(indices), bool), indices, indptr), shape=(n, n))
+        m.has_sorted_indices = True
+        return m
     valid = rows >= 0  # no neighbour through that edge: -1, sorted first
     valid[:, 1:] &= rows[:, 1:] != rows[:, :-1]
     indptr = np.zeros(n + 1, np.int64)
