@@ -46,7 +46,7 @@ MAX_LISTED_BODIES = 100
 
 def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
                  open_faces: np.ndarray | None = None, corners: Corners | None = None,
-                 area: np.ndarray | None = None, all_used: bool = False):
+                 area: np.ndarray | None = None, all_used: bool = False, graph=None):
     """Connected components of a mesh, numbered largest first.
 
     Parameters
@@ -67,6 +67,9 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
     all_used : bool
         Every vertex is a corner of some face (a loaded part's mesh), so one body's box
         is that of the vertices.
+    graph : scipy.sparse.csr_array, (V, V), optional
+        A graph on the vertices with the same connected components as the faces' edges
+        (:meth:`fixture_core.edges.EdgeGroups.vertex_graph`), if the caller has one.
 
     Returns
     -------
@@ -80,7 +83,7 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
     """
     V = len(vertices)
     faces = np.asarray(faces)
-    raw = _components(faces, V)
+    raw = _components(faces, V, graph)
     n = int(raw.max()) + 1
 
     if corners is None:
@@ -149,7 +152,7 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
     return labels.astype(np.int64), table
 
 
-def _components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+def _components(faces: np.ndarray, n_vertices: int, graph=None) -> np.ndarray:
     """(F,) int64: each face's connected component (0 .. components - 1).
 
     Faces sharing a vertex are connected, so the components are those of the vertex graph
@@ -160,9 +163,10 @@ def _components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     F = len(faces)
     if F == 0:
         return np.zeros(0, np.int64)
-    tail = np.concatenate([faces[:, 0], faces[:, 1]])
-    head = np.concatenate([faces[:, 1], faces[:, 2]])
-    graph = coo_matrix((np.ones(2 * F, np.int8), (tail, head)), shape=(n_vertices,) * 2)
+    if graph is None:
+        tail = np.concatenate([faces[:, 0], faces[:, 1]])
+        head = np.concatenate([faces[:, 1], faces[:, 2]])
+        graph = coo_matrix((np.ones(2 * F, np.int8), (tail, head)), shape=(n_vertices,) * 2)
     count, comp = connected_components(graph, directed=True, connection="weak")
     if count == 1:
         return np.zeros(F, np.int64)

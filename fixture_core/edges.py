@@ -86,9 +86,26 @@ class EdgeGroups:
                 # The two edges of each pair, lower index first (as the grouping gives them).
                 a, c = (e & ((1 << b) - 1) for e in (packed[0::2], packed[1::2]))
                 self._pairs = (np.minimum(a, c), np.maximum(a, c))
+                self._keys = packed[0::2] >> (b + 1)  # each edge's key, increasing
+                self._nv = nv
                 return
             del packed, pair
         self._grouped(key, nv)
+
+    def vertex_graph(self):
+        """The vertex graph of a closed surface as a CSR matrix, or None when not closed.
+
+        Row ``u`` lists the vertices ``v > u`` that share an edge with ``u``, in order:
+        the sorted edge keys ``u * nv + v`` are already that matrix's entries. Its weak
+        components are the bodies' (faces sharing a vertex).
+        """
+        keys = getattr(self, "_keys", None)
+        if keys is None:
+            return None
+        nv = self._nv
+        indptr = np.zeros(nv + 1, np.int64)
+        np.cumsum(np.bincount(keys // nv, minlength=nv), out=indptr[1:])
+        return sp.csr_array((np.ones(len(keys), np.int8), keys % nv, indptr), shape=(nv, nv))
 
     def _grouped(self, key: np.ndarray, nv: int):
         tail, head = self.tail, self.head

@@ -346,9 +346,12 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     same = before is None or np.array_equal(before, mesh.faces)
     if corners is None and same:
         corners = Corners(mesh.vertices, mesh.faces)
+    # The edges' vertex numbers are the mesh's when no face was dropped.
+    graph = edges.vertex_graph() if all_kept else None
     body_of, body_table = label_bodies(mesh.faces, mesh.vertices, face_map_of(keep),
                                        open_faces=open_faces, corners=corners if same else None,
-                                       area=area[keep] if same else None, all_used=True)
+                                       area=area[keep] if same else None, all_used=True,
+                                       graph=graph)
     inward = np.zeros(len(mesh.faces), bool)
     for b in body_table if len(body_table) > 1 else ():
         # (One body: the whole-mesh sign above already made it point outward.)

@@ -186,3 +186,26 @@ def test_closed_surface_shortcut_gives_what_the_edge_grouping_gives(bracket_mesh
         assert (fast.watertight, fast.consistent) == (slow.watertight, slow.consistent)
         np.testing.assert_array_equal(fast.edge_pairs(), slow.edge_pairs())
         np.testing.assert_array_equal(fast.open_faces(), slow.open_faces())
+
+
+def test_bodies_from_the_edge_graph_are_the_face_graph_ones():
+    # A closed surface's bodies come from the vertex graph of its sorted edges; the same
+    # partition (and table) as from the faces' own edges, also where bodies touch at a
+    # vertex only.
+    from fixture_core.bodies import label_bodies
+    from fixture_core.part import _Edges
+
+    a = trimesh.creation.box((3.0, 2.0, 1.0))
+    b = trimesh.creation.icosphere(1)
+    touching = trimesh.creation.box((1.0, 1.0, 1.0))
+    for parts in ([a, b.apply_translation([5, 0, 0])], [a], [a, touching.apply_translation(
+            [2.0, 1.5, 1.0])]):
+        mesh = trimesh.util.concatenate(parts)
+        faces, vertices = np.asarray(mesh.faces), np.asarray(mesh.vertices)
+        graph = _Edges(faces).vertex_graph()
+        assert graph is not None
+        fm = np.arange(len(faces))
+        got = label_bodies(faces, vertices, fm, graph=graph)
+        want = label_bodies(faces, vertices, fm)
+        np.testing.assert_array_equal(got[0], want[0])
+        assert got[1] == want[1]
