@@ -309,7 +309,9 @@ def build_contact_set(
             adjacency = edge_pair_csr(pairs[:, 0], pairs[:, 1], len(F))
     # Slivers: judged on the input triangle, since refinement keeps a sliver a sliver.
     corners = getattr(part, "corners", None)
-    if corners is not None and corners.n == len(mesh.faces):
+    if corners is not None and corners.n != len(mesh.faces):
+        corners = None
+    if corners is not None:
         # The corners load_part gathered: longest_edges(mesh.triangles) and
         # mesh.area_faces to the bit, without the (F, 3, 3) triangles.
         longest, in_area = corners.longest_edges(), corners.trimesh_area()
@@ -317,7 +319,8 @@ def build_contact_set(
         longest, in_area = longest_edges(mesh.triangles), mesh.area_faces
     height = 2 * in_area / np.maximum(longest, np.finfo(float).tiny)
     good_input = part.offerable & (height > tolerances.sliver_rel * part.size)
-    return _assemble(V, F, part.face_map[parent], good_input[parent], h, adjacency)
+    return _assemble(V, F, part.face_map[parent], good_input[parent], h, adjacency,
+                     corners if not np.isfinite(h) else None)
 
 
 def longest_edges(tri: np.ndarray) -> np.ndarray:
@@ -334,17 +337,24 @@ def longest_edges(tri: np.ndarray) -> np.ndarray:
     return longest
 
 
-def _assemble(V, F, source_face, offerable, max_edge, adjacency=None) -> ContactSet:
-    a, b, c = (np.take(V, F[:, k], axis=0) for k in range(3))  # V[F[:, k]], faster
-    u, v = b - a, c - a
-    cross = _cross(u, v)
-    del u, v
+def _assemble(V, F, source_face, offerable, max_edge, adjacency=None,
+              corners=None) -> ContactSet:
+    if corners is not None:
+        # The unrefined mesh: load_part's corner columns and cross product (the same
+        # operations as below, so the same bits) instead of gathering them again.
+        cross = np.stack(corners.part_cross(), axis=1)
+        points = corners.centroids()
+    else:
+        a, b, c = (np.take(V, F[:, k], axis=0) for k in range(3))  # V[F[:, k]], faster
+        u, v = b - a, c - a
+        cross = _cross(u, v)
+        del u, v
+        points = a + b
+        points += c
+        points /= 3.0  # tri.mean(1) to the bit, without the (N, 3, 3) gather
+        del a, b, c
     norm = np.linalg.norm(cross, axis=1)
     safe = np.where(norm > 0, norm, 1.0)
-    points = a + b
-    points += c
-    points /= 3.0  # tri.mean(1) to the bit, without the (N, 3, 3) gather
-    del a, b, c
     # Outward winding: the inward normal is the negated cross, -cross / safe (negation is
     # exact and division symmetric in sign, so negating the quotient in place is the same).
     normals = np.divide(cross, safe[:, None], out=cross)

@@ -60,6 +60,7 @@ class Corners:
         vertices = np.asarray(vertices, np.float64)
         faces = np.asarray(faces, np.int64)
         cols = [np.ascontiguousarray(vertices[:, j]) for j in range(3)]
+        self._part_cross = None
         self.c = []
         for k in range(3):
             f = np.ascontiguousarray(faces[:, k])
@@ -70,13 +71,28 @@ class Corners:
         """The corners of the faces ``keep`` ((F,) bool) selects, in order."""
         out = object.__new__(Corners)
         out.c = [[col[keep] for col in corner] for corner in self.c]
+        out._part_cross = None
         out.n = int(np.count_nonzero(keep))
         return out
 
     def part_cross(self) -> list:
-        """``np.cross(v[f1] - v[f0], v[f2] - v[f0])`` (the part's areas), as 3 (F,) columns."""
-        c0, c1, c2 = self.c
-        return _cross(_sub(c1, c0), _sub(c2, c0))
+        """``np.cross(v[f1] - v[f0], v[f2] - v[f0])`` (the part's areas, the contact set's
+        normals), as 3 (F,) columns; computed once."""
+        if self._part_cross is None:
+            c0, c1, c2 = self.c
+            self._part_cross = _cross(_sub(c1, c0), _sub(c2, c0))
+        return self._part_cross
+
+    def centroids(self) -> np.ndarray:
+        """(F, 3) float64: ``(a + b + c) / 3`` as the contact set computes it (sums in
+        corner order, then the division)."""
+        out = np.empty((self.n, 3))
+        for j in range(3):
+            s = self.c[0][j] + self.c[1][j]
+            s += self.c[2][j]
+            s /= 3.0
+            out[:, j] = s
+        return out
 
     def trimesh_cross(self) -> list:
         """``trimesh.triangles.cross(triangles)``: ``(b - a) x (c - b)``, as 3 (F,) columns."""

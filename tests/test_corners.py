@@ -50,6 +50,10 @@ def test_columns_give_the_bits_of_the_triangle_expressions(case):
                                   _bits(mesh.triangles_cross))
     np.testing.assert_array_equal(_bits(c.trimesh_area()), _bits(mesh.area_faces))
     np.testing.assert_array_equal(_bits(c.longest_edges()), _bits(longest_edges(tri)))
+    points = tri[:, 0] + tri[:, 1]
+    points += tri[:, 2]
+    points /= 3.0  # as the contact set's _assemble computes its centroids
+    np.testing.assert_array_equal(_bits(c.centroids()), _bits(points))
     six = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2]))
     np.testing.assert_array_equal(_bits(c.six_volumes()), _bits(six))
     with np.errstate(invalid="ignore", divide="ignore"):
