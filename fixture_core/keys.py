@@ -119,15 +119,23 @@ def unique_columns(cols):
     if sum(_bits(s) for s in spans) > _WORD - _bits(n) and n >= _HASH_MIN_ROWS:
         # Too wide for one packed sort: group equal rows by a hash first (one sort of n),
         # then order only the g distinct rows exactly (sorts of g, often n / 6 for a mesh).
-        hashed = _hashed_groups(cols, n)
-        if hashed is not None:
-            order, gid, first, counts = hashed
-            lex, rank, _ = _exact_unique([c[first] for c in cols],
-                                         [int(s) for s in spans])
-            # rank: the lexicographic place of each hash group (all g rows are distinct).
+        for attempt in range(2):
+            order, gid, first, counts = _hashed_groups(cols, n, attempt)
+            # Groups have distinct hashes, so their first rows are distinct rows: rank is
+            # each group's lexicographic place.
+            lex, rank, _ = _exact_unique([c[first] for c in cols], spans)
             inverse = np.empty(n, np.int64)
             inverse[order] = rank[gid]
-            return first[lex], inverse, counts[lex]
+            del order, gid
+            first = first[lex]
+            # Exact: every row equals its group's first row, or two rows collided (about
+            # one mesh in twenty at 500,000 distinct vertices with 41 hash bits): then the
+            # other multipliers, then the sorts. Compared in row order, where a row's
+            # group's first row is usually near it (cache-friendly).
+            rep = first[inverse]
+            if all(np.array_equal(c, c[rep]) for c in cols):
+                return first, inverse, counts[lex]
+            del rep, inverse
     return _exact_unique(cols, spans)
 
 
@@ -139,55 +147,43 @@ _MULTIPLIERS = (0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB,
                 0xD6E8FEB86659FD93)
 
 
-def _hashed_groups(cols, n: int):
-    """Equal rows grouped by one sort of (hash, index) words, or None on a hash collision.
+def _hashed_groups(cols, n: int, attempt: int):
+    """Rows grouped by one sort of (hash, index) words (equal rows share a group; two
+    distinct rows may too, which the caller checks).
 
     Returns ``order`` (rows sorted by hash, then index), ``gid`` (each sorted row's
     group), ``first`` (each group's smallest row index) and ``counts``; groups come in
-    hash order. Two distinct rows with the same hash are detected (every neighbour pair
-    inside a group is compared on every column) and answered with None: the caller then
-    takes the exact sorts. With 41 hash bits that happens for about one mesh in twenty
-    at 500,000 distinct vertices, so a second set of multipliers is tried first.
+    hash order. ``attempt`` rotates the multipliers.
     """
     b = _bits(n)
     hash_bits = _WORD - b
     u64 = np.uint64
-    for attempt in range(2):
-        mult = [u64(m) for m in _MULTIPLIERS[attempt:] + _MULTIPLIERS[:attempt]]
-        # Multiply-xor of the columns, then a last multiply that carries every bit up into
-        # the top ones, which are kept.
-        h = np.multiply(cols[0].view(u64), mult[0])
-        t = np.empty_like(h)
-        for col, m in zip(cols[1:], mult[1:], strict=False):
-            np.multiply(col.view(u64), m, out=t)
-            h ^= t
-        del t
-        h *= mult[-1]
-        h >>= u64(64 - hash_bits)
-        packed = h.view(np.int64)
-        packed <<= b
-        packed |= np.arange(n, dtype=np.int64)
-        packed.sort()
-        start = np.empty(n, bool)
-        start[0] = True
-        diff = np.bitwise_xor(packed[1:], packed[:-1])
-        np.greater_equal(diff, 1 << b, out=start[1:])
-        del diff
-        packed &= (1 << b) - 1
-        order = packed
-        same = True
-        for col in cols:
-            c = col[order]
-            # Inside a group (start False) neighbours must be the same row.
-            if not np.all((c[1:] == c[:-1]) | start[1:]):
-                same = False
-                break
-        if same:
-            gid = np.cumsum(start)
-            gid -= 1
-            starts = np.flatnonzero(start)
-            return order, gid, order[starts], np.diff(np.append(starts, n))
-    return None
+    mult = [u64(m) for m in _MULTIPLIERS[attempt:] + _MULTIPLIERS[:attempt]]
+    # Multiply-xor of the columns, then a last multiply that carries every bit up into
+    # the top ones, which are kept.
+    h = np.multiply(cols[0].view(u64), mult[0])
+    t = np.empty_like(h)
+    for col, m in zip(cols[1:], mult[1:], strict=False):
+        np.multiply(col.view(u64), m, out=t)
+        h ^= t
+    del t
+    h *= mult[-1]
+    h >>= u64(64 - hash_bits)
+    packed = h.view(np.int64)
+    packed <<= b
+    packed |= np.arange(n, dtype=np.int64)
+    packed.sort()
+    start = np.empty(n, bool)
+    start[0] = True
+    diff = np.bitwise_xor(packed[1:], packed[:-1])
+    np.greater_equal(diff, 1 << b, out=start[1:])
+    del diff
+    packed &= (1 << b) - 1
+    order = packed
+    gid = np.cumsum(start)
+    gid -= 1
+    starts = np.flatnonzero(start)
+    return order, gid, order[starts], np.diff(np.append(starts, n))
 
 
 def _exact_unique(cols, spans):
