@@ -60,7 +60,7 @@ class Corners:
         vertices = np.asarray(vertices, np.float64)
         faces = np.asarray(faces, np.int64)
         cols = [np.ascontiguousarray(vertices[:, j]) for j in range(3)]
-        self._part_cross = None
+        self._part_cross = self._trimesh_area = None
         self.c = []
         for k in range(3):
             f = np.ascontiguousarray(faces[:, k])
@@ -71,7 +71,7 @@ class Corners:
         """The corners of the faces ``keep`` ((F,) bool) selects, in order."""
         out = object.__new__(Corners)
         out.c = [[col[keep] for col in corner] for corner in self.c]
-        out._part_cross = None
+        out._part_cross = out._trimesh_area = None
         out.n = int(np.count_nonzero(keep))
         return out
 
@@ -99,11 +99,14 @@ class Corners:
         c0, c1, c2 = self.c
         return _cross(_sub(c1, c0), _sub(c2, c1))
 
-    def trimesh_area(self) -> np.ndarray:
-        """(F,) float64: ``mesh.area_faces`` (``sqrt((cross ** 2).sum(1)) / 2``)."""
-        area = _row_norm(self.trimesh_cross())
-        area /= 2.0
-        return area
+    def trimesh_area(self, crosses: list | None = None) -> np.ndarray:
+        """(F,) float64: ``mesh.area_faces`` (``sqrt((cross ** 2).sum(1)) / 2``); kept once
+        computed (:meth:`mass` computes it from the crosses it has)."""
+        if self._trimesh_area is None:
+            area = _row_norm(self.trimesh_cross() if crosses is None else crosses)
+            area /= 2.0
+            self._trimesh_area = area
+        return self._trimesh_area
 
     @staticmethod
     def area(cross: list) -> np.ndarray:
@@ -135,6 +138,7 @@ class Corners:
         sample = [np.concatenate([self.c[k][j][::step] for k in range(3)]) for j in range(3)]
         offset = (np.array([s.min() for s in sample]) + np.array([s.max() for s in sample])) / 2.0
         crosses = self.trimesh_cross()
+        self.trimesh_area(crosses)  # the contact set's face areas, while the crosses exist
         sums = []
         for j in range(3):
             # trimesh's subexpressions on the offset triangles, per coordinate:

@@ -65,6 +65,10 @@ def test_columns_give_the_bits_of_the_triangle_expressions(case):
         want_volume, want_com = _trimesh_mass(mesh)
     assert _bits(volume) == _bits(want_volume)
     np.testing.assert_array_equal(_bits(com), _bits(want_com))
+    fresh = Corners(vertices, faces)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fresh.mass()  # keeps the areas of the crosses it computed
+    np.testing.assert_array_equal(_bits(fresh.trimesh_area()), _bits(mesh.area_faces))
     keep = np.arange(len(faces)) % 3 != 1
     sub = c.subset(keep)
     np.testing.assert_array_equal(_bits(sub.longest_edges()), _bits(longest_edges(tri[keep])))
