@@ -93,7 +93,8 @@ class EdgeGroups:
         self._grouped(key, nv)
 
     def vertex_graph(self):
-        """The vertex graph of a closed surface as a CSR matrix, or None when not closed.
+        """The (V, V) vertex graph of a closed surface as a CSR matrix, or None when the
+        surface is not closed.
 
         Row ``u`` lists the vertices ``v > u`` that share an edge with ``u``, in order:
         the sorted edge keys ``u * nv + v`` are already that matrix's entries. Its weak

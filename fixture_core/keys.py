@@ -104,10 +104,22 @@ def unique_rows(rows: np.ndarray):
 
 
 def unique_columns(cols):
-    """:func:`unique_rows` of the rows whose columns are ``cols`` (k arrays of (n,) int64).
+    """:func:`unique_rows` of the rows whose columns are ``cols``.
 
     Columns arrive separately so that callers that build them one at a time (the vertex
     merge's quantised coordinates) need not interleave them into an (n, k) array first.
+
+    Parameters
+    ----------
+    cols : sequence of k (n,) int64
+        n > 0; any integer values.
+
+    Returns
+    -------
+    first : (g,) int64
+    inverse : (n,) int64
+    counts : (g,) int64
+        As :func:`unique_rows`.
     """
     cols = [np.asarray(c, np.int64) for c in cols]
     n = len(cols[0])
