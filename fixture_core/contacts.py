@@ -9,12 +9,13 @@ that share an edge, as the paper's region growth needs.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
 import trimesh
 
+from .corners import Corners
 from .edges import edge_adjacency, edge_pair_csr
 from .keys import dense_rank
 from .part import Part
@@ -48,6 +49,9 @@ class ContactSet:
         Candidates sharing an edge.
     max_edge : float
         The ``h`` used (``inf`` when the input was not refined).
+    corners : Corners or None
+        The part's corner columns when the candidates are the part's own triangles
+        (unrefined), for the region extents' circumradii; None otherwise.
     """
 
     vertices: np.ndarray
@@ -59,6 +63,7 @@ class ContactSet:
     offerable: np.ndarray
     adjacency: sp.csr_array
     max_edge: float
+    corners: Corners | None = field(default=None, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.faces)
@@ -369,6 +374,7 @@ def _assemble(V, F, source_face, offerable, max_edge, adjacency=None,
         offerable=offerable & (norm > 0),
         adjacency=edge_adjacency(F) if adjacency is None else adjacency,
         max_edge=max_edge,
+        corners=corners,
     )
 
 

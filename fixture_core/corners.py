@@ -163,6 +163,20 @@ class Corners:
         volume = integrated[0]
         return volume, integrated[1:4] / volume + offset
 
+    def circumradii(self, centroids: np.ndarray) -> np.ndarray:
+        """(F,) float64: :func:`fixture_core.extent.circumradii` of these triangles about
+        ``centroids`` ((F, 3)): per corner ``einsum("ij,ij->i", d, d)`` of ``d = corner -
+        centroid`` (in einsum's order, as :meth:`six_volumes`), the largest, its root."""
+        far = None
+        for k in range(3):
+            d = [self.c[k][j] - centroids[:, j] for j in range(3)]
+            sq = d[0] * d[0]
+            sq += d[2] * d[2]
+            sq += d[1] * d[1]
+            sq += 0.0
+            far = sq if far is None else np.maximum(far, sq, out=far)
+        return np.sqrt(far, out=far)
+
     def six_volumes(self) -> np.ndarray:
         """(F,) float64: ``np.einsum("ij,ij->i", t0, np.cross(t1, t2))``, six times each
         face's signed tetrahedron volume with the origin.

@@ -110,6 +110,9 @@ class RegionBasis:
         # The candidates' wrenches are the problem's (the same points, normals, centre and
         # scale, so the same array): seeded into the cached property, not computed again.
         basis.__dict__["wrenches"] = problem.Wc
+        # Candidates that are the part's own triangles: their corner columns, which the
+        # load gathered, for the circumradii (read only if they are needed).
+        basis.__dict__["_corners"] = getattr(cs, "corners", None)
         return basis
 
     @classmethod
@@ -170,6 +173,9 @@ class RegionBasis:
     @cached_property
     def radii(self) -> np.ndarray:
         """(N,) float64: each centroid's distance to its triangle's farthest corner."""
+        corners = self.__dict__.get("_corners")
+        if corners is not None:
+            return corners.circumradii(self.points)  # the same bits, no corner gathers
         return circumradii(MeshTriangles(self.vertices, self.faces), self.points)
 
     @cached_property

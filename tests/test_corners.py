@@ -65,6 +65,9 @@ def test_columns_give_the_bits_of_the_triangle_expressions(case):
         want_volume, want_com = _trimesh_mass(mesh)
     assert _bits(volume) == _bits(want_volume)
     np.testing.assert_array_equal(_bits(com), _bits(want_com))
+    from fixture_core.extent import circumradii
+
+    np.testing.assert_array_equal(_bits(c.circumradii(points)), _bits(circumradii(tri, points)))
     fresh = Corners(vertices, faces)
     with np.errstate(invalid="ignore", divide="ignore"):
         fresh.mass()  # keeps the areas of the crosses it computed
