@@ -13,6 +13,10 @@ bench/anytime.json and plots bench/anytime.png.
 A fixture better than the best known is checked with Qhull (bench/best_known.py) and, with
 ``--update-best``, recorded there.
 
+Before the clock, one small solve (``parts.warm``) loads numba and the compiled kernels, as a
+service worker has them loaded (forkserver) before its first job; without it the first solve
+of the process would pay that import (about 0.5 s under load) inside its budget.
+
 Usage: OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/anytime.py
        [--budgets 0.1,0.3,1,3,10] [--seeds 0,1,2,3] [--parts a,b] [--no-random]
        [--random-seeds 0] [--update-best]
@@ -32,7 +36,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import best_known  # noqa: E402
-from parts import GENERATED, ROOT, all_parts, load, shared_parts  # noqa: E402
+from parts import GENERATED, ROOT, all_parts, load, shared_parts, warm  # noqa: E402
 
 import fixture_core as fc  # noqa: E402
 from fixture_core.quality import simplex_quality  # noqa: E402
@@ -76,6 +80,7 @@ def main(argv=None) -> int:
     known = best_known.read()["parts"]
     print(f"load average at start {os.getloadavg()}; commit "
           f"{os.popen(f'git -C {ROOT} rev-parse --short HEAD').read().strip()}", flush=True)
+    print(f"kernels loaded before the clock in {warm():.2f} s", flush=True)
     table = {}
     for name, src in parts.items():
         best = (known.get(name) or {}).get("quality")

@@ -68,3 +68,25 @@ def all_parts() -> dict:
 def load(source):
     """A solver source: a path as it is, a generated part built."""
     return source() if callable(source) else source
+
+
+def warm() -> float:
+    """Load what a service worker has loaded before its first job (numba, the compiled swap
+    and search kernels from numba's cache, compiling them once per checkout) with one budgeted
+    solve of a 12-triangle box, outside any clock. Returns its seconds.
+
+    Without it the first timed solve of a process pays that import inside its budget (about
+    0.5 s at load 6), which a worker never does (the forkserver preloads the kernels); a
+    library user's first solve in a fresh process still does (``solve``'s docstring).
+    """
+    import time
+
+    import trimesh
+
+    import fixture_core as fc
+
+    t = time.perf_counter()
+    # A budget, so that every search kernel runs: the seeds, the climbs and the kicks.
+    fc.solve(fc.load_part(trimesh.creation.box()), target_candidates=200, time_budget_s=0.2,
+             upper_bound=False)
+    return time.perf_counter() - t

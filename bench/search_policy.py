@@ -5,6 +5,9 @@ KICK, NEAR, and SEEDING: "mixed" = random subsets on even starts and Algorithm 1
 "paper" = Algorithm 1 on every start) and solves each part with the same ``time_budget_s``
 and seeds; variants alternate seed by seed, so that they share the machine's load. Prints
 the median and worst ratio to the best known value (bench/best_known.json) per variant.
+Before the clock, one small solve (``parts.warm``) loads numba and the compiled kernels, as a
+service worker has them loaded before its first job (else the process's first solve, always
+the first variant's, pays about 0.5 s of its budget for the import).
 
 Usage: OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/search_policy.py [--budget 1]
        [--seeds 0,1,2,3] [--parts cube_7_8,adis16480,cast_manifold]
@@ -21,7 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import best_known  # noqa: E402
-from parts import all_parts, load  # noqa: E402
+from parts import all_parts, load, warm  # noqa: E402
 
 import fixture_core as fc  # noqa: E402
 from fixture_core import anytime  # noqa: E402
@@ -86,6 +89,15 @@ VARIANTS = {
     "s16000": {"SAMPLE": 16000},
     "s8000-p50": {"SAMPLE": 8000, "PATIENCE": 50},
     "s6000-p50": {"SAMPLE": 6000, "PATIENCE": 50},
+    # Round 4 (h13-search2): path relinking, kicks near in wrench space.
+    "relink1": {"RELINK": 1},
+    "relink3": {"RELINK": 3},
+    "near25": {"KICK_NEAR": 0.25},
+    "near50": {"KICK_NEAR": 0.5},
+    "near50-k256": {"KICK_NEAR": 0.5, "NEAR_K": 256},
+    "tabu1": {"TABU": 1},
+    "tabu8": {"TABU": 8},
+    "distinct": {"DISTINCT": True},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")
@@ -115,10 +127,13 @@ def main(argv=None) -> int:
                                                      "SEEDING", "SUBSETS", "KICK_SIZES",
                                                      "KICK_BIAS", "WALK", "KICK_PICK",
                                                      "KICK_BATCH", "LATE",
-                                                     "START_FIRST", "FINE_FIRST"}}
+                                                     "START_FIRST", "FINE_FIRST", "RELINK",
+                                                     "KICK_NEAR", "NEAR_K", "TABU",
+                                                     "DISTINCT"}}
     ratios = {v: [] for v in names}
     per_part = {}  # (part, variant) -> ratios
-    print(f"load average {os.getloadavg()}, budget {args.budget} s")
+    print(f"load average {os.getloadavg()}, budget {args.budget} s; kernels loaded before "
+          f"the clock in {warm():.2f} s", flush=True)
     for name, src in parts.items():
         part = fc.load_part(load(src))
         best = known[name]["quality"]

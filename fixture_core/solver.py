@@ -119,6 +119,11 @@ def solve(
         deadline came and how many starts and kicks ran. A budgeted solve depends on the
         machine's speed: unlike a plain one, it is not reproducible from ``seed``. Loading
         and building the contact set are not cut: a budget shorter than them is overrun.
+        The first solve in a fresh process also pays, inside its budget, for importing numba
+        and loading the compiled search kernels from numba's cache (about 0.2 s quiet, 0.5 s
+        at load 6; the compilation itself, a few seconds, once per checkout); the
+        service's workers have them loaded ahead of work (forkserver), and a library user
+        can do the same with one small solve before the timed ones.
     cache : MutableMapping, optional
         What this part and contact set computed before (the default torque scale and the
         upper limit), read and filled in place; key it by the part and
