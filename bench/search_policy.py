@@ -98,6 +98,9 @@ VARIANTS = {
     "tabu1": {"TABU": 1},
     "tabu8": {"TABU": 8},
     "distinct": {"DISTINCT": True},
+    "relink-stall": {"RELINK": 3, "RELINK_STALL": True},
+    "distinct-relink3": {"DISTINCT": True, "RELINK": 3},
+    "distinct-stall": {"DISTINCT": True, "RELINK": 3, "RELINK_STALL": True},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")
@@ -129,7 +132,7 @@ def main(argv=None) -> int:
                                                      "KICK_BATCH", "LATE",
                                                      "START_FIRST", "FINE_FIRST", "RELINK",
                                                      "KICK_NEAR", "NEAR_K", "TABU",
-                                                     "DISTINCT"}}
+                                                     "DISTINCT", "RELINK_STALL"}}
     ratios = {v: [] for v in names}
     per_part = {}  # (part, variant) -> ratios
     print(f"load average {os.getloadavg()}, budget {args.budget} s; kernels loaded before "

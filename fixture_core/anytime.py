@@ -97,6 +97,8 @@ NEAR_K = 64
 #: at each step (the best such swap by closed-form quality), each step climbed like a kick;
 #: 0: a new start at once.
 RELINK = 0
+#: Relink the best run toward each run as soon as it becomes stagnant (with RELINK > 0).
+RELINK_STALL = False
 #: Tabu: the contacts the last :data:`TABU` kicks swapped out may not come back in the
 #: kick's climb on the sample (they may on the larger samples); 0: no tabu.
 TABU = 0
@@ -350,6 +352,7 @@ def search(problem: Problem):
             else optimizer)
     kicks = improved = 0
     tabu = []  # the contacts the last TABU kicks swapped out
+    stalled = []  # runs that just became stagnant (RELINK_STALL)
     relinked = set()  # (run, its quality, other run) relinked already
     while (not expired()) if budget is not None else kicks < s.kicks:
         # The best run that is not stagnant; a run that was never kicked (a later start, or
@@ -360,10 +363,14 @@ def search(problem: Problem):
             # Too late for a new start to catch up: the best run is kicked on instead.
             pick = max(range(len(runs)), key=lambda i: runs[i].opt.quality)
             fails[pick] = 0
-        if pick is None and RELINK and len(runs) > 1:
+        pair = None
+        if (pick is None or stalled) and RELINK and len(runs) > 1:
             order = sorted(range(len(runs)), key=lambda i: -runs[i].opt.quality)
             top = order[0]
-            pair = next(((top, j) for j in order[1:RELINK + 1]
+            others = ([j for j in stalled if j != top] if stalled and pick is not None
+                      else order[1:RELINK + 1])
+            stalled.clear()
+            pair = next(((top, j) for j in others
                          if (top, runs[top].opt.quality, j) not in relinked), None)
             if pair is not None:
                 relinked.add((top, runs[top].opt.quality, pair[1]))
@@ -420,6 +427,8 @@ def search(problem: Problem):
             current[pick] = runs[pick].opt
         else:
             fails[pick] += 1
+            if RELINK_STALL and fails[pick] == PATIENCE:
+                stalled.append(pick)  # relinked with the best run at the next turn
             if WALK and up and kicked.quality >= qc * (1 - WALK):
                 # A walk among near-optimal fixtures: the next kick starts from here.
                 current[pick] = Optimized(kicked.contacts, kicked.quality)
