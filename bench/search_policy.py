@@ -89,18 +89,11 @@ VARIANTS = {
     "s16000": {"SAMPLE": 16000},
     "s8000-p50": {"SAMPLE": 8000, "PATIENCE": 50},
     "s6000-p50": {"SAMPLE": 6000, "PATIENCE": 50},
-    # Round 4 (h13-search2): path relinking, kicks near in wrench space.
-    "relink1": {"RELINK": 1},
-    "relink3": {"RELINK": 3},
-    "near25": {"KICK_NEAR": 0.25},
-    "near50": {"KICK_NEAR": 0.5},
-    "near50-k256": {"KICK_NEAR": 0.5, "NEAR_K": 256},
-    "tabu1": {"TABU": 1},
-    "tabu8": {"TABU": 8},
-    "distinct": {"DISTINCT": True},
-    "relink-stall": {"RELINK": 3, "RELINK_STALL": True},
-    "distinct-relink3": {"DISTINCT": True, "RELINK": 3},
-    "distinct-stall": {"DISTINCT": True, "RELINK": 3, "RELINK_STALL": True},
+    # Round 4 (h13-search2): the kicks climb on a wrench-space-distinct sample (relinking,
+    # near kicks and tabu were tried at commit e42dc7e: BENCHMARKS.md, round 4).
+    "random-sample": {"DISTINCT": False},  # round 3's default
+    "mix50": {"DISTINCT_SHARE": 0.5},
+    "mix75": {"DISTINCT_SHARE": 0.75},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")
@@ -130,9 +123,8 @@ def main(argv=None) -> int:
                                                      "SEEDING", "SUBSETS", "KICK_SIZES",
                                                      "KICK_BIAS", "WALK", "KICK_PICK",
                                                      "KICK_BATCH", "LATE",
-                                                     "START_FIRST", "FINE_FIRST", "RELINK",
-                                                     "KICK_NEAR", "NEAR_K", "TABU",
-                                                     "DISTINCT", "RELINK_STALL"}}
+                                                     "START_FIRST", "FINE_FIRST", "DISTINCT",
+                                                     "DISTINCT_SHARE"}}
     ratios = {v: [] for v in names}
     per_part = {}  # (part, variant) -> ratios
     print(f"load average {os.getloadavg()}, budget {args.budget} s; kernels loaded before "

@@ -37,7 +37,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .climb import best_subset, first_climber, kick_draw
+from .climb import best_subset, distinct_sample, first_climber, kick_draw
 from .errors import NoFormClosureError
 from .optimize import Optimized, optimize_exact
 from .problem import Problem, Run
@@ -88,24 +88,12 @@ WALK = 0.0
 #: :data:`KICK_BATCH` draws scored by ``simplex_quality`` (about 0.8 ms a kick); the same
 #: uniform random kick. Only with ``KICK_BIAS == 0`` and ``KICK_PICK == "first"``.
 COMPILED_KICK = True
-#: Share of kicks that replace one contact by one of the :data:`NEAR_K` candidates of the
-#: sample nearest to it in wrench space (a small move), instead of any candidate.
-KICK_NEAR = 0.0
-NEAR_K = 64
-#: Path relinking: when every run is stagnant, the best run is walked toward each of the
-#: next :data:`RELINK` best runs (the elite) once per pair, a contact of the other taken in
-#: at each step (the best such swap by closed-form quality), each step climbed like a kick;
-#: 0: a new start at once.
-RELINK = 0
-#: Relink the best run toward each run as soon as it becomes stagnant (with RELINK > 0).
-RELINK_STALL = False
-#: Tabu: the contacts the last :data:`TABU` kicks swapped out may not come back in the
-#: kick's climb on the sample (they may on the larger samples); 0: no tabu.
-TABU = 0
 #: The kicks climb first on a sample of wrench-space-distinct candidates (one per occupied
 #: cell of a grid on the wrenches, scaled per coordinate, sized to about :data:`SAMPLE`
 #: cells) instead of a uniform random one.
-DISTINCT = False
+DISTINCT = True
+#: Share of the kicks that climb on the distinct sample (the others on a random one).
+DISTINCT_SHARE = 1.0
 #: Share of the search left under which no new start is made when every run is stagnant:
 #: the best run gets more kicks instead (a new start, at a fraction of the best run's quality,
 #: cannot catch up in the time left). 0: always a new start.
@@ -342,8 +330,11 @@ def search(problem: Problem):
 
     rng = np.random.default_rng([s.seed, s.restarts, 1])
     levels = stages.levels(problem.pool, rng, SAMPLE)
+    mix = None  # (random sample, its wrenches) for the kicks off the distinct one
     if DISTINCT and len(levels) > 1:
-        levels[0] = _distinct(problem.W, problem.pool, rng, SAMPLE)
+        if DISTINCT_SHARE < 1:
+            mix = (levels[0], np.ascontiguousarray(problem.W[levels[0]], np.float64))
+        levels[0] = distinct_sample(problem.W, problem.pool, rng, SAMPLE)
     Wsample = np.ascontiguousarray(problem.W[levels[0]], np.float64)
     if first and FINE_FIRST:
         gathered.update({id(lv): (lv, np.ascontiguousarray(problem.W[lv], np.float64))
@@ -351,9 +342,6 @@ def search(problem: Problem):
     fine = (first_climber(budget, rng, gathered, FIRST_CHUNK) if first and FINE_FIRST
             else optimizer)
     kicks = improved = 0
-    tabu = []  # the contacts the last TABU kicks swapped out
-    stalled = []  # runs that just became stagnant (RELINK_STALL)
-    relinked = set()  # (run, its quality, other run) relinked already
     while (not expired()) if budget is not None else kicks < s.kicks:
         # The best run that is not stagnant; a run that was never kicked (a later start, or
         # a weaker early one) is not.
@@ -363,32 +351,6 @@ def search(problem: Problem):
             # Too late for a new start to catch up: the best run is kicked on instead.
             pick = max(range(len(runs)), key=lambda i: runs[i].opt.quality)
             fails[pick] = 0
-        pair = None
-        if (pick is None or stalled) and RELINK and len(runs) > 1:
-            order = sorted(range(len(runs)), key=lambda i: -runs[i].opt.quality)
-            top = order[0]
-            others = ([j for j in stalled if j != top] if stalled and pick is not None
-                      else order[1:RELINK + 1])
-            stalled.clear()
-            pair = next(((top, j) for j in others
-                         if (top, runs[top].opt.quality, j) not in relinked), None)
-            if pair is not None:
-                relinked.add((top, runs[top].opt.quality, pair[1]))
-                run = runs[top]
-                movable = run.movable(problem)
-                try:
-                    got = _relink(problem, run.opt, runs[pair[1]].opt, movable, levels, Wsample,
-                                  fine, rng, kick_progress)
-                except _Deadline:
-                    break
-                if got.quality > run.opt.quality * (1 + s.tolerances.improve):
-                    improved += 1
-                    fails[top] = 0
-                    runs[top] = replace(run, opt=Optimized(
-                        got.contacts, got.quality, run.opt.history + (got.quality,),
-                        run.opt.evaluated + got.evaluated))
-                    current[top] = runs[top].opt
-                continue
         if pick is None:
             if not start(r):  # a new start when every run is stagnant
                 break
@@ -408,8 +370,10 @@ def search(problem: Problem):
         # iterated_local_search's choice), stopped at the deadline through its progress
         # callback: a kick cut short only loses itself, its run keeps its optimum.
         try:
-            kicked, up = _kick(problem, stages.OPTIMIZERS[s.method], bar, movable, levels[0],
-                               Wsample, rng, kick_progress, tabu)
+            small, Wsmall = ((levels[0], Wsample) if mix is None or rng.random() < DISTINCT_SHARE
+                             else mix)
+            kicked, up = _kick(problem, stages.OPTIMIZERS[s.method], bar, movable, small,
+                               Wsmall, rng, kick_progress)
         except _Deadline:
             break
         kicks += 1
@@ -427,8 +391,6 @@ def search(problem: Problem):
             current[pick] = runs[pick].opt
         else:
             fails[pick] += 1
-            if RELINK_STALL and fails[pick] == PATIENCE:
-                stalled.append(pick)  # relinked with the best run at the next turn
             if WALK and up and kicked.quality >= qc * (1 - WALK):
                 # A walk among near-optimal fixtures: the next kick starts from here.
                 current[pick] = Optimized(kicked.contacts, kicked.quality)
@@ -465,30 +427,7 @@ def _seed(problem: Problem, r: int):
     return init, levels
 
 
-def _distinct(W, pool, rng, size):
-    """About ``size`` candidates of ``pool``, one per occupied cell of a grid on their
-    wrenches (each coordinate scaled by its spread), a random one per cell."""
-    Wp = W[pool]
-    lo = Wp.min(axis=0)
-    span = np.maximum(Wp.max(axis=0) - lo, 1e-300)
-    order = rng.permutation(len(pool))
-    U = (Wp[order] - lo) / span  # (P, 6) in [0, 1]
-    best, lo_c, hi_c = None, 1.0, 64.0
-    for _ in range(6):  # bisection on the cells per coordinate (occupied cells grow with it)
-        cells = math.sqrt(lo_c * hi_c)
-        g = np.minimum((U * cells).astype(np.int64), int(cells))
-        key = g @ (int(cells) + 1) ** np.arange(6, dtype=np.int64)
-        by = np.argsort(key)
-        k = key[by]
-        first = by[np.r_[True, k[1:] != k[:-1]]]  # one candidate per occupied cell
-        if best is None or abs(len(first) - size) < abs(len(best) - size):
-            best = first
-        lo_c, hi_c = (cells, hi_c) if len(first) < size else (lo_c, cells)
-    return np.sort(pool[order[best]])
-
-
-def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rng, progress,
-          tabu=None):
+def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rng, progress):
     """One kick of ``best``, then its climb on ``pool``: (best or the better climb, 1 or 0).
 
     :func:`~fixture_core.optimize.iterated_local_search`'s round (``KICK`` random movable
@@ -517,15 +456,7 @@ def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rn
             beyond = None
     trial = None
     B = KICK_BATCH
-    if KICK_NEAR and beyond is None and k == 1 and rng.random() < KICK_NEAR:
-        # A small move: one contact to one of its nearest candidates in wrench space.
-        i = free[rng.integers(len(free))]
-        d = ((Wpool - W[best.contacts[i]]) ** 2).sum(axis=1)
-        near = np.argpartition(d, min(NEAR_K, len(d) - 1))[:NEAR_K]
-        trial = kick_draw(W, best.contacts, np.array([i]), pool[near], P, 1, s.min_distance,
-                          s.tolerances, rng, Wpool=np.ascontiguousarray(Wpool[near]))
-        B = 0
-    elif COMPILED_KICK and beyond is None and KICK_PICK == "first":
+    if COMPILED_KICK and beyond is None and KICK_PICK == "first":
         trial = kick_draw(W, best.contacts, free, pool, P, k, s.min_distance, s.tolerances, rng,
                           Wpool=Wpool)
         B = 0  # no batched draws
@@ -557,11 +488,6 @@ def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rn
             break
     if trial is None:
         return best, 0
-    if TABU and tabu is not None:
-        tabu.extend(int(x) for x in np.setdiff1d(best.contacts, trial))
-        del tabu[:-TABU]
-        keep = ~np.isin(pool, tabu)
-        pool, Wpool = pool[keep], np.ascontiguousarray(Wpool[keep])
     first = {"rng": rng, "Wpool": Wpool} if optimizer is optimize_exact else {}
     o = optimizer(W, trial, movable, pool, P, s.min_distance, tolerances=s.tolerances,
                   progress=progress, **first)
@@ -570,52 +496,6 @@ def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rn
                          best.evaluated + o.evaluated), 1
     return Optimized(best.contacts, best.quality, best.history,
                      best.evaluated + o.evaluated), 0
-
-
-def _relink(problem: Problem, a: Optimized, b: Optimized, movable, levels, Wsample, fine, rng,
-            progress) -> Optimized:
-    """Path relinking from ``a`` toward ``b``: ``a`` or the best fixture climbed to on the way.
-
-    Each step swaps a movable contact of the walk that ``b`` lacks for a contact of ``b`` the
-    walk lacks (the pair of highest closed-form quality among those keeping form closure),
-    then climbs from there as a kick does (first improvement on the sample; on the larger
-    samples and every candidate when it passes ``a``).
-    """
-    s = problem.settings
-    W, P = problem.W, problem.P
-    cur = np.asarray(a.contacts, np.int64).copy()
-    mov = np.asarray(movable, bool)
-    best, evaluated = a, 0
-    inb = set(int(x) for x in b.contacts)
-    while True:
-        outs = [i for i in range(len(cur)) if mov[i] and int(cur[i]) not in inb]
-        ins = [int(x) for x in b.contacts if int(x) not in set(int(y) for y in cur)]
-        if len(outs) < 2 or not ins:  # one swap left would give b itself
-            break
-        trials = np.repeat(cur[None], len(outs) * len(ins), axis=0)
-        for t, (i, c) in enumerate((i, c) for i in outs for c in ins):
-            trials[t, i] = c
-        if s.min_distance > 0:
-            p = P[trials]
-            d2 = ((p[:, :, None] - p[:, None]) ** 2).sum(-1)
-            d2[:, np.arange(7), np.arange(7)] = np.inf
-            trials = trials[d2.min(axis=(1, 2)) >= s.min_distance**2]
-            if not len(trials):
-                break
-        q, fcl = simplex_quality(W[trials], s.tolerances)
-        if not fcl.any():
-            break
-        cur = trials[int(np.argmax(np.where(fcl, q, -np.inf)))].copy()
-        o = optimize_exact(W, cur, movable, levels[0], P, s.min_distance, tolerances=s.tolerances,
-                           progress=progress, rng=rng, Wpool=Wsample)
-        evaluated += o.evaluated
-        if o.quality > best.quality * (1 + s.tolerances.improve):
-            for level in levels[1:]:
-                o = _chain(o, fine(W, o.contacts, movable, level, P, s.min_distance,
-                                   tolerances=s.tolerances, progress=problem.progress()))
-            if o.quality > best.quality * (1 + s.tolerances.improve):
-                best = Optimized(o.contacts, o.quality)
-    return Optimized(best.contacts, best.quality, (best.quality,), evaluated)
 
 
 class _Deadline(Exception):

@@ -9,6 +9,8 @@ compiled); :func:`kick_draw` and :func:`best_subset` serve the kicks and seeds o
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import SolveCancelled
@@ -16,7 +18,8 @@ from .optimize import Optimized, optimize_exact
 from .quality import simplex
 from .tolerances import DEFAULT_TOLERANCES
 
-__all__ = ["CLIMB_CHUNK", "best_subset", "climb_first_improvement", "first_climber", "kick_draw"]
+__all__ = ["CLIMB_CHUNK", "best_subset", "climb_first_improvement", "distinct_sample", "first_climber",
+           "kick_draw"]
 
 
 def _kernels():
@@ -141,3 +144,25 @@ def first_climber(budget, rng: np.random.Generator, gathered: dict, chunk: int =
             if step.iterations < chunk or (budget is not None and budget.expired()):
                 return opt
     return run
+
+
+def distinct_sample(W, pool, rng, size):
+    """About ``size`` candidates of ``pool``, one per occupied cell of a grid on their
+    wrenches (each coordinate scaled by its spread), a random one per cell."""
+    Wp = W[pool]
+    lo = Wp.min(axis=0)
+    span = np.maximum(Wp.max(axis=0) - lo, 1e-300)
+    order = rng.permutation(len(pool))
+    U = (Wp[order] - lo) / span  # (P, 6) in [0, 1]
+    best, lo_c, hi_c = None, 1.0, 64.0
+    for _ in range(6):  # bisection on the cells per coordinate (occupied cells grow with it)
+        cells = math.sqrt(lo_c * hi_c)
+        g = np.minimum((U * cells).astype(np.int64), int(cells))
+        key = g @ (int(cells) + 1) ** np.arange(6, dtype=np.int64)
+        by = np.argsort(key)
+        k = key[by]
+        first = by[np.r_[True, k[1:] != k[:-1]]]  # one candidate per occupied cell
+        if best is None or abs(len(first) - size) < abs(len(best) - size):
+            best = first
+        lo_c, hi_c = (cells, hi_c) if len(first) < size else (lo_c, cells)
+    return np.sort(pool[order[best]])
