@@ -90,10 +90,9 @@ VARIANTS = {
     "s8000-p50": {"SAMPLE": 8000, "PATIENCE": 50},
     "s6000-p50": {"SAMPLE": 6000, "PATIENCE": 50},
     # Round 4 (h13-search2): the kicks climb on a wrench-space-distinct sample (relinking,
-    # near kicks and tabu were tried at commit e42dc7e: BENCHMARKS.md, round 4).
+    # near kicks and tabu were tried at commit e42dc7e,
+    # DISTINCT_SHARE (mixed samples) at 793cf84: BENCHMARKS.md, round 4).
     "random-sample": {"DISTINCT": False},  # round 3's default
-    "mix50": {"DISTINCT_SHARE": 0.5},
-    "mix75": {"DISTINCT_SHARE": 0.75},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")
@@ -123,8 +122,7 @@ def main(argv=None) -> int:
                                                      "SEEDING", "SUBSETS", "KICK_SIZES",
                                                      "KICK_BIAS", "WALK", "KICK_PICK",
                                                      "KICK_BATCH", "LATE",
-                                                     "START_FIRST", "FINE_FIRST", "DISTINCT",
-                                                     "DISTINCT_SHARE"}}
+                                                     "START_FIRST", "FINE_FIRST", "DISTINCT"}}
     ratios = {v: [] for v in names}
     per_part = {}  # (part, variant) -> ratios
     print(f"load average {os.getloadavg()}, budget {args.budget} s; kernels loaded before "

@@ -8,9 +8,10 @@ One schedule serves both stop rules:
    Q about 0.03 for 10 ms), odd starts with Algorithm 1 (the paper's; Q about 0.002). A
    random draw without a form-closure subset falls back to Algorithm 1.
 2. Kicks (iterated local search, :func:`_kick`: :data:`KICK` random contacts replaced, one
-   round at a time): always on the best run that has not yet failed :data:`PATIENCE` kicks
-   in a row; a kick that raises a run's quality resets its count. When every run is
-   stagnant, a new start joins them (and gets the kicks while it is the best live one).
+   round at a time, climbed first on a wrench-space-distinct sample, :data:`DISTINCT`):
+   always on the best run that has not yet failed :data:`PATIENCE` kicks in a row; a kick
+   that raises a run's quality resets its count. When every run is stagnant, a new start
+   joins them (and gets the kicks while it is the best live one).
 
 Without a budget the schedule stops after ``restarts`` starts and ``kicks`` kicks: a plain
 solve is deterministic for a given seed. With ``time_budget_s`` the deadline is the stop
@@ -88,12 +89,9 @@ WALK = 0.0
 #: :data:`KICK_BATCH` draws scored by ``simplex_quality`` (about 0.8 ms a kick); the same
 #: uniform random kick. Only with ``KICK_BIAS == 0`` and ``KICK_PICK == "first"``.
 COMPILED_KICK = True
-#: The kicks climb first on a sample of wrench-space-distinct candidates (one per occupied
-#: cell of a grid on the wrenches, scaled per coordinate, sized to about :data:`SAMPLE`
-#: cells) instead of a uniform random one.
+#: Kicks climb first on :data:`SAMPLE` wrench-space-distinct candidates (climb.distinct_sample),
+#: not a uniform sample: better at equal time (BENCHMARKS.md "Search policy, round 4").
 DISTINCT = True
-#: Share of the kicks that climb on the distinct sample (the others on a random one).
-DISTINCT_SHARE = 1.0
 #: Share of the search left under which no new start is made when every run is stagnant:
 #: the best run gets more kicks instead (a new start, at a fraction of the best run's quality,
 #: cannot catch up in the time left). 0: always a new start.
@@ -330,10 +328,7 @@ def search(problem: Problem):
 
     rng = np.random.default_rng([s.seed, s.restarts, 1])
     levels = stages.levels(problem.pool, rng, SAMPLE)
-    mix = None  # (random sample, its wrenches) for the kicks off the distinct one
     if DISTINCT and len(levels) > 1:
-        if DISTINCT_SHARE < 1:
-            mix = (levels[0], np.ascontiguousarray(problem.W[levels[0]], np.float64))
         levels[0] = distinct_sample(problem.W, problem.pool, rng, SAMPLE)
     Wsample = np.ascontiguousarray(problem.W[levels[0]], np.float64)
     if first and FINE_FIRST:
@@ -370,10 +365,8 @@ def search(problem: Problem):
         # iterated_local_search's choice), stopped at the deadline through its progress
         # callback: a kick cut short only loses itself, its run keeps its optimum.
         try:
-            small, Wsmall = ((levels[0], Wsample) if mix is None or rng.random() < DISTINCT_SHARE
-                             else mix)
-            kicked, up = _kick(problem, stages.OPTIMIZERS[s.method], bar, movable, small,
-                               Wsmall, rng, kick_progress)
+            kicked, up = _kick(problem, stages.OPTIMIZERS[s.method], bar, movable, levels[0],
+                               Wsample, rng, kick_progress)
         except _Deadline:
             break
         kicks += 1

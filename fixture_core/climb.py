@@ -4,7 +4,7 @@ The Python side of :mod:`fixture_core.searchkernel` (imported on first use, so t
 importing :mod:`fixture_core` loads no numba): :func:`climb_first_improvement` is
 :func:`fixture_core.optimize.optimize_exact` with an ``rng`` (its rule, whole climbs
 compiled); :func:`kick_draw` and :func:`best_subset` serve the kicks and seeds of
-:mod:`fixture_core.anytime`.
+:mod:`fixture_core.anytime`; :func:`distinct_sample` is the sample its kicks climb on first.
 """
 
 from __future__ import annotations
@@ -147,8 +147,26 @@ def first_climber(budget, rng: np.random.Generator, gathered: dict, chunk: int =
 
 
 def distinct_sample(W, pool, rng, size):
-    """About ``size`` candidates of ``pool``, one per occupied cell of a grid on their
-    wrenches (each coordinate scaled by its spread), a random one per cell."""
+    """About ``size`` candidates of ``pool`` that are distinct in wrench space.
+
+    One candidate (a random one) per occupied cell of a grid on the wrenches, each coordinate
+    scaled to its range, the grid's cells per coordinate bisected (6 tries) to the count
+    closest to ``size``. A uniform sample spends most of itself on the large faces, whose
+    wrenches lie close together; this one keeps the small features' wrenches too.
+
+    Parameters
+    ----------
+    W : (M, 6) float64
+    pool : (P,) int64
+        Rows of ``W`` to sample.
+    rng : numpy.random.Generator
+    size : int
+
+    Returns
+    -------
+    (S,) int64
+        Sorted rows of ``W``, ``S`` near ``size`` (at most ``P``).
+    """
     Wp = W[pool]
     lo = Wp.min(axis=0)
     span = np.maximum(Wp.max(axis=0) - lo, 1e-300)
