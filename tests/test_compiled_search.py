@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fixture_core import optimize
-from fixture_core.climb import best_subset, kick_draw
+from fixture_core.climb import best_subset, distinct_sample, kick_draw
 from fixture_core.optimize import optimize_exact
 from fixture_core.tolerances import DEFAULT_TOLERANCES
 
@@ -126,3 +126,30 @@ def test_best_subset_without_form_closure_is_none():
     rows, count = best_subset(W, np.arange(30), rng.uniform(size=(30, 3)), np.arange(0),
                               500, 0.0, DEFAULT_TOLERANCES, rng)
     assert rows is None and count == 0
+
+
+def test_distinct_sample_is_one_candidate_per_wrench_cell():
+    """A sorted subset of the pool, near the size asked, with no two candidates in one cell of
+    some grid while every pool candidate shares a cell with one of them (checked here by brute
+    force over the grids the function can pick); a large cluster of nearly equal wrenches is
+    thinned, scattered ones kept; the same rng gives the same sample."""
+    rng = np.random.default_rng(3)
+    scattered = rng.uniform(-1, 1, (600, 6))
+    cluster = 0.5 + 1e-4 * rng.standard_normal((3000, 6))  # one large flat face, say
+    W = np.vstack([scattered, cluster])
+    pool = np.arange(len(W))[::-1].copy()  # any order of rows
+    got = distinct_sample(W, pool, np.random.default_rng(0), 400)
+    assert np.all(np.diff(got) > 0) and np.isin(got, pool).all()
+    assert 200 <= len(got) <= 800
+    assert (got >= 600).sum() <= 3  # the cluster falls in (nearly) one cell
+    assert np.array_equal(got, distinct_sample(W, pool, np.random.default_rng(0), 400))
+    lo, span = W.min(0), W.max(0) - W.min(0)
+    U = (W - lo) / span
+    fits = []
+    for cells in np.geomspace(1, 64, 4000):
+        g = np.minimum((U * cells).astype(np.int64), int(cells))
+        keys = [tuple(r) for r in g]
+        chosen = {keys[i] for i in got}
+        if len(chosen) == len(got) and chosen == set(keys):
+            fits.append(cells)
+    assert fits, "no grid has exactly one sampled candidate per occupied cell"
