@@ -90,8 +90,8 @@ VARIANTS = {
     "s8000-p50": {"SAMPLE": 8000, "PATIENCE": 50},
     "s6000-p50": {"SAMPLE": 6000, "PATIENCE": 50},
     # Round 4 (h13-search2): the kicks climb on a wrench-space-distinct sample (relinking,
-    # near kicks and tabu were tried at commit e42dc7e,
-    # DISTINCT_SHARE (mixed samples) at 793cf84: BENCHMARKS.md, round 4).
+    # near kicks and tabu were tried at commit 37eeb3e,
+    # DISTINCT_SHARE (mixed samples) at e8045da: BENCHMARKS.md, round 4).
     "random-sample": {"DISTINCT": False},  # round 3's default
 }
 #: Variant keys that are solve() arguments rather than module constants.
