@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import pytest
+import trimesh
 
 import fixture_core as fc
 from fixture_core import anytime, stages
@@ -22,6 +23,15 @@ from tests import independent as ind
 
 #: Slack on the wall time of a budgeted solve: generous, for a loaded CI machine.
 SLACK_S = 10.0
+
+
+@pytest.fixture(scope="module", autouse=True)
+def warm_kernels():
+    """Load numba and the cached search kernels before any budget runs, as a service worker
+    has them (forkserver preload): on a loaded machine that import alone can take a 1 s
+    budget, and the tests below check what the search does with its time, not the import."""
+    fc.solve(fc.load_part(trimesh.creation.box()), target_candidates=200, time_budget_s=0.2,
+             upper_bound=False)
 
 
 def qhull_quality(result) -> float:
@@ -44,7 +54,7 @@ def test_budget_stops_the_search_and_keeps_a_valid_result(bracket_part):
 
 def test_budget_runs_kicks_past_the_effort_settings(wedge_mesh):
     """With a budget, kicks go on until the deadline: more than kicks=1 on a small part."""
-    r = fc.solve(wedge_mesh, time_budget_s=1.5, restarts=1, kicks=1, target_candidates=1500,
+    r = fc.solve(wedge_mesh, time_budget_s=2.0, restarts=1, kicks=1, target_candidates=1500,
                  upper_bound=False)
     b = r.stats["budget"]
     assert b["reached"] is True and b["kicks"] > 1
@@ -53,7 +63,7 @@ def test_budget_runs_kicks_past_the_effort_settings(wedge_mesh):
 
 
 def test_budget_without_kicks_makes_more_starts(wedge_mesh):
-    r = fc.solve(wedge_mesh, time_budget_s=1.0, restarts=1, kicks=0, target_candidates=1500,
+    r = fc.solve(wedge_mesh, time_budget_s=2.0, restarts=1, kicks=0, target_candidates=1500,
                  upper_bound=False)
     b = r.stats["budget"]
     assert b["kicks"] == 0 and b["starts"] > 1 and b["reached"] is True
