@@ -17,13 +17,13 @@ Without a budget the schedule stops after ``restarts`` starts and ``kicks`` kick
 solve is deterministic for a given seed. With ``time_budget_s`` the deadline is the stop
 rule: the starts stop early when it comes (at least one start always runs), and kicks (or, with
 ``kicks=0``, further starts) go on until it. A start's Algorithm 2 then runs in chunks of
-:data:`CHUNK` swaps with the deadline checked between them, so a start stopped by the deadline
+:data:`~fixture_core.budget.CHUNK` swaps with the deadline checked between them, so a start stopped by the deadline
 keeps the fixture reached so far; a kick is stopped from its progress callback and only
 loses itself (its climb is :func:`~fixture_core.optimize.iterated_local_search`'s, first
 improvement with the exact method); where it stops depends on the machine's speed, so a
 budgeted solve is not reproducible. The deadline of the search is the budget minus an
 estimate of what comes after it (ICRs, growth to more contacts), so that the whole solve fits
-(:class:`Budget`). The upper limit, whose cost varies most, is solved under a budget right
+(:class:`~fixture_core.budget.Budget`). The upper limit, whose cost varies most, is solved under a budget right
 after the first start (from its optimum), so that its real cost is known; its SLSQP starts are
 cut to 10 % of the budget.
 The climbs, kick draws and random-subset seeds run compiled (:mod:`fixture_core.climb`; the
@@ -32,19 +32,19 @@ The climbs, kick draws and random-subset seeds run compiled (:mod:`fixture_core.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import replace
 
 import numpy as np
 
+from .budget import Budget, timed
+from .budget import chain as _chain
 from .climb import best_subset, distinct_sample, first_climber, kick_draw
 from .errors import NoFormClosureError
 from .optimize import Optimized, optimize_exact
 from .problem import Problem, Run
 from .quality import simplex, simplex_quality
 from .search import InitialFixture
-from .tolerances import DEFAULT_TOLERANCES
 
 __all__ = ["Budget", "search", "random_seed", "timed"]
 
@@ -59,8 +59,7 @@ PATIENCE = 50
 #: 4,000-sample is a few steps from the full one.
 SAMPLE = 4000
 #: Seeds of the starts: "mixed" (random subsets on even starts, Algorithm 1 on odd ones),
-#: "once" (Algorithm 1 on start 1 only, random subsets on the others) or "paper"
-#: (Algorithm 1 on every start).
+#: "once" (Algorithm 1 on start 1 only) or "paper" (Algorithm 1 on every start).
 SEEDING = "mixed"
 #: Contacts a kick replaces: 1, a random single swap that keeps form closure, then the
 #: climb (cheaper climbs back, so more kicks per second; better than 2 or 3 at equal time,
@@ -84,10 +83,9 @@ NEAR = 0.0
 #: run's next kick start (a walk on the plateau of near-optima; the run keeps its best);
 #: 0: kicks always start from the run's best.
 WALK = 0.0
-#: Kick draws in compiled code (:func:`fixture_core.climb.kick_draw`: one draw at a time
-#: until one keeps form closure, each a 7x7 solve of about a microsecond) instead of
-#: :data:`KICK_BATCH` draws scored by ``simplex_quality`` (about 0.8 ms a kick); the same
-#: uniform random kick. Only with ``KICK_BIAS == 0`` and ``KICK_PICK == "first"``.
+#: Kick draws in compiled code (:func:`fixture_core.climb.kick_draw`, a 7x7 solve a draw),
+#: the same uniform random kick as :data:`KICK_BATCH` draws scored by ``simplex_quality`` at
+#: about 0.8 ms a kick. Only with ``KICK_BIAS == 0`` and ``KICK_PICK == "first"``.
 COMPILED_KICK = True
 #: Kicks climb first on :data:`SAMPLE` wrench-space-distinct candidates (climb.distinct_sample),
 #: not a uniform sample: better at equal time (BENCHMARKS.md "Search policy, round 4").
@@ -96,9 +94,8 @@ DISTINCT = True
 #: the best run gets more kicks instead (a new start, at a fraction of the best run's quality,
 #: cannot catch up in the time left). 0: always a new start.
 LATE = 0.0
-#: The random-subset seeds drawn and scored in compiled code
-#: (:func:`fixture_core.climb.best_subset`: about 2 ms for 2,000 against 13 ms batched in
-#: numpy), the same rule.
+#: The random-subset seeds drawn and scored in compiled code, the same rule
+#: (:func:`fixture_core.climb.best_subset`: about 2 ms for 2,000, 13 ms batched in numpy).
 COMPILED_SEED = True
 #: The starts' climbs (START_FIRST) and the climbs of a kick's optimum on the larger samples
 #: and every candidate (FINE_FIRST) by first improvement in compiled code instead of the
@@ -108,115 +105,6 @@ START_FIRST = True
 FINE_FIRST = True
 #: Swaps of a first-improvement climb between two looks at the deadline.
 FIRST_CHUNK = 64
-#: Swaps of Algorithm 2 between two looks at the deadline.
-CHUNK = 4
-#: The estimate of what follows the search, measured on the 2-core reference machine: one
-#: SLSQP start of the upper limit (0.03-0.06 s quiet, up to 0.17 s at load 8: the
-#: pessimistic side, since it only sets how many starts the limit gets); the regions per
-#: candidate and their fixed cost; one grown run per extra contact.
-UPPER_SECONDS_PER_START = 0.12
-REGIONS_SECONDS = 0.02
-REGIONS_SECONDS_PER_CANDIDATE = 2e-6
-GROW_SECONDS_PER_CONTACT = 0.05
-#: Upper-limit starts without a budget (upper_quality_bound's default).
-UPPER_STARTS = 6
-#: Share of the budget the upper limit may take at most (its starts are cut to fit).
-UPPER_SHARE = 0.1
-
-
-class Budget:
-    """A solve's time budget: when the search must stop so that the rest fits.
-
-    Parameters
-    ----------
-    seconds : float
-        The whole solve's budget, from the start of :func:`fixture_core.solve`.
-    t0 : float
-        ``time.perf_counter()`` at that start.
-    cache : MutableMapping, optional
-        The solve's per-part cache (:mod:`fixture_core.partcache`), for the upper limit.
-    """
-
-    def __init__(self, seconds: float, t0: float, cache=None):
-        self.seconds, self.t0, self.cache = float(seconds), t0, cache
-        self.search_end = t0 + self.seconds
-        self.reserve = 0.0
-        self.reached = False
-        self.upper_starts = UPPER_STARTS
-        self.upper = None  # stages.upper_of's dict, solved early (see search)
-        self._after = 0.0
-
-    def plan(self, problem: Problem) -> None:
-        """Set the search's deadline: the budget minus the estimated cost of what follows."""
-        s = problem.settings
-        # contacts="auto" stops at the first count reaching min_quality, mostly 7 or 8:
-        # reserved as 8 (a budget is overrun when it goes on to more).
-        n = 8 if s.auto else s.contacts
-        self.upper_starts = max(1, min(UPPER_STARTS, math.floor(
-            UPPER_SHARE * self.seconds / UPPER_SECONDS_PER_START)))
-        upper = (UPPER_SECONDS_PER_START * self.upper_starts
-                 if s.upper_bound and (n == 7 or s.auto) else 0.0)
-        regions = REGIONS_SECONDS + REGIONS_SECONDS_PER_CANDIDATE * problem.N
-        grown = max(s.restarts, s.alternatives + 1)
-        grow = GROW_SECONDS_PER_CONTACT * grown * sum(range(1, n - 6)) if n > 7 else 0.0
-        self._after = regions + grow
-        self.reserve = upper + self._after
-        self.search_end = self.t0 + self.seconds - self.reserve
-
-    def solve_upper(self, problem: Problem, rows: np.ndarray) -> None:
-        """Section 2.3's limit now, from ``rows`` (the first start's optimum).
-
-        Its cost is then measured, not estimated: the search gets exactly what is left. The
-        limit depends only on the contact set's torque box; the start from a fixture only
-        keeps the optimiser's value at or above that fixture's quality.
-        """
-        from . import stages
-
-        problem.clock.lap("search")
-        self.upper = stages.upper_of(problem, rows, float(simplex(problem.W[rows]).quality),
-                                     self.cache, self.upper_starts)
-        problem.clock.lap("upper_bound")
-        self.reserve = self._after
-        self.search_end = self.t0 + self.seconds - self.reserve
-
-    def expired(self) -> bool:
-        """True once the search's deadline has passed (and remembers it)."""
-        if time.perf_counter() >= self.search_end:
-            self.reached = True
-        return self.reached
-
-    def starts_for_upper(self) -> int:
-        """SLSQP starts of the upper limit that fit in what is left (at least 1)."""
-        left = self.t0 + self.seconds - time.perf_counter()
-        return max(1, min(self.upper_starts, math.floor(left / UPPER_SECONDS_PER_START)))
-
-
-def timed(optimizer, budget: Budget | None):
-    """``optimizer`` (Algorithm 2) stopped at the budget's deadline, or itself without one.
-
-    The optimisers' whole state is the fixture, so running them :data:`CHUNK` swaps at a
-    time and chaining the pieces gives the same path as one call; the deadline is looked at
-    between pieces.
-    """
-    if budget is None:
-        return optimizer
-
-    def run(W, contacts, movable, pool, points, min_distance=0.0, tolerances=DEFAULT_TOLERANCES,
-            progress=None):
-        opt = None
-        while True:
-            done = 0 if opt is None else opt.iterations
-            # Iterations count on across the pieces, as one call would report them.
-            step = optimizer(W, contacts if opt is None else opt.contacts, movable, pool, points,
-                             min_distance, max_iterations=CHUNK, tolerances=tolerances,
-                             progress=None if progress is None else
-                             (lambda ph, it, q, d=done: progress(ph, it + d, q)))
-            opt = step if opt is None else _chain(opt, step)
-            if step.iterations < CHUNK or budget.expired():
-                return opt
-    return run
-
-
 def random_seed(problem: Problem, pool: np.ndarray, rng: np.random.Generator,
                 subsets: int | None = None) -> InitialFixture | None:
     """The best of ``subsets`` random fixtures on ``pool``, or None if none has form closure.
@@ -327,13 +215,18 @@ def search(problem: Problem):
         raise next((e for e in errors if isinstance(e, NoFormClosureError)), errors[0])
 
     rng = np.random.default_rng([s.seed, s.restarts, 1])
-    levels = stages.levels(problem.pool, rng, SAMPLE)
-    if DISTINCT and len(levels) > 1:
-        levels[0] = distinct_sample(problem.W, problem.pool, rng, SAMPLE)
-    Wsample = np.ascontiguousarray(problem.W[levels[0]], np.float64)
-    if first and FINE_FIRST:
-        gathered.update({id(lv): (lv, np.ascontiguousarray(problem.W[lv], np.float64))
-                         for lv in levels[1:]})
+
+    def kick_samples():
+        # At the first kick: on 1M candidates this costs 1.5 s a search without kicks spares.
+        levels = stages.levels(problem.pool, rng, SAMPLE)
+        if DISTINCT and len(levels) > 1:
+            levels[0] = distinct_sample(problem.W, problem.pool, rng, SAMPLE)
+        if first and FINE_FIRST:
+            gathered.update({id(lv): (lv, np.ascontiguousarray(problem.W[lv], np.float64))
+                             for lv in levels[1:]})
+        return levels, np.ascontiguousarray(problem.W[levels[0]], np.float64)
+
+    levels = Wsample = None
     fine = (first_climber(budget, rng, gathered, FIRST_CHUNK) if first and FINE_FIRST
             else optimizer)
     kicks = improved = 0
@@ -351,6 +244,8 @@ def search(problem: Problem):
                 break
             r += 1
             continue
+        if levels is None:
+            levels, Wsample = kick_samples()
         run = runs[pick]
         movable = run.movable(problem)
         # The kick and its climb on the small sample (several times cheaper), then, when
@@ -493,8 +388,3 @@ def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rn
 
 class _Deadline(Exception):
     """The search's deadline came during a kick."""
-
-
-def _chain(first: Optimized, then: Optimized) -> Optimized:
-    return Optimized(then.contacts, then.quality, first.history + then.history[1:],
-                     first.evaluated + then.evaluated)

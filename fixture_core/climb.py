@@ -123,7 +123,7 @@ def best_subset(W, pool, points, fixed, subsets, min_distance, tolerances, rng,
 def first_climber(budget, rng: np.random.Generator, gathered: dict, chunk: int = 64):
     """Algorithm 2 by first improvement (compiled, :func:`~fixture_core.optimize.optimize_exact`
     with ``rng``) in the optimisers' signature, stopped at ``budget``'s deadline (an
-    :class:`fixture_core.anytime.Budget` or None) between pieces of ``chunk`` swaps.
+    :class:`fixture_core.budget.Budget` or None) between pieces of ``chunk`` swaps.
     ``gathered`` maps ``id(pool)`` to ``(pool, W[pool])`` for the pools climbed on again and
     again (kept alive there, so an id is its own)."""
 

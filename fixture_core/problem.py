@@ -62,7 +62,7 @@ class Settings:
 class Clock:
     """Seconds per phase, summed over the stages that report to it.
 
-    ``budget`` is the solve's time budget (:class:`fixture_core.anytime.Budget`), or None;
+    ``budget`` is the solve's time budget (:class:`fixture_core.budget.Budget`), or None;
     side solves (the diagnosis) get a clock of their own, without one.
     """
 

@@ -190,7 +190,7 @@ def optimise(problem: Problem, init: InitialFixture, levels: list, optimizer=Non
     """Algorithm 2 from ``init``, climbing through ``levels`` (coarse to fine).
 
     ``optimizer`` defaults to the method's (:data:`OPTIMIZERS`); the anytime search passes it
-    wrapped with its deadline (:func:`fixture_core.anytime.timed`).
+    wrapped with its deadline (:func:`fixture_core.budget.timed`).
     """
     s = problem.settings
     optimizer = optimizer or OPTIMIZERS[s.method]
