@@ -12,23 +12,35 @@ Also the session-wide rules of the suite:
 from __future__ import annotations
 
 import os
-from collections import Counter
-from pathlib import Path
+import sys
 
-import numpy as np
-import pytest
-import trimesh
+# One BLAS thread per test process, set before numpy is first imported here (and inherited by
+# pytest-xdist workers and every subprocess a test starts), as service/worker.py does for jobs.
+# Two workers on two cores, each with a BLAS pool the size of the machine, oversubscribe the
+# cores: OpenBLAS threads spin while they wait for each other, and small dense work (SLSQP in
+# tests/test_upper.py) ran 5-50x slower beside the other worker (RELIABILITY.md, "Suite cost
+# and load (rel-suite)"). An operator's own setting is kept.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+BLAS_SET_TOO_LATE = "numpy" in sys.modules  # a plugin imported numpy first: reported below
 
-import fixture_core as fc
-from fixture_core.shapes import paper_box
-from tests.ci_skips import (  # noqa: F401  (hooks: pytest finds them by name here)
+from collections import Counter  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import trimesh  # noqa: E402
+
+import fixture_core as fc  # noqa: E402
+from fixture_core.shapes import paper_box  # noqa: E402
+from tests.ci_skips import (  # noqa: E402, F401  (hooks: pytest finds them by name here)
     ci_enabled,
     pytest_collectreport,
     pytest_runtest_makereport,
     pytest_sessionfinish,
     pytest_terminal_summary,
 )
-from tests.service_support import timing
+from tests.service_support import timing  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_MESHES = REPO.parent / "shared" / "meshes"
@@ -78,7 +90,10 @@ def pytest_collection_modifyitems(config, items):
 
 def pytest_report_header(config):
     lines = [f"machine speed factor {timing.speed_factor()} (wait bounds are scaled by it; "
-             f"{timing.ENV} to set it)"]
+             f"{timing.ENV} to set it)",
+             f"BLAS threads per process: OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']}"
+             + (" (numpy was imported before tests/conftest.py: this process keeps its default)"
+                if BLAS_SET_TOO_LATE else "")]
     if ci_enabled():
         lines.append("CI=true: a skip fails the run unless tests/skip_allowlist.txt lists it")
     return lines
