@@ -20,6 +20,7 @@ import logging
 import multiprocessing
 import os
 import signal
+import threading
 import time
 from dataclasses import asdict, dataclass
 from multiprocessing.connection import Connection, wait
@@ -100,6 +101,7 @@ class LocalExecutor(Executor):
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_w, False)
         self._next_status_check = 0.0
+        self._warming = threading.Event()  # set while _warm_up runs, before any claim
 
     # -- control, from the API threads ------------------------------------------------------
     def start(self) -> None:
@@ -112,7 +114,10 @@ class LocalExecutor(Executor):
         self._stopping.set()
         self.wake()
         if self._thread is not None:
-            self._thread.join(timeout)
+            # Still starting the forkserver: nothing is claimed yet, so nothing needs the
+            # loop's shutdown; waiting would only hold the stop until the imports end (up to
+            # `timeout` on a busy machine, paid by every short-lived service).
+            self._thread.join(0.5 if self._warming.is_set() else timeout)
         for fd in (self._wake_r, self._wake_w):
             try:
                 os.close(fd)
@@ -138,14 +143,17 @@ class LocalExecutor(Executor):
         both cores loaded). Paid during a launch, that ran past a short lease before the
         first renewal, so another replica took over a job that was starting fine.
         """
-        if self.settings.start_method != "forkserver":
+        if self.settings.start_method != "forkserver" or self._stopping.is_set():
             return
+        self._warming.set()
         try:
             process = self._ctx.Process(target=os.getpid, name="fixture-warm-up", daemon=True)
             process.start()
             process.join(60.0)
         except Exception:
             log.exception("could not start the worker forkserver in advance")
+        finally:
+            self._warming.clear()
 
     def _step(self) -> None:
         if self.settings.uses_postgres and time.monotonic() >= self._next_status_check:
