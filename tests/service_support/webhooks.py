@@ -82,6 +82,9 @@ class Receiver:
                 pass
 
         self._server = ThreadingHTTPServer(("127.0.0.1", self.port), Handler)
+        # down() closes the port at once instead of joining handlers still dripping a tarpit
+        # answer (seconds); they only append to self.requests under the lock.
+        self._server.daemon_threads, self._server.block_on_close = True, False
         self.port = self._server.server_address[1]
         threading.Thread(target=self._server.serve_forever, daemon=True).start()
 
