@@ -34,6 +34,15 @@ def pid_gone(pid: int) -> bool:
     return False
 
 
+def kill_group(pgid: int) -> None:
+    """SIGKILL every process left in the process group ``pgid`` (a leader started by a test
+    with ``start_new_session=True``; the group is gone once its last member is)."""
+    try:
+        os.killpg(pgid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass  # nothing left
+
+
 def free_port() -> int:
     """A loopback port that was free a moment ago (the server binds it next)."""
     with socket.socket() as sock:
@@ -76,9 +85,11 @@ class ServiceProcess:
             self.port = free_port()
             env["FIXTURE_PORT"] = str(self.port)
             self._log = open(self.log_path, "ab")
+            # Its own process group (as a service manager's cgroup): stop() can end whatever
+            # the service left behind (kill_group).
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", self.module], cwd=REPO, env=env,
-                stdout=self._log, stderr=subprocess.STDOUT,
+                stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
             )
             if self._wait_healthy():
                 return self
@@ -104,7 +115,14 @@ class ServiceProcess:
         return httpx.Client(base_url=self.base_url, timeout=kwargs.pop("timeout", 60), **kwargs)
 
     def stop(self) -> None:
-        """Graceful stop (SIGTERM), as an operator's service manager would do."""
+        """Graceful stop (SIGTERM), as an operator's service manager would do.
+
+        Then, once the service has exited (or was killed by :meth:`kill9` earlier), the
+        processes it left in its group are killed, as a service manager ends a unit's
+        cgroup. A SIGKILLed service can leave a worker forked from its forkserver blocked
+        for good, and that worker keeps the forkserver (numpy, scipy, numba loaded: about
+        0.5 GB between them) alive: a run of the suite left 8 to 9 such pairs behind.
+        """
         if self.proc is not None and self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
             try:
@@ -112,7 +130,13 @@ class ServiceProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(10)
+        self.kill_group()
         self._close_log()
+
+    def kill_group(self) -> None:
+        """SIGKILL what is left of the service's process group (after it has exited)."""
+        if self.proc is not None and self.proc.poll() is not None:
+            kill_group(self.proc.pid)
 
     def kill9(self) -> None:
         """SIGKILL: no shutdown code runs, as in a crash or an OOM kill."""
