@@ -18,7 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .server import REPO, free_port
+from .server import REPO, free_port, kill_group
 from .timing import scaled
 
 __all__ = ["DaskCluster", "PostgresServer", "postgres_unavailable"]
@@ -143,7 +143,7 @@ class DaskCluster:
         log = open(self.log_dir / f"{name}.log", "ab")
         self._logs.append(log)
         return subprocess.Popen([sys.executable, "-m", *args], cwd=REPO, env=self._env(),
-                                stdout=log, stderr=subprocess.STDOUT)
+                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
     def start(self) -> DaskCluster:
         port = free_port()
@@ -203,5 +203,6 @@ class DaskCluster:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait(10)
+            kill_group(proc.pid)  # what it left behind (a forkserver and its children)
         for log in self._logs:
             log.close()

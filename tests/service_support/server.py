@@ -71,6 +71,8 @@ class ServiceProcess:
         self.proc: subprocess.Popen | None = None
         self.log_path = self.data_dir.parent / f"{self.data_dir.name}-server.log"
         self._log = None
+        #: Every process group this object started (start() may be called again to restart).
+        self._groups: list[int] = []
 
     @property
     def base_url(self) -> str:
@@ -91,6 +93,7 @@ class ServiceProcess:
                 [sys.executable, "-m", self.module], cwd=REPO, env=env,
                 stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
             )
+            self._groups.append(self.proc.pid)
             if self._wait_healthy():
                 return self
             self.stop()
@@ -134,9 +137,13 @@ class ServiceProcess:
         self._close_log()
 
     def kill_group(self) -> None:
-        """SIGKILL what is left of the service's process group (after it has exited)."""
+        """SIGKILL what is left of the process groups of every service this object started
+        (once the current one has exited; earlier ones were stopped or killed before it
+        was started again)."""
         if self.proc is not None and self.proc.poll() is not None:
-            kill_group(self.proc.pid)
+            for pgid in self._groups:
+                kill_group(pgid)
+            self._groups.clear()
 
     def kill9(self) -> None:
         """SIGKILL: no shutdown code runs, as in a crash or an OOM kill."""
