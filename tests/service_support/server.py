@@ -115,7 +115,10 @@ class ServiceProcess:
         return False
 
     def client(self, **kwargs) -> httpx.Client:
-        return httpx.Client(base_url=self.base_url, timeout=kwargs.pop("timeout", 60), **kwargs)
+        # The read bound stretches with the machine like every wait (a busy CI machine made
+        # an upload outlast a fixed 60 s: RELIABILITY.md, "Suite cost and load").
+        return httpx.Client(base_url=self.base_url, timeout=kwargs.pop("timeout", scaled(60)),
+                            **kwargs)
 
     def stop(self) -> None:
         """Graceful stop (SIGTERM), as an operator's service manager would do.
