@@ -34,6 +34,15 @@ def pid_gone(pid: int) -> bool:
     return False
 
 
+def kill_group(pgid: int) -> None:
+    """SIGKILL every process left in the process group ``pgid`` (a leader started by a test
+    with ``start_new_session=True``; the group is gone once its last member is)."""
+    try:
+        os.killpg(pgid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass  # nothing left
+
+
 def free_port() -> int:
     """A loopback port that was free a moment ago (the server binds it next)."""
     with socket.socket() as sock:
@@ -62,6 +71,8 @@ class ServiceProcess:
         self.proc: subprocess.Popen | None = None
         self.log_path = self.data_dir.parent / f"{self.data_dir.name}-server.log"
         self._log = None
+        #: Every process group this object started (start() may be called again to restart).
+        self._groups: list[int] = []
 
     @property
     def base_url(self) -> str:
@@ -76,10 +87,13 @@ class ServiceProcess:
             self.port = free_port()
             env["FIXTURE_PORT"] = str(self.port)
             self._log = open(self.log_path, "ab")
+            # Its own process group (as a service manager's cgroup): stop() can end whatever
+            # the service left behind (kill_group).
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", self.module], cwd=REPO, env=env,
-                stdout=self._log, stderr=subprocess.STDOUT,
+                stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
             )
+            self._groups.append(self.proc.pid)
             if self._wait_healthy():
                 return self
             self.stop()
@@ -101,10 +115,20 @@ class ServiceProcess:
         return False
 
     def client(self, **kwargs) -> httpx.Client:
-        return httpx.Client(base_url=self.base_url, timeout=kwargs.pop("timeout", 60), **kwargs)
+        # The read bound stretches with the machine like every wait (a busy CI machine made
+        # an upload outlast a fixed 60 s: RELIABILITY.md, "Suite cost and load").
+        return httpx.Client(base_url=self.base_url, timeout=kwargs.pop("timeout", scaled(60)),
+                            **kwargs)
 
     def stop(self) -> None:
-        """Graceful stop (SIGTERM), as an operator's service manager would do."""
+        """Graceful stop (SIGTERM), as an operator's service manager would do.
+
+        Then, once the service has exited (or was killed by :meth:`kill9` earlier), the
+        processes it left in its group are killed, as a service manager ends a unit's
+        cgroup. A SIGKILLed service can leave a worker forked from its forkserver blocked
+        for good, and that worker keeps the forkserver (numpy, scipy, numba loaded: about
+        0.5 GB between them) alive: a run of the suite left 8 to 9 such pairs behind.
+        """
         if self.proc is not None and self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
             try:
@@ -112,7 +136,17 @@ class ServiceProcess:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(10)
+        self.kill_group()
         self._close_log()
+
+    def kill_group(self) -> None:
+        """SIGKILL what is left of the process groups of every service this object started
+        (once the current one has exited; earlier ones were stopped or killed before it
+        was started again)."""
+        if self.proc is not None and self.proc.poll() is not None:
+            for pgid in self._groups:
+                kill_group(pgid)
+            self._groups.clear()
 
     def kill9(self) -> None:
         """SIGKILL: no shutdown code runs, as in a crash or an OOM kill."""
