@@ -21,6 +21,11 @@ import os
 # interpreter, which is why it is at the very top and why `service/__init__.py` is empty.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
+# No huge-page advice on numpy's large arrays (an operator may set it back to 1): a worker or
+# inspector is short-lived and its arrays are fresh, and where the kernel's THP defrag is
+# "madvise" each advised fault may compact memory first. bench/bench_size.py --no-thp: a
+# 1M-triangle part's load_part 2.2 s -> 1.1 s, the whole native case 3.6 s -> 2.4 s.
+os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
 
 import threading  # noqa: E402
 import time  # noqa: E402
