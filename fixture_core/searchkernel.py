@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .swapkernel import _JIT, _cached_njit
+from .swapkernel import _JIT, _cached_njit, swap_quality
 
 __all__ = ["BEST_SUBSET_SIGNATURE", "CLIMB_FIRST_SIGNATURE", "KICK_DRAW_SIGNATURE", "best_subset",
            "climb_first", "kick_draw"]
@@ -226,21 +226,7 @@ def climb_first(Wp, pool, points, Wc, contacts, movable, eps, improve, min_dista
                 zm = z[m]
                 if not zm > eps or (allowed != -1 and allowed != m):
                     continue
-                qq = np.inf
-                for o in range(7):
-                    i = order[o]
-                    if i == m:
-                        bp = b[m] / zm
-                        n2 = G[m, m] / (zm * zm)
-                    else:
-                        t = z[i] / zm
-                        bp = b[i] - t * b[m]
-                        n2 = G[i, i] - t * (2 * G[i, m] - t * G[m, m])
-                    d = bp / np.sqrt(max(n2, 1e-300))
-                    if not (bp > eps and d > floor):
-                        qq = -np.inf
-                        break
-                    qq = min(qq, d)
+                qq = swap_quality(z, b, G, m, order, eps, floor)
                 if qq > floor:
                     found_j, found_m = j, m
                     break

@@ -58,6 +58,29 @@ def _facet(Z, k, i, m, zm, b, G):  # pragma: no cover - compiled
     return bp, bp / np.sqrt(max(n2, 1e-300))
 
 
+@_cached_njit(inline="always", **_JIT)
+def swap_quality(z, b, G, m, order, eps, floor):  # pragma: no cover - compiled
+    """Quality after swapping vertex ``m`` for the candidate whose coordinates are ``z``,
+    or ``-inf`` as soon as a facet (in ``order``, (7,) int64) is not beyond ``eps`` and
+    ``floor``; the result does not depend on the order, only the work does."""
+    zm = z[m]
+    q = np.inf
+    for o in range(7):
+        i = order[o]
+        if i == m:
+            bp = b[m] / zm
+            n2 = G[m, m] / (zm * zm)
+        else:
+            t = z[i] / zm
+            bp = b[i] - t * b[m]
+            n2 = G[i, i] - t * (2 * G[i, m] - t * G[m, m])
+        d = bp / np.sqrt(max(n2, 1e-300))
+        if not (bp > eps and d > floor):
+            return -np.inf
+        q = min(q, d)
+    return q
+
+
 @_cached_njit(**_JIT)
 def _first_facet(zi, zm, bi, bm, gii, gim, gmm, eps, out):  # pragma: no cover - compiled
     """New distance of one facet ``i != m`` for every candidate, ``-inf`` where ``z_m <= eps``
@@ -208,6 +231,7 @@ def first_swap(Wp, rows, a, b, G, vertices, eps, floor, pool, points, contact_po
         Candidates looked at.
     """
     z = np.empty(7)
+    identity = np.arange(7)
     md2 = min_distance * min_distance
     for idx in range(rows.shape[0]):
         j = rows[idx]
@@ -231,20 +255,7 @@ def first_swap(Wp, rows, a, b, G, vertices, eps, floor, pool, points, contact_po
             zm = z[m]
             if not zm > eps or (allowed != -1 and allowed != m):
                 continue
-            q = np.inf
-            for i in range(7):
-                if i == m:
-                    bp = b[m] / zm
-                    n2 = G[m, m] / (zm * zm)
-                else:
-                    t = z[i] / zm
-                    bp = b[i] - t * b[m]
-                    n2 = G[i, i] - t * (2 * G[i, m] - t * G[m, m])
-                d = bp / np.sqrt(max(n2, 1e-300))
-                if not (bp > eps and d > floor):
-                    q = -np.inf
-                    break
-                q = min(q, d)
+            q = swap_quality(z, b, G, m, identity, eps, floor)
             if q > floor:
                 return q, j, m, idx + 1
     return floor, -1, -1, rows.shape[0]
