@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .swapkernel import _JIT, _cached_njit, swap_quality
+from .swapkernel import _JIT, _cached_njit, coordinates, spacing_slot, swap_quality
 
 __all__ = ["BEST_SUBSET_SIGNATURE", "CLIMB_FIRST_SIGNATURE", "KICK_DRAW_SIGNATURE", "best_subset",
            "climb_first", "kick_draw"]
@@ -62,6 +62,21 @@ def _inverse_rows(Wc, a, b):  # pragma: no cover - compiled
         for j in range(6):
             a[i, j] = M[i, 7 + j]
         b[i] = M[i, 13]
+    return True
+
+
+@_cached_njit(inline="always", **_JIT)
+def _apart(points, r, t, md2):  # pragma: no cover - compiled
+    """Rows ``r`` and ``t`` are distinct contacts at least ``sqrt(md2)`` apart (md2 <= 0:
+    distinct only)."""
+    if r == t:
+        return False
+    if md2 > 0:
+        d2 = 0.0
+        for c in range(3):
+            d2 += (points[r, c] - points[t, c]) ** 2
+        if d2 < md2:
+            return False
     return True
 
 
@@ -205,21 +220,11 @@ def climb_first(Wp, pool, points, Wc, contacts, movable, eps, improve, min_dista
             buf[idx], buf[t] = buf[t], buf[idx]
             j = buf[idx]
             scanned += 1
-            for i in range(7):
-                s = 0.0
-                for c in range(6):
-                    s += a[i, c] * Wp[j, c]
-                z[i] = s + b[i]
+            coordinates(a, b, Wp, j, z)
             allowed = -1
             if min_distance > 0:
-                r = pool[j]
-                close = 0
-                for c in range(7):
-                    d2 = (cp[c, 0] - points[r, 0]) ** 2 + (cp[c, 1] - points[r, 1]) ** 2
-                    if d2 + (cp[c, 2] - points[r, 2]) ** 2 < md2:
-                        close += 1
-                        allowed = c
-                if close > 1:
+                allowed = spacing_slot(cp, points[pool[j]], md2)
+                if allowed == -2:
                     continue
             for vi in range(nv):
                 m = verts[vi]
@@ -322,14 +327,8 @@ def kick_draw(Wp, pool, points, Wc, contacts, free, k, eps, min_distance, tries,
         good = True
         for i in range(7):
             for j in range(i + 1, 7):
-                if trial[i] == trial[j]:
+                if not _apart(points, trial[i], trial[j], md2):
                     good = False
-                elif md2 > 0:
-                    d2 = 0.0
-                    for c in range(3):
-                        d2 += (points[trial[i], c] - points[trial[j], c]) ** 2
-                    if d2 < md2:
-                        good = False
         if not good or not _inverse_rows(wt, a, b):
             continue
         for i in range(7):
@@ -395,14 +394,8 @@ def best_subset(Wp, pool, points, Wfixed, fixed, subsets, eps, min_distance,
             for j in range(7):
                 if j == i or (j > i and j >= k):
                     continue  # each pair once, free-free pairs with j < i
-                if trial[i] == trial[j]:
+                if not _apart(points, trial[i], trial[j], md2):
                     good = False
-                elif md2 > 0:
-                    d2 = 0.0
-                    for c in range(3):
-                        d2 += (points[trial[i], c] - points[trial[j], c]) ** 2
-                    if d2 < md2:
-                        good = False
         if not good or not _inverse_rows(wt, a, b):
             continue
         q = np.inf

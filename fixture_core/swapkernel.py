@@ -59,6 +59,30 @@ def _facet(Z, k, i, m, zm, b, G):  # pragma: no cover - compiled
 
 
 @_cached_njit(inline="always", **_JIT)
+def coordinates(a, b, Wp, j, z):  # pragma: no cover - compiled
+    """``z = a @ Wp[j] + b``: candidate ``j``'s barycentric coordinates, in place."""
+    for i in range(7):
+        s = 0.0
+        for c in range(6):
+            s += a[i, c] * Wp[j, c]
+        z[i] = s + b[i]
+
+
+@_cached_njit(inline="always", **_JIT)
+def spacing_slot(cp, p, md2):  # pragma: no cover - compiled
+    """Which contact a candidate at ``p`` (3,) may replace under the spacing rule, given the
+    contacts' points ``cp`` (7, 3): -1 any, ``c`` only the one closer than ``sqrt(md2)``,
+    -2 none (two or more are closer)."""
+    allowed, close = -1, 0
+    for c in range(7):
+        d2 = (cp[c, 0] - p[0]) ** 2 + (cp[c, 1] - p[1]) ** 2
+        if d2 + (cp[c, 2] - p[2]) ** 2 < md2:
+            close += 1
+            allowed = c
+    return -2 if close > 1 else allowed
+
+
+@_cached_njit(inline="always", **_JIT)
 def swap_quality(z, b, G, m, order, eps, floor):  # pragma: no cover - compiled
     """Quality after swapping vertex ``m`` for the candidate whose coordinates are ``z``,
     or ``-inf`` as soon as a facet (in ``order``, (7,) int64) is not beyond ``eps`` and
@@ -235,21 +259,11 @@ def first_swap(Wp, rows, a, b, G, vertices, eps, floor, pool, points, contact_po
     md2 = min_distance * min_distance
     for idx in range(rows.shape[0]):
         j = rows[idx]
-        for i in range(7):
-            s = 0.0
-            for c in range(6):
-                s += a[i, c] * Wp[j, c]
-            z[i] = s + b[i]
+        coordinates(a, b, Wp, j, z)
         allowed = -1
         if min_distance > 0:
-            p = points[pool[j]]
-            close = 0
-            for c in range(7):
-                d2 = (contact_points[c, 0] - p[0]) ** 2 + (contact_points[c, 1] - p[1]) ** 2
-                if d2 + (contact_points[c, 2] - p[2]) ** 2 < md2:
-                    close += 1
-                    allowed = c
-            if close > 1:
+            allowed = spacing_slot(contact_points, points[pool[j]], md2)
+            if allowed == -2:
                 continue
         for m in vertices:
             zm = z[m]
