@@ -6,10 +6,13 @@ STAMP := $(VENV)/.installed
 
 .PHONY: serve test test-fast system-deps lint openapi constraints bench clean
 
-$(STAMP): pyproject.toml
+# The runtime dependencies at the versions the image pins (constraints.txt), so that a fresh
+# clone tests what ships: an upstream release (starlette 1.11 changed a method the service
+# overrides) cannot change a clone's behaviour between one CI run and the next.
+$(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -e '.[test]' --constraint constraints.txt
 	touch $(STAMP)
 
 serve: $(STAMP)

@@ -160,6 +160,15 @@ def test_image_serves_with_keys_and_its_healthcheck_passes(installed, tmp_path):
         proc.wait(timeout=30)
 
 
+def test_make_installs_from_the_lock_file():
+    """`make serve` / `make test` install the runtime dependencies at the image's pins."""
+    make = (REPO / "Makefile").read_text()
+    install = [line for line in make.splitlines() if "pip install" in line and ".[test]" in line]
+    assert install and all(re.search(r"(--constraint|-c)\s+constraints\.txt", line)
+                           for line in install), install
+    assert re.search(r"^\$\(STAMP\):.*constraints\.txt", make, re.M)
+
+
 def test_image_installs_from_the_lock_file():
     """constraints.txt pins every runtime dependency, within pyproject's ranges."""
     from packaging.requirements import Requirement

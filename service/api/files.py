@@ -14,6 +14,7 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 import anyio
+import starlette
 from starlette.datastructures import Headers
 from starlette.requests import Request
 from starlette.responses import FileResponse, MalformedRangeHeader, RangeNotSatisfiable
@@ -24,6 +25,9 @@ from .errors import problem_response
 __all__ = ["OCTET_STREAM", "HeldFileResponse", "binary_media_type"]
 
 OCTET_STREAM = "application/octet-stream"
+#: Starlette 1.11 changed the private ``FileResponse._open_file`` (overridden below) to yield
+#: the file with its ``os.stat_result``; 1.10 and earlier yield the file alone.
+_OPEN_YIELDS_STAT = tuple(int(p) for p in starlette.__version__.split(".")[:2]) >= (1, 11)
 
 
 def binary_media_type(accept: str | None, native: str) -> str:
@@ -62,7 +66,8 @@ class HeldFileResponse(FileResponse):
     @asynccontextmanager
     async def _open_file(self):
         # Every send path of FileResponse reads through this: hand it the held descriptor.
-        yield anyio.wrap_file(self._file)
+        held = anyio.wrap_file(self._file)
+        yield (held, self.stat_result) if _OPEN_YIELDS_STAT else held
 
     async def __call__(self, scope, receive, send):
         try:
