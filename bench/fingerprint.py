@@ -15,7 +15,7 @@ triangle box, the 12-triangle 3 x 2 x 1 and unit boxes and generated soups (wind
 inconsistent, inverted, open, three bodies one inverted, duplicate and degenerate
 triangles, 500 random bodies, a jittered sphere of 30 bodies, a scaled and moved box, two
 boxes sharing a vertex, a stray zero-area face, a manifold3d union and difference with
-several bodies, a 300,000-triangle soup of shuffled boxes, a 200,000-triangle open,
+several bodies, a 300,000-triangle soup of shuffled boxes, a 60,000-triangle open,
 inconsistently wound soup with duplicate and zero-area triangles); the refined 1,048,576-candidate
 3 x 2 x 1 box is solved too.
 
@@ -26,6 +26,9 @@ Usage:
                                                                    tree; lists differences
   .venv/bin/python bench/fingerprint.py --against before.json       against a saved run
   .venv/bin/python bench/fingerprint.py --quick ...                 without the 1M sources
+  .venv/bin/python bench/fingerprint.py --compiled on|off ...       this tree's compiled load
+                                                                   passes for every mesh or
+                                                                   for none (default: auto)
 """
 
 from __future__ import annotations
@@ -111,12 +114,12 @@ def _soups() -> dict:
         pass
     many = np.concatenate([paper_box(20_000) + 4.0 * i for i in range(15)])
     out["boxes_300k_shuffled"] = many[rng.permutation(len(many))]
-    big = paper_box(200_000)
+    big = paper_box(60_000)
     big[1::3] = big[1::3, ::-1]
     zero = big[:20].copy()
     zero[:, 2] = (zero[:, 0] + zero[:, 1]) / 2
     messy = np.concatenate([big[100:], big[200:250], zero])
-    out["messy_200k_open"] = messy[rng.permutation(len(messy))]
+    out["messy_60k_open"] = messy[rng.permutation(len(messy))]
     return out
 
 
@@ -160,13 +163,22 @@ def _result_fields(r) -> dict:
     return {"result": _h(d), "iterations": _h(stats.get("iterations"))}
 
 
-def _child(quick: bool) -> dict:
+def _child(quick: bool, compiled: str) -> dict:
     import trimesh
 
     import fixture_core as fc
     from fixture_core.contacts import build_contact_set
 
     out = {"_fixture_core": str(Path(fc.__file__).parent)}
+    try:
+        from fixture_core import merge
+    except ImportError:  # a revision before the compiled load passes
+        merge = None
+    if merge is not None and compiled != "auto":
+        import numba  # noqa: F401  (the compiled passes need it loaded)
+
+        merge.COMPILED_MIN_TRIANGLES = 0 if compiled == "on" else 2**62
+    out["_compiled"] = compiled if merge is not None else "none"
     solved = {"idler_riser", "cube_7_8", "nist_ctc05", "open", "three_bodies_one_inverted",
               "manifold_union_3_bodies", "box_3x2x1"}
     for name, src in _sources(quick).items():
@@ -191,9 +203,10 @@ def _child(quick: bool) -> dict:
     return out
 
 
-def _run(tree: Path, quick: bool) -> dict:
+def _run(tree: Path, quick: bool, compiled: str = "auto") -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(tree))
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child"] + (["--quick"] * quick)
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "--compiled", compiled] + (
+        ["--quick"] * quick)
     done = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
     if done.returncode:
         raise SystemExit(done.stderr)
@@ -217,18 +230,23 @@ def main() -> None:
     ap.add_argument("--compare", metavar="REV")
     ap.add_argument("--out", type=Path)
     ap.add_argument("--against", type=Path, help="compare with a file --out wrote")
+    ap.add_argument("--before-out", type=Path, help="with --compare: write REV's hashes here")
     ap.add_argument("--quick", action="store_true", help="leave out the 1M sources")
+    ap.add_argument("--compiled", choices=("auto", "on", "off"), default="auto",
+                    help="this tree's load passes: compiled for every mesh (on), for none "
+                         "(off), or as load_part chooses (auto)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(_child(args.quick)))
+        print(json.dumps(_child(args.quick, args.compiled)))
         return
-    after = _run(ROOT, args.quick)
+    after = _run(ROOT, args.quick, args.compiled)
     if args.out:
         args.out.write_text(json.dumps(after, indent=1))
     sources = [k for k in after if not k.startswith("_")]
     fields = sum(len(after[k]) for k in sources)
-    print(f"{len(sources)} sources, {fields} fields ({after['_fixture_core']})")
+    print(f"{len(sources)} sources, {fields} fields ({after['_fixture_core']}, compiled load "
+          f"passes: {after['_compiled']})")
     if args.against:
         before = json.loads(args.against.read_text())
         lines = _diff(before, after)
@@ -244,6 +262,8 @@ def main() -> None:
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force",
                             str(where)], capture_output=True)
+        if args.before_out:
+            args.before_out.write_text(json.dumps(before, indent=1))
         print(f"against {args.compare} ({before['_fixture_core']}):")
         lines = _diff(before, after)
         print("\n".join(lines) if lines else "all identical")

@@ -46,7 +46,8 @@ MAX_LISTED_BODIES = 100
 
 def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
                  open_faces: np.ndarray | None = None, corners: Corners | None = None,
-                 area: np.ndarray | None = None, all_used: bool = False, graph=None):
+                 area: np.ndarray | None = None, all_used: bool = False, graph=None,
+                 components: tuple | None = None):
     """Connected components of a mesh, numbered largest first.
 
     Parameters
@@ -70,6 +71,10 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
     graph : scipy.sparse.csr_array, (V, V), optional
         A graph on the vertices with the same connected components as the faces' edges
         (:meth:`fixture_core.edges.EdgeGroups.vertex_graph`), if the caller has one.
+    components : (int, (F,) int64), optional
+        The number of connected components and each face's, in any numbering, if the caller
+        has them (the compiled passes of :mod:`fixture_core.merge`): the bodies' numbering and
+        table depend only on which faces are grouped together.
 
     Returns
     -------
@@ -83,7 +88,10 @@ def label_bodies(faces: np.ndarray, vertices: np.ndarray, face_map: np.ndarray,
     """
     V = len(vertices)
     faces = np.asarray(faces)
-    raw = _components(faces, V, graph)
+    if components is None:
+        raw = _components(faces, V, graph)
+    else:
+        raw = components[1]  # (all 0 for one component)
     n = int(raw.max()) + 1
 
     if corners is None:

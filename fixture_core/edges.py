@@ -44,34 +44,42 @@ class EdgeGroups:
         The ends of each directed edge.
     """
 
-    def __init__(self, faces: np.ndarray):
+    def __init__(self, faces: np.ndarray, kernels=None):
         self.n_faces = len(faces)
-        self._group = None
+        self._group = self._head = None
         if not len(faces):
             self.watertight = self.consistent = False
             return
         faces = np.ascontiguousarray(faces)
         # Edge 3 f + k runs from tail[3 f + k] to head[3 f + k].
-        tail = faces.ravel()
-        head = np.empty_like(faces)
-        head[:, :2] = faces[:, 1:]
-        head[:, 2] = faces[:, 0]
-        head = head.ravel()
-        self.tail, self.head = tail, head
+        self._faces = faces
+        tail = self.tail = faces.ravel()
         nv = int(faces.max()) + 1
+        n = 3 * len(faces)
+        b = max(int(n - 1).bit_length(), 1)
+        # Key, direction and edge index in one word, one sort (as keys.dense_rank). A closed
+        # surface shows in the sorted words without grouping them: every key appears exactly
+        # twice, i.e. words 2i and 2i + 1 share a key and words 2i + 1 and 2i + 2 do not;
+        # and it is consistently wound when the two copies of each edge run opposite ways
+        # (their direction bits differ).
+        fits = int(nv * nv - 1).bit_length() + b + 1 <= 63 and n % 2 == 0
+        if fits and kernels is not None and faces.dtype == np.int64:
+            # The same words and the same reading, compiled (fixture_core.merge).
+            packed = kernels.edge_words(faces, nv, b)
+            packed.sort()
+            closed, consistent, a, c, keys = kernels.closed_pairs(packed, b)
+            del packed
+            if closed:
+                self._closed(consistent, (a, c), keys, nv)
+                return
+            fits = False
+        head = self.head
         key = np.minimum(tail, head)
         spare = np.maximum(tail, head)
         key *= nv
         key += spare
-        n = len(key)
-        b = max(int(n - 1).bit_length(), 1)
-        if int(nv * nv - 1).bit_length() + b + 1 <= 63 and n % 2 == 0:
-            # Key, direction and edge index in one word, one sort (as keys.dense_rank). A
-            # closed surface shows in the sorted words without grouping them: every key
-            # appears exactly twice, i.e. words 2i and 2i + 1 share a key and words 2i + 1
-            # and 2i + 2 do not; and it is consistently wound when the two copies of each
-            # edge run opposite ways (their direction bits differ). In place where it can
-            # be: every fresh array of 3F words costs page faults.
+        if fits:
+            # In place where it can be: every fresh array of 3F words costs page faults.
             packed = np.left_shift(key, b + 1, out=spare)
             np.bitwise_or(packed, 1 << b, out=packed, where=tail < head)
             packed |= np.arange(n, dtype=np.int64)
@@ -80,17 +88,37 @@ class EdgeGroups:
             pair = np.bitwise_xor(packed[0::2], packed[1::2])
             if (not np.any(pair >= above)
                     and bool(np.all(np.bitwise_xor(packed[1:-1:2], packed[2::2]) >= above))):
-                self.watertight = True
-                self.consistent = bool(np.all(pair & (1 << b)))
+                consistent = bool(np.all(pair & (1 << b)))
                 del pair
                 # The two edges of each pair, lower index first (as the grouping gives them).
                 a, c = (e & ((1 << b) - 1) for e in (packed[0::2], packed[1::2]))
-                self._pairs = (np.minimum(a, c), np.maximum(a, c))
-                self._keys = packed[0::2] >> (b + 1)  # each edge's key, increasing
-                self._nv = nv
+                self._closed(consistent, (np.minimum(a, c), np.maximum(a, c)),
+                             packed[0::2] >> (b + 1), nv)
                 return
             del packed, pair
         self._grouped(key, nv)
+
+    @property
+    def head(self) -> np.ndarray:
+        """(3F,) int64: the end of each directed edge (made when first asked for)."""
+        if self._head is None:
+            head = np.empty_like(self._faces)
+            head[:, :2] = self._faces[:, 1:]
+            head[:, 2] = self._faces[:, 0]
+            self._head = head.ravel()
+        return self._head
+
+    @head.setter
+    def head(self, value: np.ndarray):
+        self._head = value
+
+    def _closed(self, consistent: bool, pairs: tuple, keys: np.ndarray, nv: int):
+        """A closed surface: its winding verdict, edge pairs and sorted edge keys."""
+        self.watertight = True
+        self.consistent = consistent
+        self._pairs = pairs
+        self._keys = keys  # each edge's key, increasing
+        self._nv = nv
 
     def vertex_graph(self):
         """The (V, V) vertex graph of a closed surface as a CSR matrix, or None when the
@@ -143,7 +171,7 @@ class EdgeGroups:
             # ways, i.e. one forward copy each: no open face.
             if self.consistent:
                 return np.zeros(self.n_faces)
-            nv = int(max(self.tail.max(), self.head.max())) + 1
+            nv = int(self.tail.max()) + 1  # (every vertex is some edge's tail)
             key = np.minimum(self.tail, self.head) * nv + np.maximum(self.tail, self.head)
             self._grouped(key, nv)
         forward = np.bincount(self._group, self.tail < self.head, len(self.counts))

@@ -20,7 +20,7 @@ from .corners import Corners
 from .edges import EdgeGroups as _Edges
 from .errors import InvalidMeshError
 from .formats import Tessellation, read_mesh
-from .keys import has_repeated_rows, unique_columns, unique_rows
+from .merge import bounds, compiled_kernels, duplicates, merge_vertices
 from .notices import FixtureWarning, warning
 from .tolerances import DEFAULT_TOLERANCES, Tolerances
 
@@ -218,12 +218,12 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     n_file = len(triangles)
     if n_file == 0:
         raise InvalidMeshError("the mesh has no triangles", reason="empty")
-    if not np.isfinite(triangles).all():
-        raise InvalidMeshError("the mesh has non-finite coordinates", reason="non_finite")
     flat = triangles.reshape(-1, 3)
-    # Column by column: numpy reduces an (n, 3) array along axis 0 three values at a time.
-    lo = np.array([flat[:, j].min() for j in range(3)])
-    hi = np.array([flat[:, j].max() for j in range(3)])
+    # The compiled passes where numba is loaded and the mesh is large (fixture_core.merge).
+    kernels = compiled_kernels(n_file)
+    finite, lo, hi = bounds(flat, kernels)
+    if not finite:
+        raise InvalidMeshError("the mesh has non-finite coordinates", reason="non_finite")
     size = float(np.linalg.norm(hi - lo))
     if not size > 0:
         raise InvalidMeshError(
@@ -232,19 +232,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     warnings: list[FixtureWarning] = []
 
     # Merge vertices on a grid scaled to the part, so that mm and m files behave alike.
-    quantum = tolerances.merge(size)
-    # np.round((flat - lo) / quantum) column by column: the same operations on each value,
-    # without the (3F, 3) temporaries.
-    keys = []
-    for j in range(3):
-        col = flat[:, j] - lo[j]
-        col /= quantum
-        keys.append(np.rint(col, out=col).astype(np.int64))
-        del col
-    # Grouped as np.unique(keys, axis=0) would (lexicographic vertex order, the first
-    # occurrence's coordinates), by sorting packed int64 words (keys.unique_columns).
-    first, inverse, _ = unique_columns(keys)
-    del keys
+    first, inverse = merge_vertices(flat, lo, tolerances.merge(size), kernels)
     vertices = flat[first]
     faces = inverse.reshape(-1, 3)
 
@@ -252,23 +240,10 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     # Every per-face quantity below comes from one gather of the corners (fixture_core.corners).
     corners = Corners(vertices, faces)
     area = corners.area(corners.part_cross())
-    repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+    repeated, duplicate = duplicates(faces, kernels)
     zero_area = area <= tolerances.area(size)
     degenerate = repeated | zero_area
     keep = ~repeated
-    # Each face's vertex indices in increasing order (np.sort(faces, axis=1), elementwise).
-    low = np.minimum(np.minimum(faces[:, 0], faces[:, 1]), faces[:, 2])
-    high = np.maximum(np.maximum(faces[:, 0], faces[:, 1]), faces[:, 2])
-    mid = faces[:, 0] + faces[:, 1] + faces[:, 2] - low - high
-    sorted_faces = np.stack([low, mid, high], axis=1)
-    candidates = np.flatnonzero(keep)
-    duplicate = np.ones(n_file, bool)
-    if not has_repeated_rows(sorted_faces[candidates]):
-        duplicate[candidates] = False  # the usual file: one sort tells
-    elif len(candidates):
-        first_of, _, _ = unique_rows(sorted_faces[candidates])
-        duplicate[candidates[first_of]] = False
-    duplicate &= keep
     keep &= ~duplicate
     n_degenerate, n_duplicate = int(degenerate.sum()), int(duplicate.sum())
     if not (keep & ~zero_area).any():
@@ -288,17 +263,18 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     # is watertight only with them) or may be strays that open the surface: keep them only
     # when that is what makes the mesh watertight.
     lean = keep & ~zero_area
+    all_lean = bool(lean.all())  # the usual file: no copy of the faces
     if not (lean != keep).any():
-        edges = _Edges(faces[lean])
+        edges = _Edges(faces if all_lean else faces[lean], kernels)
     else:
         # The surface with them first: when it is watertight, every edge has two faces, so
         # the surface without them is watertight exactly when no edge loses one of its two
         # (then it is preferred); one edge grouping instead of two in the usual case.
-        with_zero = _Edges(faces[keep])
+        with_zero = _Edges(faces[keep], kernels)
         if with_zero.watertight and with_zero.splits(zero_area[keep]):
             lean, edges = keep, with_zero
         else:
-            edges = _Edges(faces[lean])
+            edges = _Edges(faces[lean], kernels)
     keep = lean
     offerable = ~zero_area[keep]
     all_kept = bool(keep.all())
@@ -347,11 +323,17 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     if corners is None and same:
         corners = Corners(mesh.vertices, mesh.faces)
     # The edges' vertex numbers are the mesh's when no face was dropped.
-    graph = edges.vertex_graph() if all_kept else None
-    body_of, body_table = label_bodies(mesh.faces, mesh.vertices, face_map_of(keep),
+    graph = components = None
+    if kernels is not None:
+        components = kernels.components(np.ascontiguousarray(mesh.faces, np.int64),
+                                        len(mesh.vertices))
+    elif all_kept:
+        graph = edges.vertex_graph()
+    face_map = face_map_of(keep)
+    body_of, body_table = label_bodies(mesh.faces, mesh.vertices, face_map,
                                        open_faces=open_faces, corners=corners if same else None,
                                        area=area[keep] if same else None, all_used=True,
-                                       graph=graph)
+                                       graph=graph, components=components)
     inward = np.zeros(len(mesh.faces), bool)
     for b in body_table if len(body_table) > 1 else ():
         # (One body: the whole-mesh sign above already made it point outward.)
@@ -365,7 +347,6 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         faces_now[inward] = faces_now[inward][:, ::-1]
         mesh.faces = faces_now  # the table does not depend on the winding
         mass = corners = None
-    face_map = face_map_of(keep)
     changed = 0
     if before is not None:
         changed_rows = np.unique(np.flatnonzero(before != mesh.faces) // 3)

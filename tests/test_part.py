@@ -106,7 +106,7 @@ def _jittered_soup(rng):
 
 
 def test_packed_merge_gives_the_part_numpy_unique_gave(monkeypatch, bracket_mesh, box_triangles):
-    from fixture_core import part as part_module
+    from fixture_core import merge as merge_module
 
     rng = np.random.default_rng(7)
     sources = [_jittered_soup(rng) for _ in range(5)]
@@ -114,7 +114,8 @@ def test_packed_merge_gives_the_part_numpy_unique_gave(monkeypatch, bracket_mesh
     for tri in sources:
         new = fc.load_part(np.asarray(tri))
         with monkeypatch.context() as m:
-            m.setattr(part_module, "unique_columns", _numpy_unique_columns)
+            m.setattr(merge_module, "unique_columns", _numpy_unique_columns)
+            m.setattr(merge_module, "COMPILED_MIN_TRIANGLES", 2**62)  # the numpy merge
             old = fc.load_part(np.asarray(tri))
         _assert_same_part(new, old)
 
@@ -141,12 +142,13 @@ def test_jitter_below_the_quantum_merges_by_grid_cell_and_keeps_file_order():
 
 @pytest.mark.parametrize("path", shared_params())
 def test_packed_merge_on_real_meshes(monkeypatch, path):
-    from fixture_core import part as part_module
+    from fixture_core import merge as merge_module
 
     data = path.read_bytes()
     new = fc.load_part(data)
     with monkeypatch.context() as m:
-        m.setattr(part_module, "unique_columns", _numpy_unique_columns)
+        m.setattr(merge_module, "unique_columns", _numpy_unique_columns)
+        m.setattr(merge_module, "COMPILED_MIN_TRIANGLES", 2**62)  # the numpy merge
         old = fc.load_part(data)
     _assert_same_part(new, old)
 

@@ -1,0 +1,228 @@
+"""Compiled passes of :func:`fixture_core.part.load_part` for large meshes, bit for bit the
+numpy path's results.
+
+Loading a 1,000,000-triangle part in numpy costs about a second, most of it in passes over
+3F corners and 3F edges that each make fresh (3F,) temporaries (page faults included): the
+vertex merge's quantisation and hashed grouping (:func:`fixture_core.keys.unique_columns`),
+the duplicate-face check, the edge words of :class:`fixture_core.edges.EdgeGroups`, and
+the bodies' connected components. Each kernel here does one of them in one or two passes
+that allocate only their outputs; the sorts stay numpy's (its SIMD sort is faster than
+any compiled sort here):
+
+- :func:`bounds`: finiteness and the per-coordinate minimum and maximum in one pass;
+- :func:`merge`: each corner's grid cell (``rint((x - lo) / quantum)``, numpy's
+  operations) grouped by an open-addressing hash table, equal cells compared exactly, so
+  no collision check is needed afterwards; the distinct cells are then ordered
+  lexicographically by :func:`fixture_core.keys.unique_columns`'s exact sorts;
+- :func:`sorted_face_keys`: each face's repeated-vertex flag and its sorted vertex triple
+  as one int64 (the duplicate check sorts them);
+- :func:`edge_words` and :func:`closed_pairs`: the packed edge words EdgeGroups sorts, and
+  the closed-surface reading of the sorted words;
+- :func:`components`: the faces' connected components (sharing a vertex) by union-find.
+
+Every result is compared with the numpy path's in ``tests/test_load_kernel.py``. Only
+:func:`fixture_core.part.part_from_triangles` imports this module, inside the function and
+only where numba is already loaded (a search ran, or the service's forkserver preloaded
+the kernels): the API process and one-shot inspections never load numba for it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import types as _t
+
+from .swapkernel import _JIT, _cached_njit
+
+#: The corners, as a caller's array may be: writeable or read-only (trimesh's cached
+#: ``triangles``), C-contiguous float64.
+_CORNERS = [_t.Array(_t.float64, 2, "C", readonly=ro) for ro in (False, True)]
+_F8, _I8 = _t.Array(_t.float64, 1, "C"), _t.Array(_t.int64, 1, "C")
+
+__all__ = ["bounds", "closed_pairs", "components", "edge_words", "merge", "sorted_face_keys"]
+
+
+@_cached_njit([_t.Tuple((_t.boolean, _F8, _F8))(c) for c in _CORNERS], **_JIT)
+def bounds(flat):  # pragma: no cover - compiled
+    """Whether every coordinate of ``flat`` ((n, 3)) is finite, and its column minima and
+    maxima (meaningful only when finite)."""
+    lo = flat[0].copy()
+    hi = flat[0].copy()
+    finite = True
+    for i in range(flat.shape[0]):
+        for j in range(3):
+            x = flat[i, j]
+            if not np.isfinite(x):
+                finite = False
+            if x < lo[j]:
+                lo[j] = x
+            elif x > hi[j]:
+                hi[j] = x
+    return finite, lo, hi
+
+
+@_cached_njit([_t.Tuple((_t.int64, _t.Array(_t.int64, 2, "C"), _I8, _I8))(
+    c, _F8, _t.float64, _t.int64, _t.Array(_t.uint64, 1, "C")) for c in _CORNERS], **_JIT)
+def merge(flat, lo, quantum, bits, mult):  # pragma: no cover - compiled
+    """Group the corners ``flat`` ((n, 3)) by grid cell, in order of first occurrence.
+
+    The cell of a corner is ``rint((x - lo) / quantum)`` per coordinate, as int64 (the
+    numpy path's operations, so the same cells). A table of ``2 ** bits`` slots holds
+    each distinct cell's number; a probe compares the cells themselves, so equal cells,
+    and only they, share a number.
+
+    Returns
+    -------
+    g : int
+        Distinct cells; -1 when they would fill more than half the table (the caller
+        retries with a larger one).
+    cells : (n, 3) int64
+        The distinct cells in rows ``0 .. g - 1``.
+    first : (n,) int64
+        The first corner of each distinct cell, in rows ``0 .. g - 1`` (increasing).
+    ids : (n,) int64
+        The distinct cell of each corner.
+    """
+    n = flat.shape[0]
+    size = np.int64(1) << bits
+    mask = size - 1
+    limit = size // 2
+    table = np.full(size, -1, np.int32)  # half the cache lines of int64 (n < 2 ** 31)
+    cells = np.empty((n, 3), np.int64)
+    first = np.empty(n, np.int64)
+    ids = np.empty(n, np.int64)
+    shift = np.uint64(64 - bits)
+    g = 0
+    for i in range(n):
+        k0 = np.int64(np.rint((flat[i, 0] - lo[0]) / quantum))
+        k1 = np.int64(np.rint((flat[i, 1] - lo[1]) / quantum))
+        k2 = np.int64(np.rint((flat[i, 2] - lo[2]) / quantum))
+        h = (np.uint64(k0) * mult[0]) ^ (np.uint64(k1) * mult[1]) ^ (np.uint64(k2) * mult[2])
+        s = np.int64((h * mult[3]) >> shift)
+        while True:
+            t = table[s]
+            if t < 0:
+                if g >= limit:
+                    return -1, cells, first, ids
+                table[s] = np.int32(g)
+                cells[g, 0] = k0
+                cells[g, 1] = k1
+                cells[g, 2] = k2
+                first[g] = i
+                ids[i] = g
+                g += 1
+                break
+            if cells[t, 0] == k0 and cells[t, 1] == k1 and cells[t, 2] == k2:
+                ids[i] = t
+                break
+            s = (s + 1) & mask
+    return g, cells, first, ids
+
+
+@_cached_njit("Tuple((boolean[::1], int64[::1]))(int64[:, ::1], int64)", **_JIT)
+def sorted_face_keys(faces, nv):  # pragma: no cover - compiled
+    """Each face's repeated-vertex flag, and the faces without one as the int64
+    ``(low nv + mid) nv + high`` of their sorted vertex indices (in face order; distinct
+    triples give distinct keys when ``nv ** 3`` fits in 63 bits)."""
+    F = faces.shape[0]
+    repeated = np.empty(F, np.bool_)
+    keys = np.empty(F, np.int64)
+    m = 0
+    for f in range(F):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        rep = a == b or b == c or a == c
+        repeated[f] = rep
+        if not rep:
+            low = min(min(a, b), c)
+            high = max(max(a, b), c)
+            keys[m] = (low * nv + (a + b + c - low - high)) * nv + high
+            m += 1
+    return repeated, keys[:m]
+
+
+@_cached_njit("int64[::1](int64[:, ::1], int64, int64)", **_JIT)
+def edge_words(faces, nv, b):  # pragma: no cover - compiled
+    """:class:`fixture_core.edges.EdgeGroups`' words ``((lo nv + hi) << (b + 1)) | (tail <
+    head) << b | e`` of the directed edges ``e = 3 f + k`` (corner k to k + 1)."""
+    F = faces.shape[0]
+    out = np.empty(3 * F, np.int64)
+    for f in range(F):
+        for k in range(3):
+            t = faces[f, k]
+            h = faces[f, (k + 1) % 3]
+            e = 3 * f + k
+            w = (min(t, h) * nv + max(t, h)) << (b + 1)
+            if t < h:
+                w |= np.int64(1) << b
+            out[e] = w | e
+    return out
+
+
+@_cached_njit("Tuple((boolean, boolean, int64[::1], int64[::1], int64[::1]))"
+              "(int64[::1], int64)", **_JIT)
+def closed_pairs(packed, b):  # pragma: no cover - compiled
+    """The closed-surface reading of sorted edge words (EdgeGroups' shortcut).
+
+    Returns whether every key appears exactly twice (words 2i and 2i + 1 share a key, 2i + 1
+    and 2i + 2 do not), whether each pair runs opposite ways (direction bits differ), and
+    when closed the pairs' lower and higher edge index and their keys (increasing).
+    """
+    n = packed.shape[0]
+    E = n // 2
+    above = np.int64(1) << (b + 1)
+    dbit = np.int64(1) << b
+    index = dbit - 1
+    empty = np.empty(0, np.int64)
+    consistent = True
+    for i in range(E):
+        x = packed[2 * i] ^ packed[2 * i + 1]
+        if x >= above:
+            return False, False, empty, empty, empty
+        if not x & dbit:
+            consistent = False
+        if i + 1 < E and (packed[2 * i + 1] ^ packed[2 * i + 2]) < above:
+            return False, False, empty, empty, empty
+    lo = np.empty(E, np.int64)
+    hi = np.empty(E, np.int64)
+    keys = np.empty(E, np.int64)
+    for i in range(E):
+        a = packed[2 * i] & index
+        c = packed[2 * i + 1] & index
+        lo[i] = min(a, c)
+        hi[i] = max(a, c)
+        keys[i] = packed[2 * i] >> (b + 1)
+    return True, consistent, lo, hi, keys
+
+
+@_cached_njit("Tuple((int64, int64[::1]))(int64[:, ::1], int64)", **_JIT)
+def components(faces, nv):  # pragma: no cover - compiled
+    """Connected components of faces sharing a vertex: their count and each face's
+    component (numbered in order of each component's first face)."""
+    parent = np.arange(nv)
+    for f in range(faces.shape[0]):
+        for k in range(2):
+            # Union of the roots of corners k and k + 1 (path halving).
+            x = faces[f, k]
+            while parent[x] != x:
+                parent[x] = parent[parent[x]]
+                x = parent[x]
+            y = faces[f, k + 1]
+            while parent[y] != y:
+                parent[y] = parent[parent[y]]
+                y = parent[y]
+            if x != y:
+                if x < y:
+                    parent[y] = x
+                else:
+                    parent[x] = y
+    label = np.full(nv, -1, np.int64)
+    out = np.empty(faces.shape[0], np.int64)
+    count = 0
+    for f in range(faces.shape[0]):
+        x = faces[f, 0]
+        while parent[x] != x:
+            x = parent[x]
+        if label[x] < 0:
+            label[x] = count
+            count += 1
+        out[f] = label[x]
+    return count, out
