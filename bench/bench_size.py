@@ -5,8 +5,9 @@ the process's CPU time, which a busy machine inflates less) with its peak RSS
 (``ru_maxrss`` of that process, interpreter and libraries included). The refined and native
 cases first solve a 12-triangle box outside the clock, so that the swap kernel is compiled
 (numba caches it beside the source: a fresh checkout, such as the --compare worktree,
-would otherwise pay its compilation inside the clock), and the compiled load passes
-(fixture_core.loadkernel) are imported, as a worker's forkserver preloads them:
+would otherwise pay its compilation inside the clock), and the compiled load and solve
+passes (fixture_core.loadkernel, passkernel) are imported, as a worker's forkserver
+preloads them:
 
   refined   ``trimesh.creation.box((3, 2, 1))`` (12 triangles, the paper's 3 x 2 x 1
             parallelepiped) refined to ``target_candidates = 1_048_576``; load_part +
@@ -71,6 +72,7 @@ def _child(case: str, repeat: int) -> dict:
             # The compiled load passes, which a worker's forkserver preloads with the
             # search kernels (absent before them: a --compare revision may not have them).
             import fixture_core.loadkernel  # noqa: F401
+            import fixture_core.passkernel  # noqa: F401
         except ImportError:
             pass
     if case == "refined":

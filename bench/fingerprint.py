@@ -178,6 +178,12 @@ def _child(quick: bool, compiled: str) -> dict:
         import numba  # noqa: F401  (the compiled passes need it loaded)
 
         merge.COMPILED_MIN_TRIANGLES = 0 if compiled == "on" else 2**62
+        try:
+            from fixture_core import compiled as compiled_module
+
+            compiled_module.COMPILED_MIN_ROWS = 0 if compiled == "on" else 2**62
+        except ImportError:  # before the compiled solve passes
+            pass
     out["_compiled"] = compiled if merge is not None else "none"
     solved = {"idler_riser", "cube_7_8", "nist_ctc05", "open", "three_bodies_one_inverted",
               "manifold_union_3_bodies", "box_3x2x1"}
@@ -233,8 +239,8 @@ def main() -> None:
     ap.add_argument("--before-out", type=Path, help="with --compare: write REV's hashes here")
     ap.add_argument("--quick", action="store_true", help="leave out the 1M sources")
     ap.add_argument("--compiled", choices=("auto", "on", "off"), default="auto",
-                    help="this tree's load passes: compiled for every mesh (on), for none "
-                         "(off), or as load_part chooses (auto)")
+                    help="this tree's load and solve passes: compiled for every mesh (on), "
+                         "for none (off), or as they choose (auto)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:

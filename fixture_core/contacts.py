@@ -15,7 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 import trimesh
 
-from .corners import Corners
+from .corners import Corners, _row_norm
 from .edges import edge_adjacency, edge_pair_csr
 from .keys import dense_rank
 from .part import Part
@@ -347,8 +347,11 @@ def _assemble(V, F, source_face, offerable, max_edge, adjacency=None,
     if corners is not None:
         # The unrefined mesh: load_part's corner columns and cross product (the same
         # operations as below, so the same bits) instead of gathering them again.
-        cross = np.stack(corners.part_cross(), axis=1)
+        columns = corners.part_cross()
+        cross = np.stack(columns, axis=1)
         points = corners.centroids()
+        # np.linalg.norm(cross, axis=1) on the columns (the same sums of squares, in order).
+        norm = _row_norm(columns)
     else:
         a, b, c = (np.take(V, F[:, k], axis=0) for k in range(3))  # V[F[:, k]], faster
         u, v = b - a, c - a
@@ -358,7 +361,7 @@ def _assemble(V, F, source_face, offerable, max_edge, adjacency=None,
         points += c
         points /= 3.0  # tri.mean(1) to the bit, without the (N, 3, 3) gather
         del a, b, c
-    norm = np.linalg.norm(cross, axis=1)
+        norm = np.linalg.norm(cross, axis=1)
     safe = np.where(norm > 0, norm, 1.0)
     # Outward winding: the inward normal is the negated cross, -cross / safe (negation is
     # exact and division symmetric in sign, so negating the quotient in place is the same).

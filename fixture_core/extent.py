@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .compiled import compiled
 from .tridist import point_triangle_distance
 
 __all__ = ["MOVE_ROUNDING_REL", "MeshTriangles", "circumradii", "guaranteed", "max_move",
@@ -110,16 +111,29 @@ def max_moves(triangles: np.ndarray, members: list, seed_whole: list, points: np
     out = [0.0] * len(members)
     lowers, firsts = {}, {}
     d = None  # one (N, 3) buffer for every region: fresh large arrays cost page faults
+    kernels = compiled("passkernel", len(centroids))
+    bounds = None
+    if kernels is not None:
+        # Every region's bounds in one pass over the centroids (fixture_core.passkernel:
+        # the same operations as below, so the same bits).
+        wanted = [i for i, whole in enumerate(seed_whole) if whole]
+        bounds = dict(zip(wanted, kernels.lower_bounds(
+            np.ascontiguousarray(centroids, np.float64), np.ascontiguousarray(radii, np.float64),
+            np.ascontiguousarray(np.asarray(points, np.float64)[wanted])), strict=True))
     for i, (m, whole) in enumerate(zip(members, seed_whole, strict=True)):
         if not whole:
             continue
-        p = np.asarray(points[i], np.float64)
-        d = np.subtract(centroids, p, out=d)
-        # A triangle lies in the ball of its circumradius about the centroid, so this bounds
-        # its distance from below; exact distances are needed only where the bound is small.
-        lower = np.einsum("ij,ij->i", d, d)
-        np.sqrt(lower, out=lower)
-        lower -= radii
+        if bounds is not None:
+            lower = bounds[i]
+        else:
+            p = np.asarray(points[i], np.float64)
+            d = np.subtract(centroids, p, out=d)
+            # A triangle lies in the ball of its circumradius about the centroid, so this
+            # bounds its distance from below; exact distances are needed only where the
+            # bound is small.
+            lower = np.einsum("ij,ij->i", d, d)
+            np.sqrt(lower, out=lower)
+            lower -= radii
         lower[np.asarray(m, np.int64)] = np.inf  # members are inside: not candidates
         count = len(lower) - len(np.unique(m))
         if count <= 0:

@@ -1,21 +1,16 @@
 """The first passes of :func:`fixture_core.part.load_part`: bounds, vertex merge, duplicates.
 
 Each pass has two forms with the same results to the bit: numpy (always available, the
-reference) and compiled (:mod:`fixture_core.loadkernel`), which
-:func:`compiled_kernels` picks for large meshes where numba is already loaded. Importing
-numba and its LLVM library costs about 0.3 s and 190 MB of address space, more than the
-compiled passes save below about a million triangles, so a process that has not loaded it
-(the service's API process, a one-shot upload inspection under its address-space limit, a
-library user who never solved) keeps the numpy form; a job's worker, whose forkserver
-preloads the kernels, and a process that already ran a search take the compiled one.
+reference) and compiled (:mod:`fixture_core.loadkernel`), which :func:`compiled_kernels`
+picks for large meshes where numba is already loaded (:mod:`fixture_core.compiled` says
+why: the API process and one-shot inspections keep the numpy form).
 """
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 
+from .compiled import compiled
 from .keys import _MULTIPLIERS, _exact_unique, has_repeated_rows, unique_columns, unique_rows
 
 __all__ = ["COMPILED_MIN_TRIANGLES", "bounds", "compiled_kernels", "duplicates",
@@ -29,11 +24,7 @@ COMPILED_MIN_TRIANGLES = 50_000
 def compiled_kernels(n_triangles: int):
     """:mod:`fixture_core.loadkernel` when ``n_triangles`` is large and numba is already
     imported in this process, else None (the numpy passes)."""
-    if n_triangles < COMPILED_MIN_TRIANGLES or "numba" not in sys.modules:
-        return None
-    from . import loadkernel
-
-    return loadkernel
+    return compiled("loadkernel", n_triangles, COMPILED_MIN_TRIANGLES)
 
 
 def bounds(flat: np.ndarray, kernels=None):

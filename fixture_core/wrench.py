@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled import compiled
+
 __all__ = ["TriangleWrenches", "wrenches", "default_torque_scale", "face_torque_scale",
            "twist_of_singular_vector"]
 
@@ -34,6 +36,11 @@ def wrenches(points: np.ndarray, normals: np.ndarray, center: np.ndarray, torque
     """
     points = np.asarray(points, np.float64)
     normals = np.asarray(normals, np.float64)
+    kernels = compiled("passkernel", len(points))
+    if kernels is not None and points.ndim == normals.ndim == 2:
+        # One pass writing the (N, 6) rows: the same operations (fixture_core.passkernel).
+        return kernels.wrenches(points, normals, np.ascontiguousarray(center, np.float64),
+                                float(torque_scale))
     torque = np.cross(points - np.asarray(center, np.float64), normals) / float(torque_scale)
     return np.hstack([normals, torque])
 

@@ -141,3 +141,45 @@ def test_non_finite_coordinates_are_refused_on_both_paths(monkeypatch):
     for compiled in (True, False):
         with pytest.raises(fc.InvalidMeshError, match="non-finite"):
             _load(tri, compiled, monkeypatch)
+
+
+def test_compiled_wrenches_are_numpys():
+    from fixture_core import passkernel
+
+    rng = np.random.default_rng(2)
+    points = rng.normal(size=(5000, 3)) * rng.uniform(0, 100, (5000, 1))
+    normals = rng.normal(size=(5000, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    center, L = rng.normal(size=3), 37.25
+    want = np.hstack([normals, np.cross(points - center, normals) / L])
+    _same(passkernel.wrenches(points, normals, center, L), want)
+    # A column slice of a wider array, as the contact set's arrays may be.
+    wide = np.hstack([points, normals])
+    _same(passkernel.wrenches(wide[:, :3], wide[:, 3:], center, L), want)
+
+
+def test_compiled_distance_bounds_are_numpys():
+    from fixture_core import passkernel
+
+    rng = np.random.default_rng(3)
+    centroids = rng.normal(size=(4000, 3)) * 50.0
+    radii = rng.uniform(0, 2, 4000)
+    points = rng.normal(size=(7, 3)) * 50.0
+    got = passkernel.lower_bounds(centroids, radii, points)
+    for k, p in enumerate(points):
+        d = centroids - p
+        _same(got[k], np.sqrt(np.einsum("ij,ij->i", d, d)) - radii)
+
+
+def test_solve_with_compiled_passes_is_the_numpy_solve(monkeypatch):
+    from fixture_core import compiled
+
+    part = fc.load_part(paper_box(6000))
+    out = []
+    for threshold in (0, 2**62):
+        with monkeypatch.context() as m:
+            m.setattr(compiled, "COMPILED_MIN_ROWS", threshold)
+            out.append(fc.solve(part, restarts=2, kicks=2, seed=3, upper_bound=False).to_dict())
+    for d in out:
+        d.pop("stats")
+    assert out[0] == out[1]

@@ -18,7 +18,7 @@ with tempfile.TemporaryDirectory() as tmp:
     app = create_app(Settings(data_dir=tmp, _env_file=None))
 loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("numba", "llvmlite")
                 or m in ("fixture_core.swapkernel", "fixture_core.searchkernel",
-                         "fixture_core.loadkernel"))
+                         "fixture_core.loadkernel", "fixture_core.passkernel"))
 print(loaded)
 """
 
@@ -31,13 +31,15 @@ def test_the_api_process_never_imports_numba():
 
 
 def test_only_the_search_imports_the_kernel_module():
-    kernels = ("swapkernel.py", "searchkernel.py", "loadkernel.py")
+    kernels = ("swapkernel.py", "searchkernel.py", "loadkernel.py", "passkernel.py")
     users = sorted(p.name for p in (REPO / "fixture_core").glob("*.py")
                    if any(k[:-3] in p.read_text(encoding="utf-8") for k in kernels)
                    and p.name not in kernels)
     # climb.py is the Python side of searchkernel, optimize.py of swapkernel, merge.py of
-    # loadkernel (which takes swapkernel's compile options).
-    assert users == ["climb.py", "merge.py", "optimize.py"]
+    # loadkernel, wrench.py and extent.py of passkernel (the last two take swapkernel's
+    # compile options); compiled.py imports loadkernel and passkernel when asked.
+    assert users == ["climb.py", "compiled.py", "extent.py", "merge.py", "optimize.py",
+                     "wrench.py"]
     for name in users:
         src = (REPO / "fixture_core" / name).read_text(encoding="utf-8")
         # Imported inside a function only (no module-level import of it or of numba).

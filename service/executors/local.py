@@ -95,10 +95,12 @@ class LocalExecutor(Executor):
         if settings.start_method == "forkserver":
             # The swap kernels too: numba and the compiled code (from its cache) load once
             # in the forkserver instead of in every job's process; never in this process.
-            # (The load kernels: a job's load_part of a large mesh takes the compiled passes.)
+            # (And the load and pass kernels: a job's load_part and solve of a large mesh
+            # take the compiled passes, fixture_core.compiled.)
             self._ctx.set_forkserver_preload(["service.worker", "fixture_core.swapkernel",
                                               "fixture_core.searchkernel",
-                                              "fixture_core.loadkernel"])
+                                              "fixture_core.loadkernel",
+                                              "fixture_core.passkernel"])
         self._running: dict[str, _Attempt] = {}
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_w, False)
