@@ -66,12 +66,35 @@ class Corners:
             f = np.ascontiguousarray(faces[:, k])
             self.c.append([np.take(col, f) for col in cols])
         self.n = len(faces)
+        # The (9, F) block of compiled corners (Corners.compiled) and its kernels.
+        self._cols = self._kernels = self._volume_terms = None
+
+    @classmethod
+    def compiled(cls, vertices: np.ndarray, faces: np.ndarray, kernels) -> tuple:
+        """The corners and the part's face areas (``area(part_cross())``) by one compiled
+        pass (:func:`fixture_core.loadkernel.corner_columns`: the same bits).
+
+        Returns
+        -------
+        corners : Corners
+        area : (F,) float64
+        """
+        cols, cross, area = kernels.corner_columns(np.ascontiguousarray(vertices, np.float64),
+                                                   np.ascontiguousarray(faces, np.int64))
+        out = object.__new__(cls)
+        out.c = [[cols[3 * k + j] for j in range(3)] for k in range(3)]
+        out._part_cross = [cross[j] for j in range(3)]
+        out._trimesh_area = None
+        out._cols, out.n = cols, len(faces)
+        out._kernels, out._volume_terms = kernels, None
+        return out, area
 
     def subset(self, keep: np.ndarray) -> Corners:
         """The corners of the faces ``keep`` ((F,) bool) selects, in order."""
         out = object.__new__(Corners)
         out.c = [[col[keep] for col in corner] for corner in self.c]
-        out._part_cross = out._trimesh_area = None
+        out._part_cross = out._trimesh_area = out._cols = None
+        out._kernels = out._volume_terms = None
         out.n = int(np.count_nonzero(keep))
         return out
 
@@ -122,9 +145,12 @@ class Corners:
             longest = e if longest is None else np.maximum(longest, e, out=longest)
         return longest
 
-    def mass(self):
+    def mass(self, kernels=None):
         """Volume and centre of mass of a closed mesh, as ``mesh.mass_properties`` gives them
         (:func:`trimesh.triangles.mass_properties` without its inertia integrals).
+
+        ``kernels`` (:mod:`fixture_core.loadkernel`), for corners made by :meth:`compiled`:
+        the integrands and areas by one compiled pass, summed here as below.
 
         Returns
         -------
@@ -137,6 +163,12 @@ class Corners:
         step = F // 10 + 1
         sample = [np.concatenate([self.c[k][j][::step] for k in range(3)]) for j in range(3)]
         offset = (np.array([s.min() for s in sample]) + np.array([s.max() for s in sample])) / 2.0
+        if kernels is not None and getattr(self, "_cols", None) is not None:
+            terms, self._trimesh_area = kernels.mass_terms(self._cols, offset)
+            sums = [float(np.sum(t)) for t in terms]
+            integrated = np.array(sums) / np.array([6, 24, 24, 24], dtype=np.float64)
+            volume = integrated[0]
+            return volume, integrated[1:4] / volume + offset
         crosses = self.trimesh_cross()
         self.trimesh_area(crosses)  # the contact set's face areas, while the crosses exist
         sums = []
@@ -185,6 +217,11 @@ class Corners:
         zero accumulator): the same order here, with the zero added last (which gives the
         same bits: it only turns a -0.0 sum into 0.0).
         """
+        if self._cols is not None:
+            # Compiled corners: with the centroid's sums, in one pass (the same bits).
+            if self._volume_terms is None:
+                self._volume_terms = self._kernels.volume_terms(self._cols)
+            return self._volume_terms[0]
         c0, c1, c2 = self.c
         cr = _cross(c1, c2)
         s = c0[0] * cr[0]
@@ -199,6 +236,8 @@ class Corners:
         ``tri.sum(1)`` adds the corners in order; ``.sum(0)`` of an (F, 3) array runs down
         each column sequentially (not pairwise), which ``np.cumsum``'s last value repeats.
         """
+        if self._volume_terms is not None and six_vol is self._volume_terms[0]:
+            return self._volume_terms[1] / (4.0 * six_vol.sum())
         total = []
         for j in range(3):
             s = self.c[0][j] + self.c[1][j]

@@ -18,7 +18,11 @@ any compiled sort here):
   as one int64 (the duplicate check sorts them);
 - :func:`edge_words` and :func:`closed_pairs`: the packed edge words EdgeGroups sorts, and
   the closed-surface reading of the sorted words;
-- :func:`components`: the faces' connected components (sharing a vertex) by union-find.
+- :func:`components`: the faces' connected components (sharing a vertex) by union-find;
+- :func:`corner_columns`, :func:`mass_terms` and :func:`volume_terms`: the corner
+  columns, cross products, areas, mass integrands and signed volumes of
+  :class:`fixture_core.corners.Corners`, each in one pass (numpy still takes the
+  integrals' pairwise sums, so the same sums).
 
 Every result is compared with the numpy path's in ``tests/test_load_kernel.py``. Only
 :func:`fixture_core.part.part_from_triangles` imports this module, inside the function and
@@ -38,7 +42,8 @@ from .swapkernel import _JIT, _cached_njit
 _CORNERS = [_t.Array(_t.float64, 2, "C", readonly=ro) for ro in (False, True)]
 _F8, _I8 = _t.Array(_t.float64, 1, "C"), _t.Array(_t.int64, 1, "C")
 
-__all__ = ["bounds", "closed_pairs", "components", "edge_words", "merge", "sorted_face_keys"]
+__all__ = ["bounds", "closed_pairs", "components", "corner_columns", "edge_words",
+           "mass_terms", "merge", "sorted_face_keys", "volume_terms"]
 
 
 @_cached_njit([_t.Tuple((_t.boolean, _F8, _F8))(c) for c in _CORNERS], **_JIT)
@@ -226,3 +231,111 @@ def components(faces, nv):  # pragma: no cover - compiled
             count += 1
         out[f] = label[x]
     return count, out
+
+
+@_cached_njit("Tuple((float64[:, ::1], float64[:, ::1], float64[::1]))"
+              "(float64[:, ::1], int64[:, ::1])", **_JIT)
+def corner_columns(vertices, faces):  # pragma: no cover - compiled
+    """:class:`fixture_core.corners.Corners`' nine columns, its ``part_cross`` and the
+    part's face areas in one pass: ``cols[3 k + j]`` is coordinate j of corner k, ``cross``
+    is ``(c1 - c0) x (c2 - c0)`` (np.cross's operations), ``area`` is ``0.5 |cross|`` (the
+    squares summed in order, as ``np.linalg.norm(axis=1)``)."""
+    F = faces.shape[0]
+    cols = np.empty((9, F))
+    cross = np.empty((3, F))
+    area = np.empty(F)
+    for f in range(F):
+        for k in range(3):
+            v = faces[f, k]
+            for j in range(3):
+                cols[3 * k + j, f] = vertices[v, j]
+        u0 = cols[3, f] - cols[0, f]
+        u1 = cols[4, f] - cols[1, f]
+        u2 = cols[5, f] - cols[2, f]
+        w0 = cols[6, f] - cols[0, f]
+        w1 = cols[7, f] - cols[1, f]
+        w2 = cols[8, f] - cols[2, f]
+        x0 = u1 * w2 - u2 * w1
+        x1 = u2 * w0 - u0 * w2
+        x2 = u0 * w1 - u1 * w0
+        cross[0, f] = x0
+        cross[1, f] = x1
+        cross[2, f] = x2
+        s = x0 * x0
+        s += x1 * x1
+        s += x2 * x2
+        area[f] = 0.5 * np.sqrt(s)
+    return cols, cross, area
+
+
+@_cached_njit("Tuple((float64[:, ::1], float64[::1]))(float64[:, ::1], float64[::1])", **_JIT)
+def mass_terms(cols, offset):  # pragma: no cover - compiled
+    """The four integrands :meth:`fixture_core.corners.Corners.mass` sums (each row summed
+    by numpy afterwards, so the same sums) and trimesh's face areas, from the corner
+    columns ``cols`` ((9, F), as :func:`corner_columns`) and trimesh's ``offset``.
+
+    Per face, with trimesh's cross ``x = (c1 - c0) x (c2 - c1)`` and ``t_k = c_k - offset``
+    per coordinate: ``x_0 f1_0`` and ``(((t0^2 + t1^2) + t0 t1) + t2 f1) x_j`` for each
+    coordinate j, ``f1 = (t0 + t1) + t2``; the area is ``|x| / 2``.
+    """
+    F = cols.shape[1]
+    terms = np.empty((4, F))
+    area = np.empty(F)
+    for f in range(F):
+        u0 = cols[3, f] - cols[0, f]
+        u1 = cols[4, f] - cols[1, f]
+        u2 = cols[5, f] - cols[2, f]
+        w0 = cols[6, f] - cols[3, f]
+        w1 = cols[7, f] - cols[4, f]
+        w2 = cols[8, f] - cols[5, f]
+        x = (u1 * w2 - u2 * w1, u2 * w0 - u0 * w2, u0 * w1 - u1 * w0)
+        s = x[0] * x[0]
+        s += x[1] * x[1]
+        s += x[2] * x[2]
+        area[f] = np.sqrt(s) / 2.0
+        for j in range(3):
+            t0 = cols[j, f] - offset[j]
+            t1 = cols[3 + j, f] - offset[j]
+            t2 = cols[6 + j, f] - offset[j]
+            f1 = t0 + t1
+            f1 += t2
+            if j == 0:
+                terms[0, f] = x[0] * f1
+            f2 = t0 * t0
+            f2 += t1 * t1
+            f2 += t0 * t1
+            f2 += t2 * f1
+            terms[1 + j, f] = f2 * x[j]
+    return terms, area
+
+
+@_cached_njit("Tuple((float64[::1], float64[::1]))(float64[:, ::1])", **_JIT)
+def volume_terms(cols):  # pragma: no cover - compiled
+    """:meth:`fixture_core.corners.Corners.six_volumes` and the three sums of
+    :meth:`~fixture_core.corners.Corners.solid_centroid` in one pass over the corner
+    columns ((9, F), as :func:`corner_columns`).
+
+    ``six[f] = c0 . (c1 x c2)`` with einsum's order (``((0 + p0) + p2) + p1``), and
+    ``sums[j]`` is the sequential sum (np.cumsum's last value) of ``((c0_j + c1_j) + c2_j)
+    six[f]``.
+    """
+    F = cols.shape[1]
+    six = np.empty(F)
+    sums = np.zeros(3)
+    for f in range(F):
+        a0, a1, a2 = cols[0, f], cols[1, f], cols[2, f]
+        b0, b1, b2 = cols[3, f], cols[4, f], cols[5, f]
+        c0, c1, c2 = cols[6, f], cols[7, f], cols[8, f]
+        s = a0 * (b1 * c2 - b2 * c1)
+        s += a2 * (b0 * c1 - b1 * c0)
+        s += a1 * (b2 * c0 - b0 * c2)
+        s += 0.0
+        six[f] = s
+        for j in range(3):
+            t = cols[j, f] + cols[3 + j, f]
+            t += cols[6 + j, f]
+            t *= s
+            # np.cumsum starts from the first term itself (not 0.0 + it: the sign of a
+            # zero sum is kept).
+            sums[j] = t if f == 0 else sums[j] + t
+    return six, sums

@@ -238,8 +238,11 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
 
     # Degenerate: repeated vertex index or zero area; duplicate: same vertex set as an earlier face.
     # Every per-face quantity below comes from one gather of the corners (fixture_core.corners).
-    corners = Corners(vertices, faces)
-    area = corners.area(corners.part_cross())
+    if kernels is not None:
+        corners, area = Corners.compiled(vertices, faces, kernels)  # the same, one pass
+    else:
+        corners = Corners(vertices, faces)
+        area = corners.area(corners.part_cross())
     repeated, duplicate = duplicates(faces, kernels)
     zero_area = area <= tolerances.area(size)
     degenerate = repeated | zero_area
@@ -298,7 +301,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     if watertight:
         if corners is None:
             corners = Corners(mesh.vertices, mesh.faces)
-        mass = corners.mass()  # mesh.mass_properties' volume and centre, to the bit
+        mass = corners.mass(kernels)  # mesh.mass_properties' volume and centre, to the bit
         if mass[0] < 0:
             before = mesh.faces.copy() if before is None else before
             mesh.invert()

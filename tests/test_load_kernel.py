@@ -183,3 +183,27 @@ def test_solve_with_compiled_passes_is_the_numpy_solve(monkeypatch):
     for d in out:
         d.pop("stats")
     assert out[0] == out[1]
+
+
+def test_compiled_corners_and_mass_are_numpys():
+    from fixture_core import loadkernel
+    from fixture_core.corners import Corners
+
+    rng = np.random.default_rng(4)
+    vertices = rng.normal(size=(3000, 3)) * rng.uniform(0.01, 100, (3000, 1)) + 7.0
+    faces = rng.integers(0, 3000, (8000, 3))
+    want = Corners(vertices, faces)
+    got, area = Corners.compiled(vertices, faces, loadkernel)
+    for k in range(3):
+        for j in range(3):
+            _same(got.c[k][j], want.c[k][j])
+            _same(got.part_cross()[j], want.part_cross()[j])
+    _same(area, want.area(want.part_cross()))
+    v_got, com_got = got.mass(loadkernel)
+    v_want, com_want = want.mass()
+    assert v_got == v_want
+    _same(com_got, com_want)
+    _same(got.trimesh_area(), want.trimesh_area())
+    six_got, six_want = got.six_volumes(), want.six_volumes()
+    _same(six_got, six_want)
+    _same(got.solid_centroid(six_got), want.solid_centroid(six_want))
