@@ -67,7 +67,7 @@ class Corners:
             self.c.append([np.take(col, f) for col in cols])
         self.n = len(faces)
         # The (9, F) block of compiled corners (Corners.compiled) and its kernels.
-        self._cols = self._kernels = self._volume_terms = None
+        self._cols = self._kernels = self._volume_terms = self._extents = None
 
     @classmethod
     def compiled(cls, vertices: np.ndarray, faces: np.ndarray, kernels) -> tuple:
@@ -86,7 +86,7 @@ class Corners:
         out._part_cross = [cross[j] for j in range(3)]
         out._trimesh_area = None
         out._cols, out.n = cols, len(faces)
-        out._kernels, out._volume_terms = kernels, None
+        out._kernels, out._volume_terms, out._extents = kernels, None, None
         return out, area
 
     def subset(self, keep: np.ndarray) -> Corners:
@@ -94,7 +94,7 @@ class Corners:
         out = object.__new__(Corners)
         out.c = [[col[keep] for col in corner] for corner in self.c]
         out._part_cross = out._trimesh_area = out._cols = None
-        out._kernels = out._volume_terms = None
+        out._kernels = out._volume_terms = out._extents = None
         out.n = int(np.count_nonzero(keep))
         return out
 
@@ -109,6 +109,8 @@ class Corners:
     def centroids(self) -> np.ndarray:
         """(F, 3) float64: ``(a + b + c) / 3`` as the contact set computes it (sums in
         corner order, then the division)."""
+        if self._cols is not None:
+            return self._compiled_extents()[0]
         out = np.empty((self.n, 3))
         for j in range(3):
             s = self.c[0][j] + self.c[1][j]
@@ -116,6 +118,13 @@ class Corners:
             s /= 3.0
             out[:, j] = s
         return out
+
+    def _compiled_extents(self) -> tuple:
+        """Compiled corners: the centroids and longest edges from one pass (the same
+        bits, :func:`fixture_core.loadkernel.centroids_and_longest`); each asked once."""
+        if self._extents is None:
+            self._extents = self._kernels.centroids_and_longest(self._cols)
+        return self._extents
 
     def trimesh_cross(self) -> list:
         """``trimesh.triangles.cross(triangles)``: ``(b - a) x (c - b)``, as 3 (F,) columns."""
@@ -139,6 +148,8 @@ class Corners:
     def longest_edges(self) -> np.ndarray:
         """(F,) float64: :func:`fixture_core.contacts.longest_edges` of the triangles (the
         norm of each ``corner[k + 1] - corner[k]``, the maximum of the three)."""
+        if self._cols is not None:
+            return self._compiled_extents()[1]
         longest = None
         for k in range(3):
             e = _row_norm(_sub(self.c[(k + 1) % 3], self.c[k]))

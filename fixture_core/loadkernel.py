@@ -19,8 +19,9 @@ any compiled sort here):
 - :func:`edge_words` and :func:`closed_pairs`: the packed edge words EdgeGroups sorts, and
   the closed-surface reading of the sorted words;
 - :func:`components`: the faces' connected components (sharing a vertex) by union-find;
-- :func:`corner_columns`, :func:`mass_terms` and :func:`volume_terms`: the corner
-  columns, cross products, areas, mass integrands and signed volumes of
+- :func:`corner_columns`, :func:`mass_terms`, :func:`volume_terms` and
+  :func:`centroids_and_longest`: the corner columns, cross products, areas, mass
+  integrands, signed volumes, centroids and longest edges of
   :class:`fixture_core.corners.Corners`, each in one pass (numpy still takes the
   integrals' pairwise sums, so the same sums).
 
@@ -42,7 +43,8 @@ from .swapkernel import _JIT, _cached_njit
 _CORNERS = [_t.Array(_t.float64, 2, "C", readonly=ro) for ro in (False, True)]
 _F8, _I8 = _t.Array(_t.float64, 1, "C"), _t.Array(_t.int64, 1, "C")
 
-__all__ = ["bounds", "closed_pairs", "components", "corner_columns", "edge_words",
+__all__ = ["bounds", "centroids_and_longest", "closed_pairs", "components", "corner_columns",
+           "edge_words",
            "mass_terms", "merge", "sorted_face_keys", "volume_terms"]
 
 
@@ -339,3 +341,31 @@ def volume_terms(cols):  # pragma: no cover - compiled
             # zero sum is kept).
             sums[j] = t if f == 0 else sums[j] + t
     return six, sums
+
+
+@_cached_njit("Tuple((float64[:, ::1], float64[::1]))(float64[:, ::1])", **_JIT)
+def centroids_and_longest(cols):  # pragma: no cover - compiled
+    """:meth:`fixture_core.corners.Corners.centroids` ((F, 3): ``((a + b) + c) / 3``) and
+    :meth:`~fixture_core.corners.Corners.longest_edges` ((F,): the largest ``|c_{k+1} -
+    c_k|``, squares summed in order) from the corner columns ((9, F)), in one pass."""
+    F = cols.shape[1]
+    points = np.empty((F, 3))
+    longest = np.empty(F)
+    for f in range(F):
+        for j in range(3):
+            s = cols[j, f] + cols[3 + j, f]
+            s += cols[6 + j, f]
+            points[f, j] = s / 3.0
+        best = 0.0
+        for k in range(3):
+            n = 3 * ((k + 1) % 3)
+            d0 = cols[n, f] - cols[3 * k, f]
+            d1 = cols[n + 1, f] - cols[3 * k + 1, f]
+            d2 = cols[n + 2, f] - cols[3 * k + 2, f]
+            s = d0 * d0
+            s += d1 * d1
+            s += d2 * d2
+            e = np.sqrt(s)
+            best = e if k == 0 else max(best, e)
+        longest[f] = best
+    return points, longest

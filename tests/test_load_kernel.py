@@ -207,3 +207,5 @@ def test_compiled_corners_and_mass_are_numpys():
     six_got, six_want = got.six_volumes(), want.six_volumes()
     _same(six_got, six_want)
     _same(got.solid_centroid(six_got), want.solid_centroid(six_want))
+    _same(got.centroids(), want.centroids())
+    _same(got.longest_edges(), want.longest_edges())

@@ -35,11 +35,11 @@ def test_only_the_search_imports_the_kernel_module():
     users = sorted(p.name for p in (REPO / "fixture_core").glob("*.py")
                    if any(k[:-3] in p.read_text(encoding="utf-8") for k in kernels)
                    and p.name not in kernels)
-    # climb.py is the Python side of searchkernel, optimize.py of swapkernel, merge.py of
-    # loadkernel, wrench.py and extent.py of passkernel (the last two take swapkernel's
-    # compile options); compiled.py imports loadkernel and passkernel when asked.
-    assert users == ["climb.py", "compiled.py", "extent.py", "merge.py", "optimize.py",
-                     "wrench.py"]
+    # climb.py is the Python side of searchkernel, optimize.py of swapkernel, merge.py and
+    # corners.py of loadkernel, wrench.py and extent.py of passkernel; compiled.py imports
+    # loadkernel and passkernel when asked (both take swapkernel's compile options).
+    assert users == ["climb.py", "compiled.py", "corners.py", "extent.py", "merge.py",
+                     "optimize.py", "wrench.py"]
     for name in users:
         src = (REPO / "fixture_core" / name).read_text(encoding="utf-8")
         # Imported inside a function only (no module-level import of it or of numba).
