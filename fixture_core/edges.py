@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .compiled import compiled
 from .keys import dense_rank
 
 __all__ = ["EdgeGroups", "edge_adjacency", "edge_pair_csr"]
@@ -228,19 +229,26 @@ def edge_pair_csr(ea: np.ndarray, eb: np.ndarray, n: int) -> sp.csr_array:
         from an (n, 3) table sorted by a three-element network instead of a sort of all
         entries.
     """
-    nbr = np.full(3 * n, -1, np.int64)
-    nbr[ea] = eb // 3
-    nbr[eb] = ea // 3
-    nbr = nbr.reshape(n, 3)
-    lo, hi = np.minimum(nbr[:, 0], nbr[:, 1]), np.maximum(nbr[:, 0], nbr[:, 1])
-    rows = np.empty_like(nbr)
-    np.maximum(hi, nbr[:, 2], out=rows[:, 2])
-    np.minimum(hi, nbr[:, 2], out=hi)
-    np.minimum(lo, hi, out=rows[:, 0])
-    np.maximum(lo, hi, out=rows[:, 1])
-    del nbr, lo, hi
-    if (np.all(rows[:, 0] >= 0) and not np.any(rows[:, 1] == rows[:, 0])
-            and not np.any(rows[:, 2] == rows[:, 1])):
+    kernels = compiled("passkernel", n)
+    if kernels is not None:
+        # The same table and verdict in two passes (fixture_core.passkernel).
+        full, rows = kernels.neighbour_rows(np.ascontiguousarray(ea, np.int64),
+                                            np.ascontiguousarray(eb, np.int64), n)
+    else:
+        nbr = np.full(3 * n, -1, np.int64)
+        nbr[ea] = eb // 3
+        nbr[eb] = ea // 3
+        nbr = nbr.reshape(n, 3)
+        lo, hi = np.minimum(nbr[:, 0], nbr[:, 1]), np.maximum(nbr[:, 0], nbr[:, 1])
+        rows = np.empty_like(nbr)
+        np.maximum(hi, nbr[:, 2], out=rows[:, 2])
+        np.minimum(hi, nbr[:, 2], out=hi)
+        np.minimum(lo, hi, out=rows[:, 0])
+        np.maximum(lo, hi, out=rows[:, 1])
+        del nbr, lo, hi
+        full = (np.all(rows[:, 0] >= 0) and not np.any(rows[:, 1] == rows[:, 0])
+                and not np.any(rows[:, 2] == rows[:, 1]))
+    if full:
         # Three distinct neighbours each (a closed surface): the table is the CSR.
         indices, indptr = rows.reshape(-1), np.arange(0, 3 * n + 1, 3, dtype=np.int64)
         m = sp.csr_array((np.ones(len(indices), bool), indices, indptr), shape=(n, n))

@@ -4,7 +4,8 @@ On a million candidates two numpy expressions of the solve cost about 0.1 s each
 in temporaries: the contact wrenches ``(n, (p - c) x n / L)`` (:func:`fixture_core.wrench.
 wrenches`: ``np.cross`` copies its operands, ``np.hstack`` the result) and the regions'
 distance lower bounds ``|centroid - p| - radius`` (:func:`fixture_core.extent.max_moves`,
-an (N, 3) difference and an einsum per region). Here each is one pass that writes only its
+an (N, 3) difference and an einsum per region); the unrefined contact set's neighbour
+table (:func:`fixture_core.edges.edge_pair_csr`) costs a few hundredths. Here each is one pass that writes only its
 output, with numpy's elementwise operations in numpy's order (no fastmath: every operation
 rounds as numpy's does).
 
@@ -22,7 +23,7 @@ from numba import types as _t
 
 from .swapkernel import _JIT, _cached_njit
 
-__all__ = ["lower_bounds", "wrenches"]
+__all__ = ["lower_bounds", "neighbour_rows", "wrenches"]
 
 _M = _t.Array(_t.float64, 2, "C")
 _MA = _t.Array(_t.float64, 2, "A")  # a column slice of a larger array
@@ -68,3 +69,25 @@ def lower_bounds(centroids, radii, points):  # pragma: no cover - compiled
             sq += 0.0
             out[k, i] = np.sqrt(sq) - r
     return out
+
+
+@_cached_njit("Tuple((boolean, int64[:, ::1]))(int64[::1], int64[::1], int64)", **_JIT)
+def neighbour_rows(ea, eb, n):  # pragma: no cover - compiled
+    """:func:`fixture_core.edges.edge_pair_csr`'s (n, 3) neighbour table, each row sorted,
+    and whether every face has three distinct neighbours (then the table is the CSR)."""
+    rows = np.full((n, 3), -1, np.int64)
+    for i in range(ea.shape[0]):
+        a, b = ea[i], eb[i]
+        rows[a // 3, a % 3] = b // 3
+        rows[b // 3, b % 3] = a // 3
+    full = True
+    for f in range(n):
+        x, y, z = rows[f, 0], rows[f, 1], rows[f, 2]
+        lo, hi = min(x, y), max(x, y)
+        rows[f, 2] = max(hi, z)
+        hi = min(hi, z)
+        rows[f, 0] = min(lo, hi)
+        rows[f, 1] = max(lo, hi)
+        if rows[f, 0] < 0 or rows[f, 1] == rows[f, 0] or rows[f, 2] == rows[f, 1]:
+            full = False
+    return full, rows

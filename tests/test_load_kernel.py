@@ -209,3 +209,21 @@ def test_compiled_corners_and_mass_are_numpys():
     _same(got.solid_centroid(six_got), want.solid_centroid(six_want))
     _same(got.centroids(), want.centroids())
     _same(got.longest_edges(), want.longest_edges())
+
+
+@pytest.mark.parametrize("name", ["paper_box", "open", "duplicates_and_zero_area",
+                                  "bodies_touching_at_a_vertex"])
+def test_compiled_neighbour_table_is_numpys(monkeypatch, name):
+    from fixture_core import compiled
+    from fixture_core.edges import edge_pair_csr
+
+    part = _load(MESHES[name], False, monkeypatch)
+    pairs, n = part.edge_pairs, len(part.mesh.faces)
+    out = []
+    for threshold in (0, 2**62):
+        with monkeypatch.context() as m:
+            m.setattr(compiled, "COMPILED_MIN_ROWS", threshold)
+            out.append(edge_pair_csr(pairs[:, 0], pairs[:, 1], n))
+    for name in ("indptr", "indices", "data"):
+        _same(getattr(out[0], name), getattr(out[1], name))
+    assert out[0].has_sorted_indices and out[1].has_sorted_indices

@@ -36,10 +36,10 @@ def test_only_the_search_imports_the_kernel_module():
                    if any(k[:-3] in p.read_text(encoding="utf-8") for k in kernels)
                    and p.name not in kernels)
     # climb.py is the Python side of searchkernel, optimize.py of swapkernel, merge.py and
-    # corners.py of loadkernel, wrench.py and extent.py of passkernel; compiled.py imports
-    # loadkernel and passkernel when asked (both take swapkernel's compile options).
-    assert users == ["climb.py", "compiled.py", "corners.py", "extent.py", "merge.py",
-                     "optimize.py", "wrench.py"]
+    # corners.py of loadkernel, wrench.py, extent.py and edges.py of passkernel; compiled.py
+    # imports loadkernel and passkernel when asked (both take swapkernel's compile options).
+    assert users == ["climb.py", "compiled.py", "corners.py", "edges.py", "extent.py",
+                     "merge.py", "optimize.py", "wrench.py"]
     for name in users:
         src = (REPO / "fixture_core" / name).read_text(encoding="utf-8")
         # Imported inside a function only (no module-level import of it or of numba).
