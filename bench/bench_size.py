@@ -32,6 +32,9 @@ Usage:
                                                        temporary worktree) and after
   .venv/bin/python bench/bench_size.py --no-thp        the same without numpy's huge-page
                                                        advice (NUMPY_MADVISE_HUGEPAGE=0)
+  .venv/bin/python bench/bench_size.py --cold-kernels  the compiled load and solve passes
+                                                       loaded inside the clock (numba and the
+                                                       search kernels are loaded before it)
 The machine is shared: the load average is printed before and after.
 """
 
@@ -57,7 +60,7 @@ TARGETS = {"refined": (2.5, 1024), "native": (2.0, None), "load": (0.1, None),
            "inspect": (None, None)}
 
 
-def _child(case: str, repeat: int) -> dict:
+def _child(case: str, repeat: int, cold_kernels: bool = False) -> dict:
     import numpy as np  # imported before the clock, as in a worker
     import trimesh
 
@@ -71,8 +74,9 @@ def _child(case: str, repeat: int) -> dict:
         try:
             # The compiled load passes, which a worker's forkserver preloads with the
             # search kernels (absent before them: a --compare revision may not have them).
-            import fixture_core.loadkernel  # noqa: F401
-            import fixture_core.passkernel  # noqa: F401
+            if not cold_kernels:
+                import fixture_core.loadkernel  # noqa: F401
+                import fixture_core.passkernel  # noqa: F401
         except ImportError:
             pass
     if case == "refined":
@@ -130,7 +134,8 @@ def _vm_peak() -> int:
     return 0
 
 
-def _run(case: str, tree: Path, repeat: int, no_thp: bool = False) -> dict:
+def _run(case: str, tree: Path, repeat: int, no_thp: bool = False,
+         cold_kernels: bool = False) -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(tree))
     if no_thp:
         # numpy asks the kernel for transparent huge pages on every array of 4 MiB or more
@@ -138,6 +143,7 @@ def _run(case: str, tree: Path, repeat: int, no_thp: bool = False) -> dict:
         # synchronously, which on this VM costs about 1 s of system time per 1M case.
         env["NUMPY_MADVISE_HUGEPAGE"] = "0"
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", case, "--repeat", str(repeat)]
+    cmd += ["--cold-kernels"] * cold_kernels
     done = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
     if done.returncode:
         return {"case": case, "error": done.stderr.strip().splitlines()[-1:]}
@@ -176,10 +182,13 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5, help="load_part calls in the load case")
     ap.add_argument("--no-thp", action="store_true",
                     help="run the cases with NUMPY_MADVISE_HUGEPAGE=0 (no huge-page advice)")
+    ap.add_argument("--cold-kernels", action="store_true",
+                    help="do not import the compiled load and solve passes before the clock "
+                         "(as a process that has loaded only the search kernels)")
     ap.add_argument("--child", choices=CASES, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(_child(args.child, args.repeat)))
+        print(json.dumps(_child(args.child, args.repeat, args.cold_kernels)))
         return
     cases = [c for c in args.cases.split(",") if c]
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} "
@@ -190,7 +199,8 @@ def main() -> None:
         old = _worktree(args.compare)
         trees.insert(0, (f"before ({args.compare})", old))
     try:
-        results = {name: {c: _run(c, tree, args.repeat, args.no_thp) for c in cases}
+        results = {name: {c: _run(c, tree, args.repeat, args.no_thp, args.cold_kernels)
+                          for c in cases}
                    for name, tree in trees}
     finally:
         if old is not None:
