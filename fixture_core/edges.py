@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .compiled import compiled
+from .compiled import compiled, writeable
 from .keys import dense_rank
 
 __all__ = ["EdgeGroups", "edge_adjacency", "edge_pair_csr"]
@@ -230,10 +230,10 @@ def edge_pair_csr(ea: np.ndarray, eb: np.ndarray, n: int) -> sp.csr_array:
         entries.
     """
     kernels = compiled("passkernel", n)
-    if kernels is not None:
+    ea_c, eb_c = np.ascontiguousarray(ea, np.int64), np.ascontiguousarray(eb, np.int64)
+    if kernels is not None and writeable(ea_c, eb_c):
         # The same table and verdict in two passes (fixture_core.passkernel).
-        full, rows = kernels.neighbour_rows(np.ascontiguousarray(ea, np.int64),
-                                            np.ascontiguousarray(eb, np.int64), n)
+        full, rows = kernels.neighbour_rows(ea_c, eb_c, n)
     else:
         nbr = np.full(3 * n, -1, np.int64)
         nbr[ea] = eb // 3

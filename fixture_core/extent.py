@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .compiled import compiled
+from .compiled import compiled, writeable
 from .tridist import point_triangle_distance
 
 __all__ = ["MOVE_ROUNDING_REL", "MeshTriangles", "circumradii", "guaranteed", "max_move",
@@ -117,9 +117,10 @@ def max_moves(triangles: np.ndarray, members: list, seed_whole: list, points: np
         # Every region's bounds in one pass over the centroids (fixture_core.passkernel:
         # the same operations as below, so the same bits).
         wanted = [i for i, whole in enumerate(seed_whole) if whole]
-        bounds = dict(zip(wanted, kernels.lower_bounds(
-            np.ascontiguousarray(centroids, np.float64), np.ascontiguousarray(radii, np.float64),
-            np.ascontiguousarray(np.asarray(points, np.float64)[wanted])), strict=True))
+        args = (np.ascontiguousarray(centroids, np.float64), np.ascontiguousarray(
+            radii, np.float64), np.ascontiguousarray(np.asarray(points, np.float64)[wanted]))
+        if writeable(*args):
+            bounds = dict(zip(wanted, kernels.lower_bounds(*args), strict=True))
     for i, (m, whole) in enumerate(zip(members, seed_whole, strict=True)):
         if not whole:
             continue

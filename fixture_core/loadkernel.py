@@ -28,7 +28,7 @@ any compiled sort here):
 Every result is compared with the numpy path's in ``tests/test_load_kernel.py``. Only
 :func:`fixture_core.part.part_from_triangles` imports this module, inside the function and
 only where numba is already loaded (a search ran, or the service's forkserver preloaded
-the kernels): the API process and one-shot inspections never load numba for it.
+the kernels): no process imports numba for it, and the API process never loads it.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Each pass has two forms with the same results to the bit: numpy (always available, the
 reference) and compiled (:mod:`fixture_core.loadkernel`), which :func:`compiled_kernels`
 picks for large meshes where numba is already loaded (:mod:`fixture_core.compiled` says
-why: the API process and one-shot inspections keep the numpy form).
+why: the API process never takes the compiled form).
 """
 
 from __future__ import annotations

@@ -16,6 +16,7 @@ import numpy as np
 import trimesh
 
 from .bodies import bodies_warning, label_bodies
+from .compiled import writeable
 from .corners import Corners
 from .edges import EdgeGroups as _Edges
 from .errors import InvalidMeshError
@@ -327,9 +328,9 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         corners = Corners(mesh.vertices, mesh.faces)
     # The edges' vertex numbers are the mesh's when no face was dropped.
     graph = components = None
-    if kernels is not None:
-        components = kernels.components(np.ascontiguousarray(mesh.faces, np.int64),
-                                        len(mesh.vertices))
+    mesh_faces = np.ascontiguousarray(mesh.faces, np.int64)
+    if kernels is not None and writeable(mesh_faces):
+        components = kernels.components(mesh_faces, len(mesh.vertices))
     elif all_kept:
         graph = edges.vertex_graph()
     face_map = face_map_of(keep)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .compiled import compiled
+from .compiled import compiled, writeable
 
 __all__ = ["TriangleWrenches", "wrenches", "default_torque_scale", "face_torque_scale",
            "twist_of_singular_vector"]
@@ -37,7 +37,7 @@ def wrenches(points: np.ndarray, normals: np.ndarray, center: np.ndarray, torque
     points = np.asarray(points, np.float64)
     normals = np.asarray(normals, np.float64)
     kernels = compiled("passkernel", len(points))
-    if kernels is not None and points.ndim == normals.ndim == 2:
+    if kernels is not None and points.ndim == normals.ndim == 2 and writeable(points, normals):
         # One pass writing the (N, 6) rows: the same operations (fixture_core.passkernel).
         return kernels.wrenches(points, normals, np.ascontiguousarray(center, np.float64),
                                 float(torque_scale))

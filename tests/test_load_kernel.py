@@ -227,3 +227,16 @@ def test_compiled_neighbour_table_is_numpys(monkeypatch, name):
     for name in ("indptr", "indices", "data"):
         _same(getattr(out[0], name), getattr(out[1], name))
     assert out[0].has_sorted_indices and out[1].has_sorted_indices
+
+
+def test_read_only_inputs_take_the_numpy_passes(monkeypatch):
+    from fixture_core import compiled
+    from fixture_core.wrench import wrenches
+
+    rng = np.random.default_rng(5)
+    points, normals = rng.normal(size=(300, 3)), rng.normal(size=(300, 3))
+    want = np.hstack([normals, np.cross(points - 1.0, normals) / 2.0])
+    points.flags.writeable = normals.flags.writeable = False
+    with monkeypatch.context() as m:
+        m.setattr(compiled, "COMPILED_MIN_ROWS", 0)
+        _same(wrenches(points, normals, np.ones(3), 2.0), want)
