@@ -235,6 +235,28 @@ def components(faces, nv):  # pragma: no cover - compiled
     return count, out
 
 
+@_cached_njit(inline="always", **_JIT)
+def _diff_cross(cols, f, p, q, r, t):  # pragma: no cover - compiled
+    """``(c_p - c_q) x (c_r - c_t)`` of face ``f`` from the corner columns (np.cross's
+    products and differences)."""
+    u0 = cols[3 * p, f] - cols[3 * q, f]
+    u1 = cols[3 * p + 1, f] - cols[3 * q + 1, f]
+    u2 = cols[3 * p + 2, f] - cols[3 * q + 2, f]
+    w0 = cols[3 * r, f] - cols[3 * t, f]
+    w1 = cols[3 * r + 1, f] - cols[3 * t + 1, f]
+    w2 = cols[3 * r + 2, f] - cols[3 * t + 2, f]
+    return u1 * w2 - u2 * w1, u2 * w0 - u0 * w2, u0 * w1 - u1 * w0
+
+
+@_cached_njit(inline="always", **_JIT)
+def _norm3(x0, x1, x2):  # pragma: no cover - compiled
+    """``np.linalg.norm`` of a 3-row: the squares summed in order, then the root."""
+    s = x0 * x0
+    s += x1 * x1
+    s += x2 * x2
+    return np.sqrt(s)
+
+
 @_cached_njit("Tuple((float64[:, ::1], float64[:, ::1], float64[::1]))"
               "(float64[:, ::1], int64[:, ::1])", **_JIT)
 def corner_columns(vertices, faces):  # pragma: no cover - compiled
@@ -251,22 +273,11 @@ def corner_columns(vertices, faces):  # pragma: no cover - compiled
             v = faces[f, k]
             for j in range(3):
                 cols[3 * k + j, f] = vertices[v, j]
-        u0 = cols[3, f] - cols[0, f]
-        u1 = cols[4, f] - cols[1, f]
-        u2 = cols[5, f] - cols[2, f]
-        w0 = cols[6, f] - cols[0, f]
-        w1 = cols[7, f] - cols[1, f]
-        w2 = cols[8, f] - cols[2, f]
-        x0 = u1 * w2 - u2 * w1
-        x1 = u2 * w0 - u0 * w2
-        x2 = u0 * w1 - u1 * w0
+        x0, x1, x2 = _diff_cross(cols, f, 1, 0, 2, 0)
         cross[0, f] = x0
         cross[1, f] = x1
         cross[2, f] = x2
-        s = x0 * x0
-        s += x1 * x1
-        s += x2 * x2
-        area[f] = 0.5 * np.sqrt(s)
+        area[f] = 0.5 * _norm3(x0, x1, x2)
     return cols, cross, area
 
 
@@ -284,17 +295,8 @@ def mass_terms(cols, offset):  # pragma: no cover - compiled
     terms = np.empty((4, F))
     area = np.empty(F)
     for f in range(F):
-        u0 = cols[3, f] - cols[0, f]
-        u1 = cols[4, f] - cols[1, f]
-        u2 = cols[5, f] - cols[2, f]
-        w0 = cols[6, f] - cols[3, f]
-        w1 = cols[7, f] - cols[4, f]
-        w2 = cols[8, f] - cols[5, f]
-        x = (u1 * w2 - u2 * w1, u2 * w0 - u0 * w2, u0 * w1 - u1 * w0)
-        s = x[0] * x[0]
-        s += x[1] * x[1]
-        s += x[2] * x[2]
-        area[f] = np.sqrt(s) / 2.0
+        x = _diff_cross(cols, f, 1, 0, 2, 1)
+        area[f] = _norm3(x[0], x[1], x[2]) / 2.0
         for j in range(3):
             t0 = cols[j, f] - offset[j]
             t1 = cols[3 + j, f] - offset[j]
@@ -359,13 +361,8 @@ def centroids_and_longest(cols):  # pragma: no cover - compiled
         best = 0.0
         for k in range(3):
             n = 3 * ((k + 1) % 3)
-            d0 = cols[n, f] - cols[3 * k, f]
-            d1 = cols[n + 1, f] - cols[3 * k + 1, f]
-            d2 = cols[n + 2, f] - cols[3 * k + 2, f]
-            s = d0 * d0
-            s += d1 * d1
-            s += d2 * d2
-            e = np.sqrt(s)
+            e = _norm3(cols[n, f] - cols[3 * k, f], cols[n + 1, f] - cols[3 * k + 1, f],
+                       cols[n + 2, f] - cols[3 * k + 2, f])
             best = e if k == 0 else max(best, e)
         longest[f] = best
     return points, longest
