@@ -5,7 +5,9 @@ the process's CPU time, which a busy machine inflates less) with its peak RSS
 (``ru_maxrss`` of that process, interpreter and libraries included). The refined and native
 cases first solve a 12-triangle box outside the clock, so that the swap kernel is compiled
 (numba caches it beside the source: a fresh checkout, such as the --compare worktree,
-would otherwise pay its compilation inside the clock):
+would otherwise pay its compilation inside the clock), and the compiled load and solve
+passes (fixture_core.loadkernel, passkernel) are imported, as a worker's forkserver
+preloads them:
 
   refined   ``trimesh.creation.box((3, 2, 1))`` (12 triangles, the paper's 3 x 2 x 1
             parallelepiped) refined to ``target_candidates = 1_048_576``; load_part +
@@ -30,6 +32,9 @@ Usage:
                                                        temporary worktree) and after
   .venv/bin/python bench/bench_size.py --no-thp        the same without numpy's huge-page
                                                        advice (NUMPY_MADVISE_HUGEPAGE=0)
+  .venv/bin/python bench/bench_size.py --cold-kernels  the compiled load and solve passes
+                                                       loaded inside the clock (numba and the
+                                                       search kernels are loaded before it)
 The machine is shared: the load average is printed before and after.
 """
 
@@ -55,7 +60,7 @@ TARGETS = {"refined": (2.5, 1024), "native": (2.0, None), "load": (0.1, None),
            "inspect": (None, None)}
 
 
-def _child(case: str, repeat: int) -> dict:
+def _child(case: str, repeat: int, cold_kernels: bool = False) -> dict:
     import numpy as np  # imported before the clock, as in a worker
     import trimesh
 
@@ -66,6 +71,14 @@ def _child(case: str, repeat: int) -> dict:
         # A worker's steady state: the swap kernel compiled (numba caches it next to the
         # source, so a fresh checkout would otherwise pay the compilation inside the clock).
         fc.solve(fc.load_part(trimesh.creation.box()), target_candidates=200, **SOLVE)
+        try:
+            # The compiled load passes, which a worker's forkserver preloads with the
+            # search kernels (absent before them: a --compare revision may not have them).
+            if not cold_kernels:
+                import fixture_core.loadkernel  # noqa: F401
+                import fixture_core.passkernel  # noqa: F401
+        except ImportError:
+            pass
     if case == "refined":
         mesh = trimesh.creation.box(REFINED_EXTENTS)
         t, cpu = time.perf_counter(), time.process_time()
@@ -121,7 +134,8 @@ def _vm_peak() -> int:
     return 0
 
 
-def _run(case: str, tree: Path, repeat: int, no_thp: bool = False) -> dict:
+def _run(case: str, tree: Path, repeat: int, no_thp: bool = False,
+         cold_kernels: bool = False) -> dict:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(tree))
     if no_thp:
         # numpy asks the kernel for transparent huge pages on every array of 4 MiB or more
@@ -129,6 +143,7 @@ def _run(case: str, tree: Path, repeat: int, no_thp: bool = False) -> dict:
         # synchronously, which on this VM costs about 1 s of system time per 1M case.
         env["NUMPY_MADVISE_HUGEPAGE"] = "0"
     cmd = [sys.executable, str(Path(__file__).resolve()), "--child", case, "--repeat", str(repeat)]
+    cmd += ["--cold-kernels"] * cold_kernels
     done = subprocess.run(cmd, env=env, cwd=tree, capture_output=True, text=True)
     if done.returncode:
         return {"case": case, "error": done.stderr.strip().splitlines()[-1:]}
@@ -167,10 +182,13 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5, help="load_part calls in the load case")
     ap.add_argument("--no-thp", action="store_true",
                     help="run the cases with NUMPY_MADVISE_HUGEPAGE=0 (no huge-page advice)")
+    ap.add_argument("--cold-kernels", action="store_true",
+                    help="do not import the compiled load and solve passes before the clock "
+                         "(as a process that has loaded only the search kernels)")
     ap.add_argument("--child", choices=CASES, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(_child(args.child, args.repeat)))
+        print(json.dumps(_child(args.child, args.repeat, args.cold_kernels)))
         return
     cases = [c for c in args.cases.split(",") if c]
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} "
@@ -181,7 +199,8 @@ def main() -> None:
         old = _worktree(args.compare)
         trees.insert(0, (f"before ({args.compare})", old))
     try:
-        results = {name: {c: _run(c, tree, args.repeat, args.no_thp) for c in cases}
+        results = {name: {c: _run(c, tree, args.repeat, args.no_thp, args.cold_kernels)
+                          for c in cases}
                    for name, tree in trees}
     finally:
         if old is not None:
