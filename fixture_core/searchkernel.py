@@ -23,6 +23,12 @@ __all__ = ["BEST_SUBSET_SIGNATURE", "CLIMB_FIRST_SIGNATURE", "KICK_DRAW_SIGNATUR
            "climb_first", "kick_draw"]
 
 
+#: Relative margin of :func:`climb_first`'s ratio test: a vertex whose ratio ``b_m / z_m`` is
+#: within it of the least is scored too (rounding cannot move a ratio that far, so no swap
+#: the full scoring would take is skipped).
+RATIO_MARGIN = 1e-9
+
+
 @_cached_njit(**_JIT)
 def _inverse_rows(Wc, a, b):  # pragma: no cover - compiled
     """``A^-1 = [a | b]`` of ``A = [[Wc^T], [1 .. 1]]`` by Gauss-Jordan with partial pivoting.
@@ -142,6 +148,7 @@ def climb_first(Wp, pool, points, Wc, contacts, movable, eps, improve, min_dista
     buf = np.empty(P, np.int64)
     verts = np.empty(7, np.int64)
     dist = np.empty(7)
+    ratio = np.empty(7)
     history = np.empty(max_steps + 1)
     md2 = min_distance * min_distance
     evaluated = 0
@@ -226,10 +233,23 @@ def climb_first(Wp, pool, points, Wc, contacts, movable, eps, improve, min_dista
                 allowed = spacing_slot(cp, points[pool[j]], md2)
                 if allowed == -2:
                     continue
+            # The ratio test of the simplex method: swapping out m keeps every b'_i =
+            # b_i - z_i b_m / z_m > eps > 0 only if b_m / z_m is the least b_i / z_i over
+            # z_i > 0, so one vertex (up to ties) can take this candidate; the others
+            # are skipped unscored. The margin keeps any vertex rounding could admit.
+            rmin = np.inf
+            for i in range(7):
+                if z[i] > 0.0:
+                    ratio[i] = b[i] / z[i]
+                    if ratio[i] < rmin:
+                        rmin = ratio[i]
+                else:
+                    ratio[i] = np.inf
+            rcut = rmin + RATIO_MARGIN * abs(rmin)
             for vi in range(nv):
                 m = verts[vi]
                 zm = z[m]
-                if not zm > eps or (allowed != -1 and allowed != m):
+                if not zm > eps or (allowed != -1 and allowed != m) or ratio[m] > rcut:
                     continue
                 qq = swap_quality(z, b, G, m, order, eps, floor)
                 if qq > floor:
