@@ -39,7 +39,7 @@ import numpy as np
 
 from .budget import Budget, timed
 from .budget import chain as _chain
-from .climb import best_subset, distinct_sample, first_climber, kick_draw
+from .climb import DistinctSampler, best_subset, chain_swap, first_climber, kick_draw
 from .errors import NoFormClosureError
 from .optimize import Optimized, optimize_exact
 from .problem import Problem, Run
@@ -90,6 +90,13 @@ COMPILED_KICK = True
 #: Kicks climb first on :data:`SAMPLE` wrench-space-distinct candidates (climb.distinct_sample),
 #: not a uniform sample: better at equal time (BENCHMARKS.md "Search policy, round 4").
 DISTINCT = True
+#: Kicks between two draws of new candidates in the distinct sample's cells
+#: (:meth:`fixture_core.climb.DistinctSampler.draw`; 0: one sample per solve). The fixtures
+#: the long runs found use candidates a single sample mostly lacks.
+RESAMPLE = 0
+#: Depth of the variable-depth move (:func:`fixture_core.climb.chain_swap`) tried once at
+#: each new optimum of a run before its random kicks (0: none).
+CHAIN = 0
 #: Share of the search left under which no new start is made when every run is stagnant:
 #: the best run gets more kicks instead (a new start, at a fraction of the best run's quality,
 #: cannot catch up in the time left). 0: always a new start.
@@ -172,6 +179,7 @@ def search(problem: Problem):
     optimizer = timed(stages.OPTIMIZERS[s.method], budget)
     runs, fails, failed, errors, steps = [], [], [], [], []
     current = []  # per run, the fixture its kicks start from (its optimum unless WALK)
+    chained = []  # per run, CHAIN's move was tried at its optimum
 
     def expired():
         return budget is not None and budget.expired()
@@ -200,6 +208,7 @@ def search(problem: Problem):
             return False
         opt = run.opt
         runs.append(run)
+        chained.append(False)
         current.append(opt)
         fails.append(0)
         steps.append(opt.iterations)
@@ -220,13 +229,15 @@ def search(problem: Problem):
         # At the first kick: on 1M candidates this costs 1.5 s a search without kicks spares.
         levels = stages.levels(problem.pool, rng, SAMPLE)
         if DISTINCT and len(levels) > 1:
-            levels[0] = distinct_sample(problem.W, problem.pool, rng, SAMPLE)
+            sampler[0] = DistinctSampler(problem.W, problem.pool, rng, SAMPLE)
+            levels[0] = sampler[0].first
         if first and FINE_FIRST:
             gathered.update({id(lv): (lv, np.ascontiguousarray(problem.W[lv], np.float64))
                              for lv in levels[1:]})
         return levels, np.ascontiguousarray(problem.W[levels[0]], np.float64)
 
     levels = Wsample = None
+    sampler = [None]
     fine = (first_climber(budget, rng, gathered, FIRST_CHUNK) if first and FINE_FIRST
             else optimizer)
     kicks = improved = 0
@@ -246,6 +257,9 @@ def search(problem: Problem):
             continue
         if levels is None:
             levels, Wsample = kick_samples()
+        elif RESAMPLE and sampler[0] is not None and kicks and kicks % RESAMPLE == 0:
+            levels[0] = sampler[0].draw(rng)
+            Wsample = np.ascontiguousarray(problem.W[levels[0]], np.float64)
         run = runs[pick]
         movable = run.movable(problem)
         # The kick and its climb on the small sample (several times cheaper), then, when
@@ -260,8 +274,13 @@ def search(problem: Problem):
         # iterated_local_search's choice), stopped at the deadline through its progress
         # callback: a kick cut short only loses itself, its run keeps its optimum.
         try:
-            kicked, up = _kick(problem, stages.OPTIMIZERS[s.method], bar, movable, levels[0],
-                               Wsample, rng, kick_progress)
+            if CHAIN and not chained[pick]:
+                chained[pick] = True
+                kicked, up = _chain_kick(problem, stages.OPTIMIZERS[s.method], bar, movable,
+                                         levels[0], Wsample, rng, kick_progress)
+            else:
+                kicked, up = _kick(problem, stages.OPTIMIZERS[s.method], bar, movable,
+                                   levels[0], Wsample, rng, kick_progress)
         except _Deadline:
             break
         kicks += 1
@@ -277,6 +296,7 @@ def search(problem: Problem):
                                                     run.opt.history + (kicked.quality,),
                                                     run.opt.evaluated + kicked.evaluated))
             current[pick] = runs[pick].opt
+            chained[pick] = False
         else:
             fails[pick] += 1
             if WALK and up and kicked.quality >= qc * (1 - WALK):
@@ -384,6 +404,25 @@ def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rn
                          best.evaluated + o.evaluated), 1
     return Optimized(best.contacts, best.quality, best.history,
                      best.evaluated + o.evaluated), 0
+
+
+def _chain_kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rng,
+                progress):
+    """:data:`CHAIN`'s variable-depth move of ``best`` on ``pool``, then its climb there: as
+    :func:`_kick`'s result (best or the better climb, 1 or 0)."""
+    s = problem.settings
+    W, P = problem.W, problem.P
+    trial = chain_swap(W, best.contacts, movable, pool, P, s.min_distance, CHAIN,
+                       s.tolerances, Wpool=Wpool)
+    if trial is None:
+        return best, 0
+    first = {"rng": rng, "Wpool": Wpool} if optimizer is optimize_exact else {}
+    o = optimizer(W, trial, movable, pool, P, s.min_distance, tolerances=s.tolerances,
+                  progress=progress, **first)
+    if o.quality > best.quality * (1 + s.tolerances.improve):
+        return Optimized(o.contacts, o.quality, best.history + (o.quality,),
+                         best.evaluated + o.evaluated), 1
+    return best, 0
 
 
 class _Deadline(Exception):

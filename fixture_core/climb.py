@@ -18,7 +18,7 @@ from .optimize import Optimized, optimize_exact
 from .quality import simplex
 from .tolerances import DEFAULT_TOLERANCES
 
-__all__ = ["CLIMB_CHUNK", "best_subset", "climb_first_improvement", "distinct_sample", "first_climber",
+__all__ = ["CLIMB_CHUNK", "DistinctSampler", "best_subset", "chain_swap", "climb_first_improvement", "distinct_sample", "first_climber",
            "kick_draw"]
 
 
@@ -120,6 +120,33 @@ def best_subset(W, pool, points, fixed, subsets, min_distance, tolerances, rng,
     return (rows if count else None), int(count)
 
 
+def chain_swap(W, contacts, movable, pool, points, min_distance, depth, tolerances,
+               Wpool=None):
+    """A variable-depth move from the local optimum ``contacts`` on ``pool`` (compiled,
+    :func:`fixture_core.searchkernel.chain_swap`: up to ``depth`` best swaps, improving or
+    not, no position changed twice, no contact taken out brought back), or None when no
+    fixture of the chain beats the start (by ``tolerances.improve``, the closed form's
+    :func:`~fixture_core.quality.simplex` deciding).
+
+    Returns
+    -------
+    (7,) int64 or None
+    """
+    c = np.ascontiguousarray
+    pool = c(pool, np.int64)
+    rows, q, _steps = _kernels().chain_swap(
+        c(W[pool], np.float64) if Wpool is None else Wpool, pool, c(points, np.float64),
+        c(W[contacts], np.float64), c(contacts, np.int64), c(movable, bool),
+        float(tolerances.barycentric), float(tolerances.improve), float(min_distance),
+        int(depth))
+    if not q > 0:
+        return None
+    s, s0 = simplex(W[rows], tolerances), simplex(W[contacts], tolerances)
+    if not (s.form_closure and s.quality > s0.quality * (1 + tolerances.improve)):
+        return None
+    return np.asarray(rows, np.int64).copy()
+
+
 def first_climber(budget, rng: np.random.Generator, gathered: dict, chunk: int = 64):
     """Algorithm 2 by first improvement (compiled, :func:`~fixture_core.optimize.optimize_exact`
     with ``rng``) in the optimisers' signature, stopped at ``budget``'s deadline (an
@@ -167,20 +194,42 @@ def distinct_sample(W, pool, rng, size):
     (S,) int64
         Sorted rows of ``W``, ``S`` near ``size`` (at most ``P``).
     """
-    Wp = W[pool]
-    lo = Wp.min(axis=0)
-    span = np.maximum(Wp.max(axis=0) - lo, 1e-300)
-    order = rng.permutation(len(pool))
-    U = (Wp[order] - lo) / span  # (P, 6) in [0, 1]
-    best, lo_c, hi_c = None, 1.0, 64.0
-    for _ in range(6):  # bisection on the cells per coordinate (occupied cells grow with it)
-        cells = math.sqrt(lo_c * hi_c)
-        g = np.minimum((U * cells).astype(np.int64), int(cells))
-        key = g @ (int(cells) + 1) ** np.arange(6, dtype=np.int64)
-        by = np.argsort(key)
-        k = key[by]
-        first = by[np.r_[True, k[1:] != k[:-1]]]  # one candidate per occupied cell
-        if best is None or abs(len(first) - size) < abs(len(best) - size):
-            best = first
-        lo_c, hi_c = (cells, hi_c) if len(first) < size else (lo_c, cells)
-    return np.sort(pool[order[best]])
+    return DistinctSampler(W, pool, rng, size).first
+
+
+class DistinctSampler:
+    """:func:`distinct_sample`'s grid, kept so that other representatives can be drawn.
+
+    ``first`` is :func:`distinct_sample`'s sample; :meth:`draw` picks a new random candidate
+    in each of the same occupied cells (a few tens of microseconds for 4,000 cells, against
+    the grid's bisection once), so that a search can climb on other candidates of the same
+    spread in wrench space.
+    """
+
+    def __init__(self, W, pool, rng, size):
+        Wp = W[pool]
+        lo = Wp.min(axis=0)
+        span = np.maximum(Wp.max(axis=0) - lo, 1e-300)
+        order = rng.permutation(len(pool))
+        U = (Wp[order] - lo) / span  # (P, 6) in [0, 1]
+        best, lo_c, hi_c = None, 1.0, 64.0
+        for _ in range(6):  # bisection on the cells per coordinate (occupied cells grow with it)
+            cells = math.sqrt(lo_c * hi_c)
+            g = np.minimum((U * cells).astype(np.int64), int(cells))
+            key = g @ (int(cells) + 1) ** np.arange(6, dtype=np.int64)
+            by = np.argsort(key)
+            k = key[by]
+            head = np.r_[True, k[1:] != k[:-1]]
+            first = by[head]  # one candidate per occupied cell
+            if best is None or abs(len(first) - size) < abs(len(best[0]) - size):
+                best = first, by, np.flatnonzero(head)
+            lo_c, hi_c = (cells, hi_c) if len(first) < size else (lo_c, cells)
+        first, self._by, self._starts = best
+        self._counts = np.diff(np.r_[self._starts, len(by)])
+        self._rows = pool[order]
+        self.first = np.sort(self._rows[first])
+
+    def draw(self, rng) -> np.ndarray:
+        """(S,) int64: one uniformly random candidate per cell, sorted rows of ``W``."""
+        pick = self._starts + (rng.random(len(self._starts)) * self._counts).astype(np.int64)
+        return np.sort(self._rows[self._by[pick]])
