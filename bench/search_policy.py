@@ -103,6 +103,7 @@ VARIANTS = {
     "chain2": {"CHAIN": 2},
     "chain3": {"CHAIN": 3},
     "chain4": {"CHAIN": 4},
+    "rs200-chain2": {"RESAMPLE": 200, "CHAIN": 2},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")

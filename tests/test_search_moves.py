@@ -1,0 +1,125 @@
+"""Round 5's search pieces against the tests' own code: the variable-depth move
+(fixture_core.climb.chain_swap, brute force over every swap with tests/independent.py's
+closed form, Qhull for the end) and the redrawn distinct sample (DistinctSampler.draw, the
+cells checked by brute force over the grids it can use)."""
+
+import numpy as np
+import pytest
+
+from fixture_core.climb import DistinctSampler, chain_swap
+from fixture_core.optimize import optimize_exact
+from fixture_core.tolerances import DEFAULT_TOLERANCES
+
+from . import independent as ind
+from .test_compiled_search import pairwise_gap
+from .test_swap_kernel import admissible, random_case, truth_of_swaps
+
+
+def brute_chains(W, contacts, movable, points, spacing, depth, improve=1e-9, tie=1e-11):
+    """Every result the chain can have, written out: per step a best admissible swap by the
+    true quality (every vertex, every candidate; swaps within ``tie`` of the best are all
+    followed, since swapping the vertex opposite the closest facet often keeps the quality
+    exactly), no position changed twice, no contact taken out put back; each path ends at
+    its first fixture better than the start, or at None."""
+    q0 = ind.hull_quality(W[contacts])
+    ends = set()
+
+    def walk(cur, locked, out, left):
+        if not left:
+            ends.add(None)
+            return
+        cand = np.setdiff1d(np.arange(len(W)), np.r_[cur, out].astype(np.int64))
+        ok = admissible(points, cur, cand, movable & ~locked, spacing)
+        score = np.where(ok, truth_of_swaps(W, cur, cand), 0.0)
+        top = score.max()
+        if not top > 0:
+            ends.add(None)
+            return
+        for m, k in zip(*np.nonzero(score >= top * (1 - tie)), strict=True):
+            nxt = cur.copy()
+            nxt[m] = cand[k]
+            if ind.hull_quality(W[nxt]) > q0 * (1 + improve):
+                ends.add(tuple(nxt.tolist()))
+                continue
+            lk = locked.copy()
+            lk[m] = True
+            walk(nxt, lk, out + [int(cur[m])], left - 1)
+
+    walk(contacts.copy(), np.zeros(7, bool), [], depth)
+    return ends
+
+
+@pytest.mark.parametrize("seed", range(10))
+@pytest.mark.parametrize("spacing", [0.0, 0.25])
+def test_chain_swap_is_the_chain_of_best_swaps(seed, spacing):
+    """From a local optimum (the library's climb, checked here by brute force), the compiled
+    chain gives the brute-force chain's fixture (or None with it), strictly better by Qhull,
+    with the fixed contact kept and the spacing respected."""
+    W, contacts, points, rng = random_case(300 + seed, n=40)
+    if spacing:  # a start that keeps the spacing, as in test_compiled_search
+        points[:7] = np.array([[i, 0, 0] for i in range(7)], float)
+    movable = np.ones(7, bool)
+    movable[rng.integers(7)] = False
+    pool = np.arange(len(W))
+    opt = optimize_exact(W, contacts, movable, pool, points, spacing,
+                         rng=np.random.default_rng(seed))
+    rest = np.setdiff1d(pool, opt.contacts)
+    assert np.where(admissible(points, opt.contacts, rest, movable, spacing),
+                    truth_of_swaps(W, opt.contacts, rest), 0).max() <= opt.quality * (1 + 1e-9)
+    for depth in (1, 2, 3):
+        got = chain_swap(W, opt.contacts, movable, pool, points, spacing, depth,
+                         DEFAULT_TOLERANCES)
+        ends = brute_chains(W, opt.contacts, movable, points, spacing, depth)
+        if depth == 1:
+            assert got is None  # a local optimum has no improving single swap
+        assert (None if got is None else tuple(got.tolist())) in ends
+        if got is None:
+            continue
+        assert ind.hull_quality(W[got]) > opt.quality
+        assert np.array_equal(got[~movable], opt.contacts[~movable])
+        assert len(set(got.tolist())) == 7
+        if spacing:
+            assert pairwise_gap(points, got) >= spacing
+
+
+def test_chain_swap_finds_improvements_on_some_cases():
+    """The move is not vacuous: over the cases above some chain of depth 3 improves."""
+    hits = 0
+    for seed in range(300, 320):
+        W, contacts, points, _ = random_case(seed, n=40)
+        pool = np.arange(len(W))
+        movable = np.ones(7, bool)
+        opt = optimize_exact(W, contacts, movable, pool, points, 0.0,
+                             rng=np.random.default_rng(seed))
+        got = chain_swap(W, opt.contacts, movable, pool, points, 0.0, 3, DEFAULT_TOLERANCES)
+        if got is not None:
+            assert ind.hull_quality(W[got]) > opt.quality
+            hits += 1
+    assert hits >= 1
+
+
+def test_distinct_sampler_draws_one_candidate_per_cell_of_the_same_grid():
+    """Each draw has one candidate in each occupied cell of the grid the first sample fits
+    (found here by brute force over the grids), the same cells as the first sample, and
+    not always the same candidates; the same rng gives the same draw."""
+    rng = np.random.default_rng(5)
+    W = np.vstack([rng.uniform(-1, 1, (500, 6)), 0.5 + 1e-3 * rng.standard_normal((2000, 6))])
+    pool = np.arange(len(W))
+    sampler = DistinctSampler(W, pool, np.random.default_rng(1), 300)
+    draws = [sampler.draw(np.random.default_rng(s)) for s in range(4)]
+    assert np.array_equal(draws[0], sampler.draw(np.random.default_rng(0)))
+    lo, span = W.min(0), W.max(0) - W.min(0)
+    U = (W - lo) / span
+    for cells in np.geomspace(1, 64, 4000):
+        g = np.minimum((U * cells).astype(np.int64), int(cells))
+        keys = [tuple(r) for r in g]
+        first = [keys[i] for i in sampler.first]
+        if len(set(first)) == len(first) and set(first) == set(keys):
+            break
+    else:
+        pytest.fail("no grid has exactly one sampled candidate per occupied cell")
+    for d in draws:
+        assert np.all(np.diff(d) > 0) and len(d) == len(sampler.first)
+        drawn = [keys[i] for i in d]
+        assert len(set(drawn)) == len(drawn) and set(drawn) == set(first)
+    assert any(not np.array_equal(d, sampler.first) for d in draws)
