@@ -106,9 +106,6 @@ VARIANTS = {
     "rs200-chain2": {"RESAMPLE": 200, "CHAIN": 2},
     "chain2-full": {"CHAIN": 2, "CHAIN_POOL": "full"},
     "chain3-full": {"CHAIN": 3, "CHAIN_POOL": "full"},
-    "floor30": {"KICK_FLOOR": 0.3},
-    "floor50": {"KICK_FLOOR": 0.5},
-    "floor70": {"KICK_FLOOR": 0.7},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")
@@ -139,8 +136,7 @@ def main(argv=None) -> int:
                                                      "KICK_BIAS", "WALK", "KICK_PICK",
                                                      "KICK_BATCH", "LATE",
                                                      "START_FIRST", "FINE_FIRST", "DISTINCT",
-                                                     "RESAMPLE", "CHAIN", "CHAIN_POOL",
-                                                     "KICK_FLOOR"}}
+                                                     "RESAMPLE", "CHAIN", "CHAIN_POOL"}}
     ratios = {v: [] for v in names}
     per_part = {}  # (part, variant) -> ratios
     print(f"load average {os.getloadavg()}, budget {args.budget} s; kernels loaded before "

@@ -97,9 +97,6 @@ RESAMPLE = 0
 #: Depth of the variable-depth move (:func:`fixture_core.climb.chain_swap`) tried once at
 #: each new optimum of a run before its random kicks (0: none).
 CHAIN = 0
-#: A kick's draw must keep this fraction of the run's quality (0: any form-closure draw; a
-#: random single swap keeps about 0.3 of it, and the climb back is most of a kick's cost).
-KICK_FLOOR = 0.0
 #: The candidates the move takes its swaps from: "sample" (the kicks' first sample) or "full"
 #: (every candidate: five times the cost on 20,000, but the candidates the sample lacks).
 CHAIN_POOL = "sample"
@@ -374,7 +371,7 @@ def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rn
     B = KICK_BATCH
     if COMPILED_KICK and beyond is None and KICK_PICK == "first":
         trial = kick_draw(W, best.contacts, free, pool, P, k, s.min_distance, s.tolerances, rng,
-                          Wpool=Wpool, floor=KICK_FLOOR * best.quality)
+                          Wpool=Wpool)
         B = 0  # no batched draws
     for _attempt in range(max(1, 256 // B) if B else 0):
         keys = rng.random((B, len(free)))

@@ -75,12 +75,11 @@ def climb_first_improvement(W, contacts, movable, pool, points, min_distance, ma
 
 
 def kick_draw(W, contacts, free, pool, points, k, min_distance, tolerances, rng,
-              tries=256, Wpool=None, floor=0.0):
+              tries=256, Wpool=None):
     """A random kick of ``contacts`` that keeps form closure, or None after ``tries`` draws.
 
     ``k`` distinct positions of ``free`` get random candidates of ``pool``; the seven must be
-    distinct, ``min_distance`` apart, and hold the origin strictly inside, with a quality
-    above ``floor`` by the kernel's inverse (0: any form closure; compiled,
+    distinct, ``min_distance`` apart, and hold the origin strictly inside (compiled,
     :func:`fixture_core.searchkernel.kick_draw`; seeded from ``rng``). ``Wpool`` as in
     :func:`optimize_exact`.
 
@@ -94,7 +93,7 @@ def kick_draw(W, contacts, free, pool, points, k, min_distance, tolerances, rng,
         c(W[pool], np.float64) if Wpool is None else Wpool, pool, c(points, np.float64),
         c(W[contacts], np.float64),
         c(contacts, np.int64), c(free, np.int64), int(k), float(tolerances.barycentric),
-        float(min_distance), float(floor), int(tries), int(rng.integers(2**62)))
+        float(min_distance), int(tries), int(rng.integers(2**62)))
     return trial if found else None
 
 

@@ -297,17 +297,16 @@ def climb_first(Wp, pool, points, Wc, contacts, movable, eps, improve, min_dista
 #: The one signature of :func:`kick_draw` (see :data:`BEST_SWAP_SIGNATURE`).
 KICK_DRAW_SIGNATURE = (
     "Tuple((int64[::1], boolean))(float64[:, ::1], int64[::1], float64[:, ::1], float64[:, ::1], "
-    "int64[::1], int64[::1], int64, float64, float64, float64, int64, int64)"
+    "int64[::1], int64[::1], int64, float64, float64, int64, int64)"
 )
 
 
 @_cached_njit(KICK_DRAW_SIGNATURE, **_JIT)
-def kick_draw(Wp, pool, points, Wc, contacts, free, k, eps, min_distance, floor, tries,
+def kick_draw(Wp, pool, points, Wc, contacts, free, k, eps, min_distance, tries,
               seed):  # pragma: no cover - compiled
     """A random kick that keeps form closure: ``k`` distinct positions of ``free`` replaced
     by random candidates of ``pool``, drawn again (up to ``tries`` times) until the seven
-    contacts are distinct, ``min_distance`` apart and hold the origin strictly inside with
-    a quality above ``floor`` (0: any form closure).
+    contacts are distinct, ``min_distance`` apart and hold the origin strictly inside.
 
     Parameters
     ----------
@@ -319,7 +318,7 @@ def kick_draw(Wp, pool, points, Wc, contacts, free, k, eps, min_distance, floor,
     free : (F,) int64
         Positions that may be replaced.
     k, tries, seed : int
-    eps, min_distance, floor : float
+    eps, min_distance : float
 
     Returns
     -------
@@ -355,12 +354,6 @@ def kick_draw(Wp, pool, points, Wc, contacts, free, k, eps, min_distance, floor,
         for i in range(7):
             if not b[i] > eps:
                 good = False
-            elif floor > 0:
-                n = 0.0
-                for c in range(6):
-                    n += a[i, c] * a[i, c]
-                if not b[i] > floor * np.sqrt(n):
-                    good = False
         if good:
             return trial, True
     return contacts.copy(), False

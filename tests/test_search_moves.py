@@ -6,7 +6,7 @@ cells checked by brute force over the grids it can use)."""
 import numpy as np
 import pytest
 
-from fixture_core.climb import DistinctSampler, chain_swap, kick_draw
+from fixture_core.climb import DistinctSampler, chain_swap
 from fixture_core.optimize import optimize_exact
 from fixture_core.tolerances import DEFAULT_TOLERANCES
 
@@ -123,24 +123,3 @@ def test_distinct_sampler_draws_one_candidate_per_cell_of_the_same_grid():
         drawn = [keys[i] for i in d]
         assert len(set(drawn)) == len(drawn) and set(drawn) == set(first)
     assert any(not np.array_equal(d, sampler.first) for d in draws)
-
-
-@pytest.mark.parametrize("seed", range(4))
-def test_kick_draw_with_a_floor_keeps_that_quality(seed):
-    """With ``floor`` every kick found has a Qhull quality above it (up to the kernel's
-    rounding), and a floor above the best single swap finds none."""
-    W, contacts, points, rng = random_case(400 + seed, n=80)
-    pool = np.arange(7, len(W))
-    q0 = ind.hull_quality(W[contacts])
-    best_swap = truth_of_swaps(W, contacts, pool).max()
-    got = 0
-    for draw in range(30):
-        trial = kick_draw(W, contacts, np.arange(7), pool, points, 1, 0.0, DEFAULT_TOLERANCES,
-                          np.random.default_rng([seed, draw]), floor=0.5 * q0)
-        if trial is not None:
-            assert ind.hull_quality(W[trial]) > 0.5 * q0 * (1 - 1e-9)
-            got += 1
-    assert kick_draw(W, contacts, np.arange(7), pool, points, 1, 0.0, DEFAULT_TOLERANCES,
-                     np.random.default_rng(seed), floor=best_swap * (1 + 1e-6)) is None
-    if best_swap > 0.5 * q0:
-        assert got > 0
