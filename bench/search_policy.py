@@ -104,8 +104,6 @@ VARIANTS = {
     "chain3": {"CHAIN": 3},
     "chain4": {"CHAIN": 4},
     "rs200-chain2": {"RESAMPLE": 200, "CHAIN": 2},
-    "chain2-full": {"CHAIN": 2, "CHAIN_POOL": "full"},
-    "chain3-full": {"CHAIN": 3, "CHAIN_POOL": "full"},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")
@@ -136,7 +134,7 @@ def main(argv=None) -> int:
                                                      "KICK_BIAS", "WALK", "KICK_PICK",
                                                      "KICK_BATCH", "LATE",
                                                      "START_FIRST", "FINE_FIRST", "DISTINCT",
-                                                     "RESAMPLE", "CHAIN", "CHAIN_POOL"}}
+                                                     "RESAMPLE", "CHAIN"}}
     ratios = {v: [] for v in names}
     per_part = {}  # (part, variant) -> ratios
     print(f"load average {os.getloadavg()}, budget {args.budget} s; kernels loaded before "

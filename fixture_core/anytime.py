@@ -97,9 +97,6 @@ RESAMPLE = 0
 #: Depth of the variable-depth move (:func:`fixture_core.climb.chain_swap`) tried once at
 #: each new optimum of a run before its random kicks (0: none).
 CHAIN = 0
-#: The candidates the move takes its swaps from: "sample" (the kicks' first sample) or "full"
-#: (every candidate: five times the cost on 20,000, but the candidates the sample lacks).
-CHAIN_POOL = "sample"
 #: Share of the search left under which no new start is made when every run is stagnant:
 #: the best run gets more kicks instead (a new start, at a fraction of the best run's quality,
 #: cannot catch up in the time left). 0: always a new start.
@@ -279,10 +276,8 @@ def search(problem: Problem):
         try:
             if CHAIN and not chained[pick]:
                 chained[pick] = True
-                wide = CHAIN_POOL == "full" and len(levels) > 1
                 kicked, up = _chain_kick(problem, stages.OPTIMIZERS[s.method], bar, movable,
-                                         levels[0], Wsample, rng, kick_progress,
-                                         gathered.get(id(levels[-1])) if wide else None)
+                                         levels[0], Wsample, rng, kick_progress)
             else:
                 kicked, up = _kick(problem, stages.OPTIMIZERS[s.method], bar, movable,
                                    levels[0], Wsample, rng, kick_progress)
@@ -412,15 +407,13 @@ def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rn
 
 
 def _chain_kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rng,
-                progress, wide=None):
-    """:data:`CHAIN`'s variable-depth move of ``best`` on ``pool`` (or on ``wide``, a
-    ``(pool, W[pool])`` pair), then its climb on ``pool``: as :func:`_kick`'s result (best
-    or the better climb, 1 or 0)."""
+                progress):
+    """:data:`CHAIN`'s variable-depth move of ``best`` on ``pool``, then its climb there: as
+    :func:`_kick`'s result (best or the better climb, 1 or 0)."""
     s = problem.settings
     W, P = problem.W, problem.P
-    cpool, cW = wide if wide is not None else (pool, Wpool)
-    trial = chain_swap(W, best.contacts, movable, cpool, P, s.min_distance, CHAIN,
-                       s.tolerances, Wpool=cW)
+    trial = chain_swap(W, best.contacts, movable, pool, P, s.min_distance, CHAIN,
+                       s.tolerances, Wpool=Wpool)
     if trial is None:
         return best, 0
     first = {"rng": rng, "Wpool": Wpool} if optimizer is optimize_exact else {}
