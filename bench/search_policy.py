@@ -93,17 +93,13 @@ VARIANTS = {
     # near kicks and tabu were tried at commit 37eeb3e,
     # DISTINCT_SHARE (mixed samples) at e8045da: BENCHMARKS.md, round 4).
     "random-sample": {"DISTINCT": False},  # round 3's default
-    # Round 5 (h13-quality): new candidates in the distinct sample's cells every N kicks.
-    "rs25": {"RESAMPLE": 25},
-    "rs50": {"RESAMPLE": 50},
-    "rs100": {"RESAMPLE": 100},
-    "rs200": {"RESAMPLE": 200},
-    "rs50-s6000": {"RESAMPLE": 50, "SAMPLE": 6000},
-    "rs0": {"RESAMPLE": 0},
+    # Round 5 (h13-quality): the variable-depth move (CHAIN, now 2); new draws of the distinct
+    # sample's cells (RESAMPLE, at commit 69d49d0) and kick floors (KICK_FLOOR, at a8b648c)
+    # were tried and removed (BENCHMARKS.md "Search policy, round 5").
+    "chain0": {"CHAIN": 0},
     "chain2": {"CHAIN": 2},
     "chain3": {"CHAIN": 3},
     "chain4": {"CHAIN": 4},
-    "rs200-chain2": {"RESAMPLE": 200, "CHAIN": 2},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")
@@ -134,7 +130,7 @@ def main(argv=None) -> int:
                                                      "KICK_BIAS", "WALK", "KICK_PICK",
                                                      "KICK_BATCH", "LATE",
                                                      "START_FIRST", "FINE_FIRST", "DISTINCT",
-                                                     "RESAMPLE", "CHAIN"}}
+                                                     "CHAIN"}}
     ratios = {v: [] for v in names}
     per_part = {}  # (part, variant) -> ratios
     print(f"load average {os.getloadavg()}, budget {args.budget} s; kernels loaded before "

@@ -10,7 +10,8 @@ One schedule serves both stop rules:
 2. Kicks (iterated local search, :func:`_kick`: :data:`KICK` random contacts replaced, one
    round at a time, climbed first on a wrench-space-distinct sample, :data:`DISTINCT`):
    always on the best run that has not yet failed :data:`PATIENCE` kicks in a row; a kick
-   that raises a run's quality resets its count. When every run is stagnant, a new start
+   that raises a run's quality resets its count. The first kick at each new optimum of a
+   run is the deterministic variable-depth move (:data:`CHAIN`, :func:`_chain_kick`) instead. When every run is stagnant, a new start
    joins them (and gets the kicks while it is the best live one).
 
 Without a budget the schedule stops after ``restarts`` starts and ``kicks`` kicks: a plain
@@ -39,7 +40,7 @@ import numpy as np
 
 from .budget import Budget, timed
 from .budget import chain as _chain
-from .climb import DistinctSampler, best_subset, chain_swap, first_climber, kick_draw
+from .climb import best_subset, chain_swap, distinct_sample, first_climber, kick_draw
 from .errors import NoFormClosureError
 from .optimize import Optimized, optimize_exact
 from .problem import Problem, Run
@@ -90,13 +91,12 @@ COMPILED_KICK = True
 #: Kicks climb first on :data:`SAMPLE` wrench-space-distinct candidates (climb.distinct_sample),
 #: not a uniform sample: better at equal time (BENCHMARKS.md "Search policy, round 4").
 DISTINCT = True
-#: Kicks between two draws of new candidates in the distinct sample's cells
-#: (:meth:`fixture_core.climb.DistinctSampler.draw`; 0: one sample per solve). The fixtures
-#: the long runs found use candidates a single sample mostly lacks.
-RESAMPLE = 0
-#: Depth of the variable-depth move (:func:`fixture_core.climb.chain_swap`) tried once at
-#: each new optimum of a run before its random kicks (0: none).
-CHAIN = 0
+#: Depth of the variable-depth move (:func:`fixture_core.climb.chain_swap`: the best swap,
+#: improving or not, then the best from there) tried once at each new optimum of a run, on
+#: the kicks' first sample, before its random kicks; 0: none. Depth 2 against none at equal
+#: time: median ratio +0.001 / +0.005 / -0.003 / +0.004, worst seed 0 / +0.009 / +0.014 /
+#: +0.004 in four rounds (BENCHMARKS.md "Search policy, round 5"); depth 3 no better.
+CHAIN = 2
 #: Share of the search left under which no new start is made when every run is stagnant:
 #: the best run gets more kicks instead (a new start, at a fraction of the best run's quality,
 #: cannot catch up in the time left). 0: always a new start.
@@ -229,15 +229,13 @@ def search(problem: Problem):
         # At the first kick: on 1M candidates this costs 1.5 s a search without kicks spares.
         levels = stages.levels(problem.pool, rng, SAMPLE)
         if DISTINCT and len(levels) > 1:
-            sampler[0] = DistinctSampler(problem.W, problem.pool, rng, SAMPLE)
-            levels[0] = sampler[0].first
+            levels[0] = distinct_sample(problem.W, problem.pool, rng, SAMPLE)
         if first and FINE_FIRST:
             gathered.update({id(lv): (lv, np.ascontiguousarray(problem.W[lv], np.float64))
                              for lv in levels[1:]})
         return levels, np.ascontiguousarray(problem.W[levels[0]], np.float64)
 
     levels = Wsample = None
-    sampler = [None]
     fine = (first_climber(budget, rng, gathered, FIRST_CHUNK) if first and FINE_FIRST
             else optimizer)
     kicks = improved = 0
@@ -257,9 +255,6 @@ def search(problem: Problem):
             continue
         if levels is None:
             levels, Wsample = kick_samples()
-        elif RESAMPLE and sampler[0] is not None and kicks and kicks % RESAMPLE == 0:
-            levels[0] = sampler[0].draw(rng)
-            Wsample = np.ascontiguousarray(problem.W[levels[0]], np.float64)
         run = runs[pick]
         movable = run.movable(problem)
         # The kick and its climb on the small sample (several times cheaper), then, when

@@ -1,9 +1,10 @@
 """First-improvement climbs, kick draws and random-subset seeds in compiled code.
 
-The Python side of :mod:`fixture_core.searchkernel` (imported on first use, so that
-importing :mod:`fixture_core` loads no numba): :func:`climb_first_improvement` is
-:func:`fixture_core.optimize.optimize_exact` with an ``rng`` (its rule, whole climbs
-compiled); :func:`kick_draw` and :func:`best_subset` serve the kicks and seeds of
+The Python side of :mod:`fixture_core.searchkernel` and :mod:`fixture_core.chainkernel`
+(imported on first use, so that importing :mod:`fixture_core` loads no numba):
+:func:`climb_first_improvement` is :func:`fixture_core.optimize.optimize_exact` with an
+``rng`` (its rule, whole climbs compiled); :func:`kick_draw`, :func:`chain_swap` and
+:func:`best_subset` serve the kicks, the variable-depth move and the seeds of
 :mod:`fixture_core.anytime`; :func:`distinct_sample` is the sample its kicks climb on first.
 """
 
@@ -18,7 +19,7 @@ from .optimize import Optimized, optimize_exact
 from .quality import simplex
 from .tolerances import DEFAULT_TOLERANCES
 
-__all__ = ["CLIMB_CHUNK", "DistinctSampler", "best_subset", "chain_swap", "climb_first_improvement", "distinct_sample", "first_climber",
+__all__ = ["CLIMB_CHUNK", "best_subset", "chain_swap", "climb_first_improvement", "distinct_sample", "first_climber",
            "kick_draw"]
 
 
@@ -123,7 +124,7 @@ def best_subset(W, pool, points, fixed, subsets, min_distance, tolerances, rng,
 def chain_swap(W, contacts, movable, pool, points, min_distance, depth, tolerances,
                Wpool=None):
     """A variable-depth move from the local optimum ``contacts`` on ``pool`` (compiled,
-    :func:`fixture_core.searchkernel.chain_swap`: up to ``depth`` best swaps, improving or
+    :func:`fixture_core.chainkernel.chain_swap`: up to ``depth`` best swaps, improving or
     not, no position changed twice, no contact taken out brought back), or None when no
     fixture of the chain beats the start (by ``tolerances.improve``, the closed form's
     :func:`~fixture_core.quality.simplex` deciding).
@@ -134,7 +135,9 @@ def chain_swap(W, contacts, movable, pool, points, min_distance, depth, toleranc
     """
     c = np.ascontiguousarray
     pool = c(pool, np.int64)
-    rows, q, _steps = _kernels().chain_swap(
+    from . import chainkernel  # on first use, as _kernels()
+
+    rows, q, _steps = chainkernel.chain_swap(
         c(W[pool], np.float64) if Wpool is None else Wpool, pool, c(points, np.float64),
         c(W[contacts], np.float64), c(contacts, np.int64), c(movable, bool),
         float(tolerances.barycentric), float(tolerances.improve), float(min_distance),
@@ -194,42 +197,20 @@ def distinct_sample(W, pool, rng, size):
     (S,) int64
         Sorted rows of ``W``, ``S`` near ``size`` (at most ``P``).
     """
-    return DistinctSampler(W, pool, rng, size).first
-
-
-class DistinctSampler:
-    """:func:`distinct_sample`'s grid, kept so that other representatives can be drawn.
-
-    ``first`` is :func:`distinct_sample`'s sample; :meth:`draw` picks a new random candidate
-    in each of the same occupied cells (a few tens of microseconds for 4,000 cells, against
-    the grid's bisection once), so that a search can climb on other candidates of the same
-    spread in wrench space.
-    """
-
-    def __init__(self, W, pool, rng, size):
-        Wp = W[pool]
-        lo = Wp.min(axis=0)
-        span = np.maximum(Wp.max(axis=0) - lo, 1e-300)
-        order = rng.permutation(len(pool))
-        U = (Wp[order] - lo) / span  # (P, 6) in [0, 1]
-        best, lo_c, hi_c = None, 1.0, 64.0
-        for _ in range(6):  # bisection on the cells per coordinate (occupied cells grow with it)
-            cells = math.sqrt(lo_c * hi_c)
-            g = np.minimum((U * cells).astype(np.int64), int(cells))
-            key = g @ (int(cells) + 1) ** np.arange(6, dtype=np.int64)
-            by = np.argsort(key)
-            k = key[by]
-            head = np.r_[True, k[1:] != k[:-1]]
-            first = by[head]  # one candidate per occupied cell
-            if best is None or abs(len(first) - size) < abs(len(best[0]) - size):
-                best = first, by, np.flatnonzero(head)
-            lo_c, hi_c = (cells, hi_c) if len(first) < size else (lo_c, cells)
-        first, self._by, self._starts = best
-        self._counts = np.diff(np.r_[self._starts, len(by)])
-        self._rows = pool[order]
-        self.first = np.sort(self._rows[first])
-
-    def draw(self, rng) -> np.ndarray:
-        """(S,) int64: one uniformly random candidate per cell, sorted rows of ``W``."""
-        pick = self._starts + (rng.random(len(self._starts)) * self._counts).astype(np.int64)
-        return np.sort(self._rows[self._by[pick]])
+    Wp = W[pool]
+    lo = Wp.min(axis=0)
+    span = np.maximum(Wp.max(axis=0) - lo, 1e-300)
+    order = rng.permutation(len(pool))
+    U = (Wp[order] - lo) / span  # (P, 6) in [0, 1]
+    best, lo_c, hi_c = None, 1.0, 64.0
+    for _ in range(6):  # bisection on the cells per coordinate (occupied cells grow with it)
+        cells = math.sqrt(lo_c * hi_c)
+        g = np.minimum((U * cells).astype(np.int64), int(cells))
+        key = g @ (int(cells) + 1) ** np.arange(6, dtype=np.int64)
+        by = np.argsort(key)
+        k = key[by]
+        first = by[np.r_[True, k[1:] != k[:-1]]]  # one candidate per occupied cell
+        if best is None or abs(len(first) - size) < abs(len(best) - size):
+            best = first
+        lo_c, hi_c = (cells, hi_c) if len(first) < size else (lo_c, cells)
+    return np.sort(pool[order[best]])

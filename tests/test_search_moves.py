@@ -1,12 +1,11 @@
-"""Round 5's search pieces against the tests' own code: the variable-depth move
-(fixture_core.climb.chain_swap, brute force over every swap with tests/independent.py's
-closed form, Qhull for the end) and the redrawn distinct sample (DistinctSampler.draw, the
-cells checked by brute force over the grids it can use)."""
+"""The variable-depth move of the anytime search (fixture_core.climb.chain_swap) against
+the tests' own code: brute force over every swap with tests/independent.py's closed form,
+Qhull for the end."""
 
 import numpy as np
 import pytest
 
-from fixture_core.climb import DistinctSampler, chain_swap
+from fixture_core.climb import chain_swap
 from fixture_core.optimize import optimize_exact
 from fixture_core.tolerances import DEFAULT_TOLERANCES
 
@@ -96,30 +95,3 @@ def test_chain_swap_finds_improvements_on_some_cases():
             assert ind.hull_quality(W[got]) > opt.quality
             hits += 1
     assert hits >= 1
-
-
-def test_distinct_sampler_draws_one_candidate_per_cell_of_the_same_grid():
-    """Each draw has one candidate in each occupied cell of the grid the first sample fits
-    (found here by brute force over the grids), the same cells as the first sample, and
-    not always the same candidates; the same rng gives the same draw."""
-    rng = np.random.default_rng(5)
-    W = np.vstack([rng.uniform(-1, 1, (500, 6)), 0.5 + 1e-3 * rng.standard_normal((2000, 6))])
-    pool = np.arange(len(W))
-    sampler = DistinctSampler(W, pool, np.random.default_rng(1), 300)
-    draws = [sampler.draw(np.random.default_rng(s)) for s in range(4)]
-    assert np.array_equal(draws[0], sampler.draw(np.random.default_rng(0)))
-    lo, span = W.min(0), W.max(0) - W.min(0)
-    U = (W - lo) / span
-    for cells in np.geomspace(1, 64, 4000):
-        g = np.minimum((U * cells).astype(np.int64), int(cells))
-        keys = [tuple(r) for r in g]
-        first = [keys[i] for i in sampler.first]
-        if len(set(first)) == len(first) and set(first) == set(keys):
-            break
-    else:
-        pytest.fail("no grid has exactly one sampled candidate per occupied cell")
-    for d in draws:
-        assert np.all(np.diff(d) > 0) and len(d) == len(sampler.first)
-        drawn = [keys[i] for i in d]
-        assert len(set(drawn)) == len(drawn) and set(drawn) == set(first)
-    assert any(not np.array_equal(d, sampler.first) for d in draws)

@@ -17,7 +17,8 @@ import service.executors.local, service.executors.inspect, service.worker  # the
 with tempfile.TemporaryDirectory() as tmp:
     app = create_app(Settings(data_dir=tmp, _env_file=None))
 loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("numba", "llvmlite")
-                or m in ("fixture_core.swapkernel", "fixture_core.searchkernel"))
+                or m in ("fixture_core.swapkernel", "fixture_core.searchkernel",
+                         "fixture_core.chainkernel"))
 print(loaded)
 """
 
@@ -30,7 +31,7 @@ def test_the_api_process_never_imports_numba():
 
 
 def test_only_the_search_imports_the_kernel_module():
-    kernels = ("swapkernel.py", "searchkernel.py")
+    kernels = ("swapkernel.py", "searchkernel.py", "chainkernel.py")
     users = sorted(p.name for p in (REPO / "fixture_core").glob("*.py")
                    if any(k[:-3] in p.read_text(encoding="utf-8") for k in kernels)
                    and p.name not in kernels)

@@ -96,7 +96,8 @@ class LocalExecutor(Executor):
             # The swap kernels too: numba and the compiled code (from its cache) load once
             # in the forkserver instead of in every job's process; never in this process.
             self._ctx.set_forkserver_preload(["service.worker", "fixture_core.swapkernel",
-                                              "fixture_core.searchkernel"])
+                                              "fixture_core.searchkernel",
+                                              "fixture_core.chainkernel"])
         self._running: dict[str, _Attempt] = {}
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_w, False)
