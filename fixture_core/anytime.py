@@ -391,9 +391,17 @@ def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rn
             break
     if trial is None:
         return best, 0
+    return _climb_trial(problem, optimizer, best, trial, movable, pool, Wpool, rng, progress)
+
+
+def _climb_trial(problem: Problem, optimizer, best: Optimized, trial, movable, pool, Wpool, rng,
+                 progress):
+    """The climb of a kicked fixture ``trial`` on ``pool``: (the climb, 1) when it beats
+    ``best``, else (``best`` with the climb's evaluations counted, 0)."""
+    s = problem.settings
     first = {"rng": rng, "Wpool": Wpool} if optimizer is optimize_exact else {}
-    o = optimizer(W, trial, movable, pool, P, s.min_distance, tolerances=s.tolerances,
-                  progress=progress, **first)
+    o = optimizer(problem.W, trial, movable, pool, problem.P, s.min_distance,
+                  tolerances=s.tolerances, progress=progress, **first)
     if o.quality > best.quality * (1 + s.tolerances.improve):
         return Optimized(o.contacts, o.quality, best.history + (o.quality,),
                          best.evaluated + o.evaluated), 1
@@ -411,13 +419,7 @@ def _chain_kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpo
                        s.tolerances, Wpool=Wpool)
     if trial is None:
         return best, 0
-    first = {"rng": rng, "Wpool": Wpool} if optimizer is optimize_exact else {}
-    o = optimizer(W, trial, movable, pool, P, s.min_distance, tolerances=s.tolerances,
-                  progress=progress, **first)
-    if o.quality > best.quality * (1 + s.tolerances.improve):
-        return Optimized(o.contacts, o.quality, best.history + (o.quality,),
-                         best.evaluated + o.evaluated), 1
-    return best, 0
+    return _climb_trial(problem, optimizer, best, trial, movable, pool, Wpool, rng, progress)
 
 
 class _Deadline(Exception):
