@@ -93,7 +93,7 @@ VARIANTS = {
     # near kicks and tabu were tried at commit 37eeb3e,
     # DISTINCT_SHARE (mixed samples) at e8045da: BENCHMARKS.md, round 4).
     "random-sample": {"DISTINCT": False},  # round 3's default
-    # Round 5 (h13-quality): the variable-depth move (CHAIN, now 2); new draws of the distinct
+    # Round 5 (h13-quality): the variable-depth move (CHAIN, off); new draws of the distinct
     # sample's cells (RESAMPLE, at commit 69d49d0) and kick floors (KICK_FLOOR, at a8b648c)
     # were tried and removed (BENCHMARKS.md "Search policy, round 5").
     "chain0": {"CHAIN": 0},

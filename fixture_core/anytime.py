@@ -10,8 +10,8 @@ One schedule serves both stop rules:
 2. Kicks (iterated local search, :func:`_kick`: :data:`KICK` random contacts replaced, one
    round at a time, climbed first on a wrench-space-distinct sample, :data:`DISTINCT`):
    always on the best run that has not yet failed :data:`PATIENCE` kicks in a row; a kick
-   that raises a run's quality resets its count. The first kick at each new optimum of a
-   run is the deterministic variable-depth move (:data:`CHAIN`, :func:`_chain_kick`) instead. When every run is stagnant, a new start
+   that raises a run's quality resets its count. With :data:`CHAIN` the first kick at each
+   new optimum of a run is the deterministic variable-depth move (:func:`_chain_kick`). When every run is stagnant, a new start
    joins them (and gets the kicks while it is the best live one).
 
 Without a budget the schedule stops after ``restarts`` starts and ``kicks`` kicks: a plain
@@ -94,9 +94,11 @@ DISTINCT = True
 #: Depth of the variable-depth move (:func:`fixture_core.climb.chain_swap`: the best swap,
 #: improving or not, then the best from there) tried once at each new optimum of a run, on
 #: the kicks' first sample, before its random kicks; 0: none. Depth 2 against none at equal
-#: time: median ratio +0.001 / +0.005 / -0.003 / +0.004, worst seed 0 / +0.009 / +0.014 /
-#: +0.004 in four rounds (BENCHMARKS.md "Search policy, round 5"); depth 3 no better.
-CHAIN = 2
+#: time: at 1 s median ratio +0.001 / +0.005 / -0.003 / +0.004 and worst seed 0 / +0.009 /
+#: +0.014 / +0.004 in four rounds, at 3 s median -0.004 / +0.003, mean -0.003 / 0 in two
+#: (nist_ctc05 -0.012 in both): equal within the noise, so off (BENCHMARKS.md "Search
+#: policy, round 5"); depth 3 and the move over every candidate were no better.
+CHAIN = 0
 #: Share of the search left under which no new start is made when every run is stagnant:
 #: the best run gets more kicks instead (a new start, at a fraction of the best run's quality,
 #: cannot catch up in the time left). 0: always a new start.

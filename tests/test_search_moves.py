@@ -95,3 +95,31 @@ def test_chain_swap_finds_improvements_on_some_cases():
             assert ind.hull_quality(W[got]) > opt.quality
             hits += 1
     assert hits >= 1
+
+
+def test_a_solve_with_the_move_is_deterministic_and_its_quality_is_qhulls(monkeypatch):
+    """With ``anytime.CHAIN`` on, a plain solve runs the move (counted among the kicks),
+    gives the same fixture twice for a seed, and reports the Qhull quality of its contacts."""
+    import trimesh
+
+    import fixture_core as fc
+    from fixture_core import anytime
+
+    calls = []
+    real = anytime._chain_kick
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(anytime, "CHAIN", 2)
+    monkeypatch.setattr(anytime, "_chain_kick", counted)
+    part = fc.load_part(trimesh.creation.box(extents=(3.0, 2.0, 1.0)))
+    runs = [fc.solve(part, target_candidates=600, seed=4, kicks=60) for _ in range(2)]
+    assert calls
+    a, b = runs
+    assert [c.candidate for c in a.fixture.contacts] == [c.candidate for c in b.fixture.contacts]
+    assert a.quality == b.quality
+    assert a.fixture.form_closure
+    assert ind.hull_quality(ind.fixture_wrenches(a.to_dict())) == pytest.approx(
+        a.quality, abs=ind.QUALITY_TOL)
