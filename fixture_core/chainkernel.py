@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .searchkernel import _inverse_rows
+from .searchkernel import _inverse_rows, contact_points, gram, ratio_test
 from .swapkernel import _JIT, _cached_njit, coordinates, spacing_slot, swap_quality
 
 __all__ = ["CHAIN_SWAP_SIGNATURE", "chain_swap"]
@@ -55,10 +55,7 @@ def chain_swap(Wp, pool, points, Wc, contacts, movable, eps, improve, min_distan
     P = Wp.shape[0]
     cur = contacts.copy()
     wc = Wc.copy()
-    cp = np.empty((7, 3))
-    for i in range(7):
-        for c in range(3):
-            cp[i, c] = points[cur[i], c]
+    cp = contact_points(points, cur)
     a = np.empty((7, 6))
     b = np.empty(7)
     G = np.empty((7, 7))
@@ -80,14 +77,7 @@ def chain_swap(Wp, pool, points, Wc, contacts, movable, eps, improve, min_distan
         q0 = min(q0, b[i] / np.sqrt(n))
     goal = q0 * (1 + improve)
     for step in range(depth):
-        for i in range(7):
-            for k in range(7):
-                s = 0.0
-                for c in range(6):
-                    s += a[i, c] * a[k, c]
-                G[i, k] = s
-        for i in range(7):
-            dist[i] = b[i] / np.sqrt(G[i, i])
+        gram(a, b, G, dist)
         order = np.argsort(dist)
         best_q, best_j, best_m = 0.0, -1, -1
         for j in range(P):
@@ -104,12 +94,7 @@ def chain_swap(Wp, pool, points, Wc, contacts, movable, eps, improve, min_distan
             coordinates(a, b, Wp, j, z)
             # The ratio test (climb_first): only the vertex of least b_i / z_i over z_i > 0
             # can leave with form closure kept.
-            rmin, m = np.inf, -1
-            for i in range(7):
-                if z[i] > 0.0:
-                    ratio[i] = b[i] / z[i]
-                    if ratio[i] < rmin:
-                        rmin, m = ratio[i], i
+            _rmin, m = ratio_test(z, b, ratio)
             if m < 0 or not movable[m] or locked[m] or not z[m] > eps:
                 continue
             if min_distance > 0:

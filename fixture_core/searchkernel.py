@@ -72,6 +72,45 @@ def _inverse_rows(Wc, a, b):  # pragma: no cover - compiled
 
 
 @_cached_njit(inline="always", **_JIT)
+def contact_points(points, cur):  # pragma: no cover - compiled
+    """(7, 3) copy of the points of the contacts ``cur`` (rows of ``points``)."""
+    cp = np.empty((7, 3))
+    for i in range(7):
+        for c in range(3):
+            cp[i, c] = points[cur[i], c]
+    return cp
+
+
+@_cached_njit(inline="always", **_JIT)
+def gram(a, b, G, dist):  # pragma: no cover - compiled
+    """``G = a a^T`` (7, 7) and each facet's distance ``dist_i = b_i / |a_i|``, in place."""
+    for i in range(7):
+        for k in range(7):
+            s = 0.0
+            for c in range(6):
+                s += a[i, c] * a[k, c]
+            G[i, k] = s
+    for i in range(7):
+        dist[i] = b[i] / np.sqrt(G[i, i])
+
+
+@_cached_njit(inline="always", **_JIT)
+def ratio_test(z, b, ratio):  # pragma: no cover - compiled
+    """``ratio_i = b_i / z_i`` where ``z_i > 0`` (inf elsewhere), in place; returns the least
+    and its vertex (-1 when no ``z_i > 0``): only that vertex can give way to the candidate
+    of coordinates ``z`` with form closure kept (:func:`climb_first`)."""
+    rmin, m = np.inf, -1
+    for i in range(7):
+        if z[i] > 0.0:
+            ratio[i] = b[i] / z[i]
+            if ratio[i] < rmin:
+                rmin, m = ratio[i], i
+        else:
+            ratio[i] = np.inf
+    return rmin, m
+
+
+@_cached_njit(inline="always", **_JIT)
 def _apart(points, r, t, md2):  # pragma: no cover - compiled
     """Rows ``r`` and ``t`` are distinct contacts at least ``sqrt(md2)`` apart (md2 <= 0:
     distinct only)."""
@@ -137,10 +176,7 @@ def climb_first(Wp, pool, points, Wc, contacts, movable, eps, improve, min_dista
     P = Wp.shape[0]
     cur = contacts.copy()
     wc = Wc.copy()
-    cp = np.empty((7, 3))
-    for i in range(7):
-        for c in range(3):
-            cp[i, c] = points[cur[i], c]
+    cp = contact_points(points, cur)
     a = np.empty((7, 6))
     b = np.empty(7)
     G = np.empty((7, 7))
@@ -206,16 +242,9 @@ def climb_first(Wp, pool, points, Wc, contacts, movable, eps, improve, min_dista
         for k in range(nv - 1, 0, -1):
             t = np.random.randint(0, k + 1)  # noqa: NPY002 - numba's generator
             verts[k], verts[t] = verts[t], verts[k]
-        for i in range(7):
-            for k in range(7):
-                s = 0.0
-                for c in range(6):
-                    s += a[i, c] * a[k, c]
-                G[i, k] = s
+        gram(a, b, G, dist)
         # Facets by distance, the closest (opposite qi) last: as in best_swap, the next
         # closest rule out most swaps at once (the order changes only the work).
-        for i in range(7):
-            dist[i] = b[i] / np.sqrt(G[i, i])
         order = np.argsort(dist)
         order = np.concatenate((order[1:], order[:1]))
         found_j, found_m = -1, -1
@@ -237,14 +266,7 @@ def climb_first(Wp, pool, points, Wc, contacts, movable, eps, improve, min_dista
             # b_i - z_i b_m / z_m > eps > 0 only if b_m / z_m is the least b_i / z_i over
             # z_i > 0, so one vertex (up to ties) can take this candidate; the others
             # are skipped unscored. The margin keeps any vertex rounding could admit.
-            rmin = np.inf
-            for i in range(7):
-                if z[i] > 0.0:
-                    ratio[i] = b[i] / z[i]
-                    if ratio[i] < rmin:
-                        rmin = ratio[i]
-                else:
-                    ratio[i] = np.inf
+            rmin, _m = ratio_test(z, b, ratio)
             rcut = rmin + RATIO_MARGIN * abs(rmin)
             for vi in range(nv):
                 m = verts[vi]
