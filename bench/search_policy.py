@@ -97,6 +97,7 @@ VARIANTS = {
     # sample's cells (RESAMPLE, at commit 69d49d0) and kick floors (KICK_FLOOR, at a8b648c)
     # were tried and removed (BENCHMARKS.md "Search policy, round 5").
     "chain0": {"CHAIN": 0},
+    "confirm-all": {"CONFIRM_ALL": True},
     "chain2": {"CHAIN": 2},
     "chain3": {"CHAIN": 3},
     "chain4": {"CHAIN": 4},
@@ -130,7 +131,8 @@ def main(argv=None) -> int:
                                                      "KICK_BIAS", "WALK", "KICK_PICK",
                                                      "KICK_BATCH", "LATE",
                                                      "START_FIRST", "FINE_FIRST", "DISTINCT",
-                                                     "CHAIN"}}
+                                                     "CHAIN",
+                                                     "CONFIRM_ALL"}}
     ratios = {v: [] for v in names}
     per_part = {}  # (part, variant) -> ratios
     print(f"load average {os.getloadavg()}, budget {args.budget} s; kernels loaded before "

@@ -38,9 +38,17 @@ from dataclasses import replace
 
 import numpy as np
 
+from . import optimize
 from .budget import Budget, timed
 from .budget import chain as _chain
-from .climb import best_subset, chain_swap, distinct_sample, first_climber, kick_draw
+from .climb import (
+    best_subset,
+    chain_swap,
+    climb_first_improvement,
+    distinct_sample,
+    first_climber,
+    kick_draw,
+)
 from .errors import NoFormClosureError
 from .optimize import Optimized, optimize_exact
 from .problem import Problem, Run
@@ -112,6 +120,9 @@ COMPILED_SEED = True
 #: time in bench/search_policy.py (BENCHMARKS.md "Search policy, round 3").
 START_FIRST = True
 FINE_FIRST = True
+#: Confirm every kick's climb with the exact ``simplex`` (True), or only those whose own
+#: quality ends near or above the run's (False: the others are thrown away unconfirmed).
+CONFIRM_ALL = False
 #: Swaps of a first-improvement climb between two looks at the deadline.
 FIRST_CHUNK = 64
 def random_seed(problem: Problem, pool: np.ndarray, rng: np.random.Generator,
@@ -401,9 +412,17 @@ def _climb_trial(problem: Problem, optimizer, best: Optimized, trial, movable, p
     """The climb of a kicked fixture ``trial`` on ``pool``: (the climb, 1) when it beats
     ``best``, else (``best`` with the climb's evaluations counted, 0)."""
     s = problem.settings
-    first = {"rng": rng, "Wpool": Wpool} if optimizer is optimize_exact else {}
-    o = optimizer(problem.W, trial, movable, pool, problem.P, s.min_distance,
-                  tolerances=s.tolerances, progress=progress, **first)
+    if optimizer is optimize_exact and optimize.COMPILED_CLIMB and not CONFIRM_ALL:
+        # Only a climb above the run is kept: one that ends below it is not confirmed.
+        o = climb_first_improvement(problem.W, trial, movable, pool, problem.P, s.min_distance,
+                                    10_000, s.tolerances, progress, rng, Wpool,
+                                    bar=best.quality)
+        if o is None:
+            return best, 0
+    else:
+        first = {"rng": rng, "Wpool": Wpool} if optimizer is optimize_exact else {}
+        o = optimizer(problem.W, trial, movable, pool, problem.P, s.min_distance,
+                      tolerances=s.tolerances, progress=progress, **first)
     if o.quality > best.quality * (1 + s.tolerances.improve):
         return Optimized(o.contacts, o.quality, best.history + (o.quality,),
                          best.evaluated + o.evaluated), 1

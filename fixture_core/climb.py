@@ -19,7 +19,7 @@ from .optimize import Optimized, optimize_exact
 from .quality import simplex
 from .tolerances import DEFAULT_TOLERANCES
 
-__all__ = ["CLIMB_CHUNK", "best_subset", "chain_swap", "climb_first_improvement", "distinct_sample", "first_climber",
+__all__ = ["BAR_MARGIN", "CLIMB_CHUNK", "best_subset", "chain_swap", "climb_first_improvement", "distinct_sample", "first_climber",
            "kick_draw"]
 
 
@@ -32,15 +32,23 @@ def _kernels():
 
 #: Steps of a compiled climb between two calls of ``progress`` (cancel, deadline).
 CLIMB_CHUNK = 64
+#: Relative margin below ``bar`` under which :func:`climb_first_improvement` skips the exact
+#: confirmation of a climb.
+BAR_MARGIN = 1e-7
 
 
 def climb_first_improvement(W, contacts, movable, pool, points, min_distance, max_iterations,
-                            tolerances, progress, rng, Wpool=None) -> Optimized:
+                            tolerances, progress, rng, Wpool=None,
+                            bar=None) -> Optimized | None:
     """:func:`optimize_exact` by first improvement, :data:`CLIMB_CHUNK` compiled steps at a
     time. Each step's choice is the same rule as the Python loop's; the random order comes
     from numba's generator seeded from ``rng``. The qualities the climb compares are from its
     own 7x7 inverse; the one returned is :func:`~fixture_core.quality.simplex`'s, and a climb
-    that it does not confirm (form closure, strictly higher) returns its start."""
+    that it does not confirm (form closure, strictly higher) returns its start. With ``bar``:
+    None, unconfirmed, when the climb's own quality ends below ``bar`` by more than
+    :data:`BAR_MARGIN` (relative; the kernel's inverse agrees with ``simplex`` far closer),
+    for a caller that keeps only climbs above ``bar`` (a kick: its two ``simplex``
+    confirmations are about a sixth of a failed kick)."""
     c = np.ascontiguousarray
     kernel = _kernels().climb_first
     pool = c(pool, np.int64)
@@ -64,6 +72,8 @@ def climb_first_improvement(W, contacts, movable, pool, points, min_distance, ma
         done += int(steps)
         if steps < chunk:
             break
+    if bar is not None and history[-1] < bar * (1 - BAR_MARGIN):
+        return None
     s = simplex(W[cur], tolerances)
     if done == 0 or not (s.form_closure and s.quality > q0 * (1 + tolerances.improve)):
         # No step, or one the closed form does not confirm: the start, as simplex scores it.
