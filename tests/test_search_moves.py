@@ -123,3 +123,20 @@ def test_a_solve_with_the_move_is_deterministic_and_its_quality_is_qhulls(monkey
     assert a.fixture.form_closure
     assert ind.hull_quality(ind.fixture_wrenches(a.to_dict())) == pytest.approx(
         a.quality, abs=ind.QUALITY_TOL)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_climb_below_its_bar_is_dropped_and_one_above_is_the_plain_climb(seed):
+    """``bar``: a climb that cannot reach it is None (not confirmed); with a bar below the
+    start the result is the climb without a bar, its quality Qhull's."""
+    from fixture_core.climb import climb_first_improvement
+
+    W, contacts, points, _ = random_case(500 + seed, n=60)
+    pool, movable = np.arange(len(W)), np.ones(7, bool)
+    args = (W, contacts, movable, pool, points, 0.0, 10_000, DEFAULT_TOLERANCES, None)
+    plain = climb_first_improvement(*args, np.random.default_rng(seed))
+    low = climb_first_improvement(*args, np.random.default_rng(seed), bar=0.0)
+    high = climb_first_improvement(*args, np.random.default_rng(seed), bar=10 * plain.quality)
+    assert high is None
+    assert np.array_equal(low.contacts, plain.contacts) and low.quality == plain.quality
+    assert plain.quality == pytest.approx(ind.hull_quality(W[plain.contacts]), rel=1e-9)
