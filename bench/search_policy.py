@@ -93,6 +93,14 @@ VARIANTS = {
     # near kicks and tabu were tried at commit 37eeb3e,
     # DISTINCT_SHARE (mixed samples) at e8045da: BENCHMARKS.md, round 4).
     "random-sample": {"DISTINCT": False},  # round 3's default
+    # Round 5 (h13-quality): the variable-depth move (CHAIN, off); new draws of the distinct
+    # sample's cells (RESAMPLE, at commit 69d49d0) and kick floors (KICK_FLOOR, at a8b648c)
+    # were tried and removed (BENCHMARKS.md "Search policy, round 5").
+    "chain0": {"CHAIN": 0},
+    "confirm-all": {"CONFIRM_ALL": True},
+    "chain2": {"CHAIN": 2},
+    "chain3": {"CHAIN": 3},
+    "chain4": {"CHAIN": 4},
 }
 #: Variant keys that are solve() arguments rather than module constants.
 SOLVE_ARGS = ("restarts", "kicks")
@@ -122,7 +130,9 @@ def main(argv=None) -> int:
                                                      "SEEDING", "SUBSETS", "KICK_SIZES",
                                                      "KICK_BIAS", "WALK", "KICK_PICK",
                                                      "KICK_BATCH", "LATE",
-                                                     "START_FIRST", "FINE_FIRST", "DISTINCT"}}
+                                                     "START_FIRST", "FINE_FIRST", "DISTINCT",
+                                                     "CHAIN",
+                                                     "CONFIRM_ALL"}}
     ratios = {v: [] for v in names}
     per_part = {}  # (part, variant) -> ratios
     print(f"load average {os.getloadavg()}, budget {args.budget} s; kernels loaded before "

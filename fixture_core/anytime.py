@@ -10,7 +10,8 @@ One schedule serves both stop rules:
 2. Kicks (iterated local search, :func:`_kick`: :data:`KICK` random contacts replaced, one
    round at a time, climbed first on a wrench-space-distinct sample, :data:`DISTINCT`):
    always on the best run that has not yet failed :data:`PATIENCE` kicks in a row; a kick
-   that raises a run's quality resets its count. When every run is stagnant, a new start
+   that raises a run's quality resets its count. With :data:`CHAIN` the first kick at each
+   new optimum of a run is the deterministic variable-depth move (:func:`_chain_kick`). When every run is stagnant, a new start
    joins them (and gets the kicks while it is the best live one).
 
 Without a budget the schedule stops after ``restarts`` starts and ``kicks`` kicks: a plain
@@ -37,9 +38,17 @@ from dataclasses import replace
 
 import numpy as np
 
+from . import optimize
 from .budget import Budget, timed
 from .budget import chain as _chain
-from .climb import best_subset, distinct_sample, first_climber, kick_draw
+from .climb import (
+    best_subset,
+    chain_swap,
+    climb_first_improvement,
+    distinct_sample,
+    first_climber,
+    kick_draw,
+)
 from .errors import NoFormClosureError
 from .optimize import Optimized, optimize_exact
 from .problem import Problem, Run
@@ -90,6 +99,14 @@ COMPILED_KICK = True
 #: Kicks climb first on :data:`SAMPLE` wrench-space-distinct candidates (climb.distinct_sample),
 #: not a uniform sample: better at equal time (BENCHMARKS.md "Search policy, round 4").
 DISTINCT = True
+#: Depth of the variable-depth move (:func:`fixture_core.climb.chain_swap`: the best swap,
+#: improving or not, then the best from there) tried once at each new optimum of a run, on
+#: the kicks' first sample, before its random kicks; 0: none. Depth 2 against none at equal
+#: time: at 1 s median ratio +0.001 / +0.005 / -0.003 / +0.004 and worst seed 0 / +0.009 /
+#: +0.014 / +0.004 in four rounds, at 3 s median -0.004 / +0.003, mean -0.003 / 0 in two
+#: (nist_ctc05 -0.012 in both): equal within the noise, so off (BENCHMARKS.md "Search
+#: policy, round 5"); depth 3 and the move over every candidate were no better.
+CHAIN = 0
 #: Share of the search left under which no new start is made when every run is stagnant:
 #: the best run gets more kicks instead (a new start, at a fraction of the best run's quality,
 #: cannot catch up in the time left). 0: always a new start.
@@ -103,6 +120,9 @@ COMPILED_SEED = True
 #: time in bench/search_policy.py (BENCHMARKS.md "Search policy, round 3").
 START_FIRST = True
 FINE_FIRST = True
+#: Confirm every kick's climb with the exact ``simplex`` (True), or only those whose own
+#: quality ends near or above the run's (False: the others are thrown away unconfirmed).
+CONFIRM_ALL = False
 #: Swaps of a first-improvement climb between two looks at the deadline.
 FIRST_CHUNK = 64
 def random_seed(problem: Problem, pool: np.ndarray, rng: np.random.Generator,
@@ -172,6 +192,7 @@ def search(problem: Problem):
     optimizer = timed(stages.OPTIMIZERS[s.method], budget)
     runs, fails, failed, errors, steps = [], [], [], [], []
     current = []  # per run, the fixture its kicks start from (its optimum unless WALK)
+    chained = []  # per run, CHAIN's move was tried at its optimum
 
     def expired():
         return budget is not None and budget.expired()
@@ -200,6 +221,7 @@ def search(problem: Problem):
             return False
         opt = run.opt
         runs.append(run)
+        chained.append(False)
         current.append(opt)
         fails.append(0)
         steps.append(opt.iterations)
@@ -260,8 +282,13 @@ def search(problem: Problem):
         # iterated_local_search's choice), stopped at the deadline through its progress
         # callback: a kick cut short only loses itself, its run keeps its optimum.
         try:
-            kicked, up = _kick(problem, stages.OPTIMIZERS[s.method], bar, movable, levels[0],
-                               Wsample, rng, kick_progress)
+            if CHAIN and not chained[pick]:
+                chained[pick] = True
+                kicked, up = _chain_kick(problem, stages.OPTIMIZERS[s.method], bar, movable,
+                                         levels[0], Wsample, rng, kick_progress)
+            else:
+                kicked, up = _kick(problem, stages.OPTIMIZERS[s.method], bar, movable,
+                                   levels[0], Wsample, rng, kick_progress)
         except _Deadline:
             break
         kicks += 1
@@ -277,6 +304,7 @@ def search(problem: Problem):
                                                     run.opt.history + (kicked.quality,),
                                                     run.opt.evaluated + kicked.evaluated))
             current[pick] = runs[pick].opt
+            chained[pick] = False
         else:
             fails[pick] += 1
             if WALK and up and kicked.quality >= qc * (1 - WALK):
@@ -376,14 +404,43 @@ def _kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rn
             break
     if trial is None:
         return best, 0
-    first = {"rng": rng, "Wpool": Wpool} if optimizer is optimize_exact else {}
-    o = optimizer(W, trial, movable, pool, P, s.min_distance, tolerances=s.tolerances,
-                  progress=progress, **first)
+    return _climb_trial(problem, optimizer, best, trial, movable, pool, Wpool, rng, progress)
+
+
+def _climb_trial(problem: Problem, optimizer, best: Optimized, trial, movable, pool, Wpool, rng,
+                 progress):
+    """The climb of a kicked fixture ``trial`` on ``pool``: (the climb, 1) when it beats
+    ``best``, else (``best`` with the climb's evaluations counted, 0)."""
+    s = problem.settings
+    if optimizer is optimize_exact and optimize.COMPILED_CLIMB and not CONFIRM_ALL:
+        # Only a climb above the run is kept: one that ends below it is not confirmed.
+        o = climb_first_improvement(problem.W, trial, movable, pool, problem.P, s.min_distance,
+                                    10_000, s.tolerances, progress, rng, Wpool,
+                                    bar=best.quality)
+        if o is None:
+            return best, 0
+    else:
+        first = {"rng": rng, "Wpool": Wpool} if optimizer is optimize_exact else {}
+        o = optimizer(problem.W, trial, movable, pool, problem.P, s.min_distance,
+                      tolerances=s.tolerances, progress=progress, **first)
     if o.quality > best.quality * (1 + s.tolerances.improve):
         return Optimized(o.contacts, o.quality, best.history + (o.quality,),
                          best.evaluated + o.evaluated), 1
     return Optimized(best.contacts, best.quality, best.history,
                      best.evaluated + o.evaluated), 0
+
+
+def _chain_kick(problem: Problem, optimizer, best: Optimized, movable, pool, Wpool, rng,
+                progress):
+    """:data:`CHAIN`'s variable-depth move of ``best`` on ``pool``, then its climb there: as
+    :func:`_kick`'s result (best or the better climb, 1 or 0)."""
+    s = problem.settings
+    W, P = problem.W, problem.P
+    trial = chain_swap(W, best.contacts, movable, pool, P, s.min_distance, CHAIN,
+                       s.tolerances, Wpool=Wpool)
+    if trial is None:
+        return best, 0
+    return _climb_trial(problem, optimizer, best, trial, movable, pool, Wpool, rng, progress)
 
 
 class _Deadline(Exception):

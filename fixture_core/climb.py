@@ -1,9 +1,10 @@
 """First-improvement climbs, kick draws and random-subset seeds in compiled code.
 
-The Python side of :mod:`fixture_core.searchkernel` (imported on first use, so that
-importing :mod:`fixture_core` loads no numba): :func:`climb_first_improvement` is
-:func:`fixture_core.optimize.optimize_exact` with an ``rng`` (its rule, whole climbs
-compiled); :func:`kick_draw` and :func:`best_subset` serve the kicks and seeds of
+The Python side of :mod:`fixture_core.searchkernel` and :mod:`fixture_core.chainkernel`
+(imported on first use, so that importing :mod:`fixture_core` loads no numba):
+:func:`climb_first_improvement` is :func:`fixture_core.optimize.optimize_exact` with an
+``rng`` (its rule, whole climbs compiled); :func:`kick_draw`, :func:`chain_swap` and
+:func:`best_subset` serve the kicks, the variable-depth move and the seeds of
 :mod:`fixture_core.anytime`; :func:`distinct_sample` is the sample its kicks climb on first.
 """
 
@@ -18,7 +19,7 @@ from .optimize import Optimized, optimize_exact
 from .quality import simplex
 from .tolerances import DEFAULT_TOLERANCES
 
-__all__ = ["CLIMB_CHUNK", "best_subset", "climb_first_improvement", "distinct_sample", "first_climber",
+__all__ = ["BAR_MARGIN", "CLIMB_CHUNK", "best_subset", "chain_swap", "climb_first_improvement", "distinct_sample", "first_climber",
            "kick_draw"]
 
 
@@ -31,15 +32,23 @@ def _kernels():
 
 #: Steps of a compiled climb between two calls of ``progress`` (cancel, deadline).
 CLIMB_CHUNK = 64
+#: Relative margin below ``bar`` under which :func:`climb_first_improvement` skips the exact
+#: confirmation of a climb.
+BAR_MARGIN = 1e-7
 
 
 def climb_first_improvement(W, contacts, movable, pool, points, min_distance, max_iterations,
-                            tolerances, progress, rng, Wpool=None) -> Optimized:
+                            tolerances, progress, rng, Wpool=None,
+                            bar=None) -> Optimized | None:
     """:func:`optimize_exact` by first improvement, :data:`CLIMB_CHUNK` compiled steps at a
     time. Each step's choice is the same rule as the Python loop's; the random order comes
     from numba's generator seeded from ``rng``. The qualities the climb compares are from its
     own 7x7 inverse; the one returned is :func:`~fixture_core.quality.simplex`'s, and a climb
-    that it does not confirm (form closure, strictly higher) returns its start."""
+    that it does not confirm (form closure, strictly higher) returns its start. With ``bar``:
+    None, unconfirmed, when the climb's own quality ends below ``bar`` by more than
+    :data:`BAR_MARGIN` (relative; the kernel's inverse agrees with ``simplex`` far closer),
+    for a caller that keeps only climbs above ``bar`` (a kick: its two ``simplex``
+    confirmations are about a sixth of a failed kick)."""
     c = np.ascontiguousarray
     kernel = _kernels().climb_first
     pool = c(pool, np.int64)
@@ -63,6 +72,8 @@ def climb_first_improvement(W, contacts, movable, pool, points, min_distance, ma
         done += int(steps)
         if steps < chunk:
             break
+    if bar is not None and history[-1] < bar * (1 - BAR_MARGIN):
+        return None
     s = simplex(W[cur], tolerances)
     if done == 0 or not (s.form_closure and s.quality > q0 * (1 + tolerances.improve)):
         # No step, or one the closed form does not confirm: the start, as simplex scores it.
@@ -118,6 +129,35 @@ def best_subset(W, pool, points, fixed, subsets, min_distance, tolerances, rng,
         c(W[fixed].reshape(len(fixed), 6), np.float64), fixed, int(subsets),
         float(tolerances.barycentric), float(min_distance), int(rng.integers(2**62)))
     return (rows if count else None), int(count)
+
+
+def chain_swap(W, contacts, movable, pool, points, min_distance, depth, tolerances,
+               Wpool=None):
+    """A variable-depth move from the local optimum ``contacts`` on ``pool`` (compiled,
+    :func:`fixture_core.chainkernel.chain_swap`: up to ``depth`` best swaps, improving or
+    not, no position changed twice, no contact taken out brought back), or None when no
+    fixture of the chain beats the start (by ``tolerances.improve``, the closed form's
+    :func:`~fixture_core.quality.simplex` deciding).
+
+    Returns
+    -------
+    (7,) int64 or None
+    """
+    c = np.ascontiguousarray
+    pool = c(pool, np.int64)
+    from . import chainkernel  # on first use, as _kernels()
+
+    rows, q, _steps = chainkernel.chain_swap(
+        c(W[pool], np.float64) if Wpool is None else Wpool, pool, c(points, np.float64),
+        c(W[contacts], np.float64), c(contacts, np.int64), c(movable, bool),
+        float(tolerances.barycentric), float(tolerances.improve), float(min_distance),
+        int(depth))
+    if not q > 0:
+        return None
+    s, s0 = simplex(W[rows], tolerances), simplex(W[contacts], tolerances)
+    if not (s.form_closure and s.quality > s0.quality * (1 + tolerances.improve)):
+        return None
+    return np.asarray(rows, np.int64).copy()
 
 
 def first_climber(budget, rng: np.random.Generator, gathered: dict, chunk: int = 64):

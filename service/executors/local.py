@@ -100,7 +100,8 @@ class LocalExecutor(Executor):
             self._ctx.set_forkserver_preload(["service.worker", "fixture_core.swapkernel",
                                               "fixture_core.searchkernel",
                                               "fixture_core.loadkernel",
-                                              "fixture_core.passkernel"])
+                                              "fixture_core.passkernel",
+                                              "fixture_core.chainkernel"])
         self._running: dict[str, _Attempt] = {}
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_w, False)
