@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .searchkernel import _inverse_rows, contact_points, gram, ratio_test
+from .searchkernel import _inverse_rows, gram, ratio_test, scan_state
 from .swapkernel import _JIT, _cached_njit, coordinates, spacing_slot, swap_quality
 
 __all__ = ["CHAIN_SWAP_SIGNATURE", "chain_swap"]
@@ -53,15 +53,7 @@ def chain_swap(Wp, pool, points, Wc, contacts, movable, eps, improve, min_distan
         Chain steps made (0 when the start is not a regular form-closure fixture).
     """
     P = Wp.shape[0]
-    cur = contacts.copy()
-    wc = Wc.copy()
-    cp = contact_points(points, cur)
-    a = np.empty((7, 6))
-    b = np.empty(7)
-    G = np.empty((7, 7))
-    z = np.empty(7)
-    dist = np.empty(7)
-    ratio = np.empty(7)
+    cur, wc, cp, a, b, G, z, dist, ratio = scan_state(points, contacts, Wc)
     locked = np.zeros(7, np.bool_)
     out = np.empty(depth, np.int64)  # rows the chain took out
     md2 = min_distance * min_distance

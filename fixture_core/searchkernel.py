@@ -111,6 +111,19 @@ def ratio_test(z, b, ratio):  # pragma: no cover - compiled
 
 
 @_cached_njit(inline="always", **_JIT)
+def scan_state(points, contacts, Wc):  # pragma: no cover - compiled
+    """A scan's working copies and scratch, shared by the climb and the chain move.
+
+    Returns the fixture ``contacts`` (7,) and its wrenches ``Wc`` (7, 6) copied, their points
+    (7, 3), and empty ``a`` (7, 6), ``b`` (7,), ``G`` (7, 7), ``z``, ``dist`` and ``ratio`` (7,)
+    for :func:`_inverse_rows`, :func:`gram` and the ratio test.
+    """
+    cur = contacts.copy()
+    return (cur, Wc.copy(), contact_points(points, cur), np.empty((7, 6)), np.empty(7),
+            np.empty((7, 7)), np.empty(7), np.empty(7), np.empty(7))
+
+
+@_cached_njit(inline="always", **_JIT)
 def _apart(points, r, t, md2):  # pragma: no cover - compiled
     """Rows ``r`` and ``t`` are distinct contacts at least ``sqrt(md2)`` apart (md2 <= 0:
     distinct only)."""
@@ -174,17 +187,9 @@ def climb_first(Wp, pool, points, Wc, contacts, movable, eps, improve, min_dista
     """
     np.random.seed(seed)  # noqa: NPY002 - numba's generator
     P = Wp.shape[0]
-    cur = contacts.copy()
-    wc = Wc.copy()
-    cp = contact_points(points, cur)
-    a = np.empty((7, 6))
-    b = np.empty(7)
-    G = np.empty((7, 7))
-    z = np.empty(7)
+    cur, wc, cp, a, b, G, z, dist, ratio = scan_state(points, contacts, Wc)
     buf = np.empty(P, np.int64)
     verts = np.empty(7, np.int64)
-    dist = np.empty(7)
-    ratio = np.empty(7)
     history = np.empty(max_steps + 1)
     md2 = min_distance * min_distance
     evaluated = 0
