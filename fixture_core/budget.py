@@ -55,7 +55,7 @@ class Budget:
         self.reserve = 0.0
         self.reached = False
         self.upper_starts = UPPER_STARTS
-        self.upper = None  # stages.upper_of's dict, solved early (see search)
+        self.upper = None  # outcome.upper_of's dict, solved early (see search)
         self._after = 0.0
 
     def plan(self, problem: Problem) -> None:
@@ -82,11 +82,11 @@ class Budget:
         limit depends only on the contact set's torque box; the start from a fixture only
         keeps the optimiser's value at or above that fixture's quality.
         """
-        from . import stages
+        from . import outcome
 
         problem.clock.lap("search")
-        self.upper = stages.upper_of(problem, rows, float(simplex(problem.W[rows]).quality),
-                                     self.cache, self.upper_starts)
+        self.upper = outcome.upper_of(problem, rows, float(simplex(problem.W[rows]).quality),
+                                      self.cache, self.upper_starts)
         problem.clock.lap("upper_bound")
         self.reserve = self._after
         self.search_end = self.t0 + self.seconds - self.reserve

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import stages
+from . import outcome, stages
 from .contacts import refine_around
 from .errors import FixtureError, InvalidParameterError
 from .feasibility import infeasibility_certificate, weakest_twist
@@ -237,7 +237,7 @@ def evaluate(
                            "margin": float(cert.margin),
                            "twist": twist_of_singular_vector(cert.vector, problem.center,
                                                              problem.L)}
-    ub, ub_info = stages.upper_limit(problem, rows, q)
+    ub, ub_info = outcome.upper_limit(problem, rows, q)
     optimised = _optimise(problem, rows, seeds, params["alpha"], ub) if optimise and ok else None
     if optimised is not None:
         clock.lap("optimize")
@@ -265,7 +265,7 @@ def _basis(problem) -> RegionBasis:
 def _regions(problem, alpha: float):
     """Algorithm 3 around the given contacts, refining the contact mesh where a seed is too big.
 
-    As :func:`fixture_core.stages.regions` does for a solve: the triangles that
+    As :func:`fixture_core.outcome.regions` does for a solve: the triangles that
     :attr:`Regions.to_refine` names are split (at most ``REGION_REFINE_ROUNDS`` times) and the
     regions judged again, so that a contact whose own triangle is larger than its zone still
     gets a region (and a ``max_move``). The contacts are exact points, so they stay as they
@@ -281,7 +281,7 @@ def _regions(problem, alpha: float):
     while True:
         basis = _basis(problem)
         found = basis.regions(alpha)
-        if not len(found.to_refine) or rounds >= stages.REGION_REFINE_ROUNDS or keep_input:
+        if not len(found.to_refine) or rounds >= outcome.REGION_REFINE_ROUNDS or keep_input:
             return problem, basis, icr_from(found, basis), rounds
         new_cs, _ = refine_around(problem.cs, found.to_refine)
         problem = problem.on(new_cs)

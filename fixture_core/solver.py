@@ -8,7 +8,7 @@ Contact set -> infeasibility certificate -> ``restarts`` x (Algorithm 1 -> Algor
 
 from __future__ import annotations
 
-from . import stages
+from . import outcome, stages
 from .anytime import SAMPLE, Budget, search
 from .brep import flatten_fixed
 from .diagnosis import choose_count, low_quality_warnings, solve_warnings
@@ -176,10 +176,10 @@ def solve(
         tried = [{"contacts": n, "quality": float(max(r.opt.quality for r in runs))}]
     chosen = stages.choose(runs, settings.alternatives)
     low = low_quality_warnings(problem, best_runs, n, chosen.history[-1])
-    problem, chosen, found, rounds = stages.regions(problem, chosen)
-    fixture = stages.fixture_of(problem, chosen.best)
-    ub, ub_info = stages.upper_limit(problem, chosen.best, fixture.quality, cache=cache)
-    icr = stages.icr_of(problem, found, chosen.best)
+    problem, chosen, found, rounds = outcome.regions(problem, chosen)
+    fixture = outcome.fixture_of(problem, chosen.best)
+    ub, ub_info = outcome.upper_limit(problem, chosen.best, fixture.quality, cache=cache)
+    icr = outcome.icr_of(problem, found, chosen.best)
     stats = {
         "iterations": {
             "search": [r.init.iterations for r in runs7],
@@ -200,10 +200,10 @@ def solve(
         "coarse_to_fine": bool(len(problem.pool) > 2 * SAMPLE),
         "quality_history": [float(q) for q in chosen.history],
         "failed_restarts": failed,
-        "body": stages.body_stats(problem),
+        "body": outcome.body_stats(problem),
         "budget": {"seconds": budget, "reached": info["reached"], "starts": info["starts"],
                    "kicks": info["kicks"],
                    "reserve_seconds": clock.budget.reserve if clock.budget else None},
     }
     warnings = solve_warnings(problem, found, failed, low)
-    return stages.assemble(problem, chosen, icr, ub, twist, warnings, stats, tried)
+    return outcome.assemble(problem, chosen, icr, ub, twist, warnings, stats, tried)

@@ -9,7 +9,7 @@ import trimesh
 from scipy.spatial import ConvexHull
 
 import fixture_core as fc
-from fixture_core import stages
+from fixture_core import outcome, stages
 from fixture_core.problem import Settings
 
 S = Settings(target_candidates=1500, restarts=2, kicks=3, upper_bound=True)
@@ -146,7 +146,7 @@ def test_regions_refinement_keeps_every_contact_point(box_part):
     runs, _ = stages.starts(problem)
     chosen = stages.choose(runs, 0)
     before = problem.cs.points[chosen.rows()]
-    new, remapped, found, rounds = stages.regions(problem, chosen)
+    new, remapped, found, rounds = outcome.regions(problem, chosen)
     assert rounds >= 1 and new.N > problem.N
     np.testing.assert_allclose(new.cs.points[remapped.rows()], before, atol=1e-12)
     assert found.members[0][0] == remapped.best[0]
@@ -155,17 +155,17 @@ def test_regions_refinement_keeps_every_contact_point(box_part):
 def test_upper_limit_only_for_seven(problem, runs):
     chosen = stages.choose(runs, 0)
     q = runs[0].opt.quality
-    ub, info = stages.upper_limit(problem, chosen.best, q)
+    ub, info = outcome.upper_limit(problem, chosen.best, q)
     assert ub >= q and "SLSQP" in info["method"]
     grown = stages.choose(stages.grow(problem, runs, 8), 0)
-    assert stages.upper_limit(problem, grown.best, q)[0] is None
+    assert outcome.upper_limit(problem, grown.best, q)[0] is None
 
 
 def test_assemble_builds_the_result(problem, runs):
     chosen = stages.choose(runs, 1)
-    problem2, chosen2, found, _ = stages.regions(problem, chosen)
-    icr = stages.icr_of(problem2, found)
-    r = stages.assemble(problem2, chosen2, icr, None, {"kind": "rotation"}, [], {"x": 1},
+    problem2, chosen2, found, _ = outcome.regions(problem, chosen)
+    icr = outcome.icr_of(problem2, found)
+    r = outcome.assemble(problem2, chosen2, icr, None, {"kind": "rotation"}, [], {"x": 1},
                         [{"contacts": 7, "quality": 0.1}])
     d = r.to_dict()
     assert d["frame"]["candidate_count"] == problem2.N
