@@ -99,7 +99,7 @@ def test_regions_hold_anywhere_on_their_triangles_not_only_at_centroids(bracket_
 
 def test_a_coarse_contact_mesh_says_when_only_the_contact_point_is_guaranteed(
         box_part, box_triangles, monkeypatch):
-    import fixture_core.stages as solver
+    import fixture_core.outcome as solver
 
     monkeypatch.setattr(solver, "REGION_REFINE_ROUNDS", 0)  # no local refinement
     r = fc.solve(box_part, alpha=0.9, restarts=1, target_candidates=1000, upper_bound=False)
@@ -122,7 +122,7 @@ def test_local_refinement_fits_contact_triangles_to_their_zones(monkeypatch):
     contact mesh gains candidates around the contacts only, stays conforming, and the
     regions hold anywhere on their triangles.
     """
-    import fixture_core.stages as solver
+    import fixture_core.outcome as solver
 
     # Twelve triangles, refined by the solver to about 1,000 candidates.
     twelve = trimesh.creation.box((3.0, 2.0, 1.0))
