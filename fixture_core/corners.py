@@ -156,12 +156,12 @@ class Corners:
             longest = e if longest is None else np.maximum(longest, e, out=longest)
         return longest
 
-    def mass(self, kernels=None):
+    def mass(self):
         """Volume and centre of mass of a closed mesh, as ``mesh.mass_properties`` gives them
         (:func:`trimesh.triangles.mass_properties` without its inertia integrals).
 
-        ``kernels`` (:mod:`fixture_core.loadkernel`), for corners made by :meth:`compiled`:
-        the integrands and areas by one compiled pass, summed here as below.
+        Corners made by :meth:`compiled` take the integrands and areas from one compiled pass
+        of their kernels (:mod:`fixture_core.loadkernel`), summed here as below.
 
         Returns
         -------
@@ -174,8 +174,8 @@ class Corners:
         step = F // 10 + 1
         sample = [np.concatenate([self.c[k][j][::step] for k in range(3)]) for j in range(3)]
         offset = (np.array([s.min() for s in sample]) + np.array([s.max() for s in sample])) / 2.0
-        if kernels is not None and getattr(self, "_cols", None) is not None:
-            terms, self._trimesh_area = kernels.mass_terms(self._cols, offset)
+        if self._cols is not None:
+            terms, self._trimesh_area = self._kernels.mass_terms(self._cols, offset)
             sums = [float(np.sum(t)) for t in terms]
             integrated = np.array(sums) / np.array([6, 24, 24, 24], dtype=np.float64)
             volume = integrated[0]

@@ -302,7 +302,7 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
     if watertight:
         if corners is None:
             corners = Corners(mesh.vertices, mesh.faces)
-        mass = corners.mass(kernels)  # mesh.mass_properties' volume and centre, to the bit
+        mass = corners.mass()  # mesh.mass_properties' volume and centre, to the bit
         if mass[0] < 0:
             before = mesh.faces.copy() if before is None else before
             mesh.invert()
@@ -328,8 +328,8 @@ def part_from_triangles(triangles: np.ndarray, tolerances: Tolerances = DEFAULT_
         corners = Corners(mesh.vertices, mesh.faces)
     # The edges' vertex numbers are the mesh's when no face was dropped.
     graph = components = None
-    mesh_faces = np.ascontiguousarray(mesh.faces, np.int64)
-    if kernels is not None and writeable(mesh_faces):
+    mesh_faces = np.ascontiguousarray(mesh.faces, np.int64) if kernels is not None else None
+    if mesh_faces is not None and writeable(mesh_faces):
         components = kernels.components(mesh_faces, len(mesh.vertices))
     elif all_kept:
         graph = edges.vertex_graph()

@@ -199,7 +199,7 @@ def test_compiled_corners_and_mass_are_numpys():
             _same(got.c[k][j], want.c[k][j])
             _same(got.part_cross()[j], want.part_cross()[j])
     _same(area, want.area(want.part_cross()))
-    v_got, com_got = got.mass(loadkernel)
+    v_got, com_got = got.mass()
     v_want, com_want = want.mass()
     assert v_got == v_want
     _same(com_got, com_want)
